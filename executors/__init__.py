@@ -1,0 +1,1 @@
+"""Plugins folder, installed as pushwiper.executors."""

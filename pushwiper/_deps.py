@@ -1,0 +1,58 @@
+"""Optional dependencies in one place.
+
+``require("torch", extra="policy")`` imports and returns the module or raises an
+``ImportError`` that names the pip extra to install.  ``is_available`` answers without
+importing the module (it only looks it up), so it is cheap at import time.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+from types import ModuleType
+
+#: import name -> (pip distribution, pushwiper extra)
+OPTIONAL: dict[str, tuple[str, str]] = {
+    "torch": ("torch", "policy"),
+    "safetensors": ("safetensors", "policy"),
+    "pyarrow": ("pyarrow", "policy"),
+    "tqdm": ("tqdm", "policy"),
+    "pymunk": ("pymunk", "sim"),
+    "pygame": ("pygame", "sim"),
+    "pinocchio": ("pin", "robot"),
+    "ruckig": ("ruckig", "robot"),
+    "rtde_control": ("ur-rtde", "ur"),
+    "rtde_receive": ("ur-rtde", "ur"),
+    "pyrealsense2": ("pyrealsense2", "realsense"),
+    "matplotlib": ("matplotlib", "plot"),
+}
+
+
+def is_available(module: str) -> bool:
+    """True if ``module`` can be imported (checked with ``find_spec``, not imported)."""
+    try:
+        return importlib.util.find_spec(module) is not None
+    except (ImportError, ValueError):
+        return False
+
+
+def require(module: str, extra: str | None = None) -> ModuleType:
+    """Import ``module`` or raise ``ImportError`` naming the install command.
+
+    Args:
+        module: import name, e.g. ``"pinocchio"``.
+        extra: the pushwiper extra that provides it; looked up in :data:`OPTIONAL` if None.
+    """
+    try:
+        return importlib.import_module(module)
+    except ImportError as exc:
+        dist, default_extra = OPTIONAL.get(module, (module, None))
+        extra = extra or default_extra
+        hint = (
+            f"pip install 'pushwiper[{extra}]' -c constraints.txt"
+            if extra
+            else f"pip install {dist}"
+        )
+        raise ImportError(
+            f"{module!r} is needed for this feature but is not installed; install it with: {hint}"
+        ) from exc

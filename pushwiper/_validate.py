@@ -1,0 +1,97 @@
+"""Shared validators: every public function checks its inputs with these.
+
+Each raises :class:`~pushwiper.errors.InvalidInputError` (a ``ValueError``) or
+:class:`~pushwiper.errors.InvalidTypeError` (a ``TypeError``) whose message names the
+argument and what was expected.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from pushwiper.errors import InvalidInputError, InvalidTypeError
+
+
+def as_mask(mask: object, name: str = "mask", *, allow_empty: bool = True) -> np.ndarray:
+    """Validate a binary stain mask: a 2-D ``bool`` array, ``True`` = stain.
+
+    ``uint8`` arrays holding only 0/1 or 0/255 are accepted and converted (a PNG read
+    with OpenCV is such an array); anything else is refused, never thresholded silently.
+    """
+    if not isinstance(mask, np.ndarray):
+        raise InvalidTypeError(f"{name} must be a numpy array, got {type(mask).__name__}")
+    if mask.ndim != 2:
+        raise InvalidInputError(f"{name} must be 2-D (H, W), got shape {mask.shape}")
+    if mask.shape[0] < 1 or mask.shape[1] < 1:
+        raise InvalidInputError(f"{name} must be non-empty, got shape {mask.shape}")
+    if mask.dtype == np.bool_:
+        out = mask
+    elif mask.dtype == np.uint8:
+        values = np.unique(mask)
+        if not (set(values.tolist()) <= {0, 1} or set(values.tolist()) <= {0, 255}):
+            raise InvalidInputError(
+                f"{name} of dtype uint8 must hold only 0/1 or 0/255, got values {values[:6]}"
+            )
+        out = mask > 0
+    else:
+        raise InvalidTypeError(f"{name} must have dtype bool (True = stain), got {mask.dtype}")
+    if not allow_empty and not out.any():
+        raise InvalidInputError(f"{name} holds no stain pixel")
+    return out
+
+
+def as_array(
+    value: object,
+    name: str,
+    *,
+    shape: Sequence[int | None] | None = None,
+    dtype: type = np.float64,
+    finite: bool = True,
+) -> np.ndarray:
+    """Convert to a float array of the given shape (None = any size) and check finiteness."""
+    if isinstance(value, np.ndarray) and value.dtype == np.bool_:
+        raise InvalidTypeError(f"{name} must be numeric, got dtype bool")
+    try:
+        arr = np.asarray(value, dtype=dtype)
+    except (TypeError, ValueError) as exc:
+        raise InvalidTypeError(f"{name} must be numeric array-like: {exc}") from exc
+    if shape is not None:
+        if arr.ndim != len(shape) or any(
+            s is not None and a != s for a, s in zip(arr.shape, shape, strict=True)
+        ):
+            want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
+            raise InvalidInputError(f"{name} must have shape {want}, got {arr.shape}")
+    if finite and not np.all(np.isfinite(arr)):
+        raise InvalidInputError(f"{name} must be finite, got NaN or inf")
+    return arr
+
+
+def positive(value: float, name: str, *, allow_zero: bool = False) -> float:
+    """Check a positive finite scalar (or non-negative with ``allow_zero``)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise InvalidTypeError(f"{name} must be a number, got {type(value).__name__}")
+    v = float(value)
+    if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
+        want = ">= 0" if allow_zero else "> 0"
+        raise InvalidInputError(f"{name} must be finite and {want}, got {value}")
+    return v
+
+
+def in_range(value: float, name: str, lo: float, hi: float) -> float:
+    """Check a finite scalar in the closed interval [lo, hi]."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise InvalidTypeError(f"{name} must be a number, got {type(value).__name__}")
+    v = float(value)
+    if not math.isfinite(v) or not lo <= v <= hi:
+        raise InvalidInputError(f"{name} must be in [{lo}, {hi}], got {value}")
+    return v
+
+
+def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
+    """Wrap angles [rad] to the half-open interval [-pi, pi)."""
+    return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi if isinstance(
+        angle, np.ndarray
+    ) else (float(angle) + math.pi) % (2.0 * math.pi) - math.pi

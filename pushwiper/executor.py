@@ -1,0 +1,89 @@
+"""The executor protocol: one interface for the 2D proxy, a Pinocchio UR7e and a real UR7e.
+
+Executors live in the ``executors/`` plugins folder (installed as
+``pushwiper.executors``) or in third-party packages, and register through the
+entry-point group ``pushwiper.executors`` (see :mod:`pushwiper.registry`).  The core
+only knows this protocol.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from pushwiper.frames import CaptureFrame
+from pushwiper.trajectory import PoseTrajectory
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What the wrist camera gives at the capture pose.
+
+    Attributes:
+        mask: (H, W) bool stain mask, True = stain.
+        T_base_cap: (4, 4) capture pose (capture frame -> robot base).
+        frame: pixel <-> metre map of ``mask``.
+        time_s: executor clock at capture [s] (simulated time for the proxy).
+        image_bgr: optional (H, W, 3) uint8 camera image the mask was detected from.
+    """
+
+    mask: np.ndarray
+    T_base_cap: np.ndarray
+    frame: CaptureFrame
+    time_s: float = 0.0
+    image_bgr: np.ndarray | None = None
+
+
+@dataclass
+class ExecutionReport:
+    """What happened while a trajectory or primitive ran.
+
+    Arrays are sampled at the controller rate; forces are along tool z [N] (positive =
+    pushing into the surface).  ``fault`` is None on success, else a short reason
+    (``"over_force"``, ``"contact_lost"``, ``"stale_measurement"``, ``"nan_input"``,
+    ``"connection_lost"``, ``"refused"`` ...).
+    """
+
+    times: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    achieved_positions: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    commanded_positions: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    force_z_n: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    tracking_error_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    force_error_n: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    duration_s: float = 0.0
+    fault: str | None = None
+    message: str = ""
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return self.fault is None
+
+
+@runtime_checkable
+class Executor(Protocol):
+    """A body that can look at the stain and execute pose trajectories.
+
+    ``observe`` returns the current mask at the capture pose.  ``execute`` runs one
+    pushing trajectory under the hybrid force-position controller and returns a report
+    (it refuses, before moving, anything outside its limits by raising
+    :class:`~pushwiper.errors.TrajectoryRefused`).  ``run_primitive`` runs a
+    post-processing primitive (:class:`pushwiper.postprocess.Primitive`): scrape, dab,
+    rinse, squeeze, final wipe.  ``elapsed_s`` is the executor's clock (simulated
+    seconds for the proxy).
+    """
+
+    name: str
+
+    def observe(self) -> Observation: ...
+
+    def execute(self, trajectory: PoseTrajectory) -> ExecutionReport: ...
+
+    def run_primitive(self, primitive) -> ExecutionReport: ...
+
+    @property
+    def elapsed_s(self) -> float: ...
+
+    def close(self) -> None: ...

@@ -1,0 +1,223 @@
+"""Capture frame: mask pixels <-> planar metres, and rigid-pose helpers.
+
+The *capture frame* is the frame of the capture pose ``p_cap`` (``T_base_cap``, a 4x4
+homogeneous transform, capture -> robot base).  Its z axis is the viewing direction
+(towards the surface), x points along image columns (right) and y along image rows
+(down), as in the OpenCV camera convention.  An action ``(x, y, dtheta)`` is a planar
+position in that frame's x-y plane [m] and a yaw [rad] about its z axis.
+
+Pixel coordinates are ``(u, v)`` = (column, row) with pixel centres at integer values.
+The mapping is affine: ``x = (u - cx) * sx``, ``y = (v - cy) * sy`` with ``sx, sy``
+metres per pixel (orthographic proxy camera, or ``working_distance / f`` for a pinhole
+camera looking at a plane at that distance).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from pushwiper._validate import as_array, positive
+from pushwiper.errors import InvalidInputError
+
+#: Default proxy work area: 0.50 m (x, image width) by 0.40 m (y, image height).
+DEFAULT_WORK_AREA_M: tuple[float, float] = (0.50, 0.40)
+#: Default scoring image size (H, W) in pixels.
+DEFAULT_IMAGE_SHAPE: tuple[int, int] = (480, 640)
+#: Policy input size (H, W) in pixels.
+POLICY_IMAGE_SHAPE: tuple[int, int] = (96, 96)
+
+
+@dataclass(frozen=True)
+class CaptureFrame:
+    """Affine map between mask pixels and capture-frame metres.
+
+    Attributes:
+        image_shape: (H, W) of the mask in pixels.
+        sx: metres per pixel along x (image columns).
+        sy: metres per pixel along y (image rows).
+        cx: column of the capture-frame origin [px] (principal point).
+        cy: row of the capture-frame origin [px].
+    """
+
+    image_shape: tuple[int, int]
+    sx: float
+    sy: float
+    cx: float
+    cy: float
+
+    def __post_init__(self) -> None:
+        if (
+            len(self.image_shape) != 2
+            or any(int(s) != s or s < 1 for s in self.image_shape)
+        ):
+            raise InvalidInputError(
+                f"image_shape must be two positive integers (H, W), got {self.image_shape}"
+            )
+        object.__setattr__(self, "image_shape", (int(self.image_shape[0]), int(self.image_shape[1])))
+        positive(self.sx, "sx")
+        positive(self.sy, "sy")
+        for name in ("cx", "cy"):
+            if not np.isfinite(getattr(self, name)):
+                raise InvalidInputError(f"{name} must be finite, got {getattr(self, name)}")
+
+    # -- constructors -------------------------------------------------------------------
+    @classmethod
+    def orthographic(
+        cls,
+        image_shape: tuple[int, int] = DEFAULT_IMAGE_SHAPE,
+        work_area_m: tuple[float, float] = DEFAULT_WORK_AREA_M,
+    ) -> CaptureFrame:
+        """Proxy camera: the image covers ``work_area_m = (width_x, height_y)`` metres,
+        centred on the capture-frame origin."""
+        h, w = image_shape
+        width, height = (positive(work_area_m[0], "work_area_m[0]"),
+                         positive(work_area_m[1], "work_area_m[1]"))
+        return cls((h, w), width / w, height / h, (w - 1) / 2.0, (h - 1) / 2.0)
+
+    @classmethod
+    def pinhole(
+        cls,
+        image_shape: tuple[int, int],
+        fx: float,
+        fy: float,
+        cx: float,
+        cy: float,
+        working_distance_m: float,
+    ) -> CaptureFrame:
+        """Real camera looking straight at a plane ``working_distance_m`` away.
+
+        ``fx, fy`` are focal lengths [px], ``cx, cy`` the principal point [px]."""
+        d = positive(working_distance_m, "working_distance_m")
+        return cls(image_shape, d / positive(fx, "fx"), d / positive(fy, "fy"), cx, cy)
+
+    def resized(self, image_shape: tuple[int, int]) -> CaptureFrame:
+        """The frame of the same field of view resampled to ``image_shape`` (H, W)."""
+        h, w = self.image_shape
+        nh, nw = image_shape
+        kx, ky = w / nw, h / nh
+        # pixel edges stay fixed: u_new + 0.5 = (u_old + 0.5) / kx
+        return CaptureFrame(
+            (nh, nw), self.sx * kx, self.sy * ky, (self.cx + 0.5) / kx - 0.5,
+            (self.cy + 0.5) / ky - 0.5,
+        )
+
+    # -- mappings -----------------------------------------------------------------------
+    def pixels_to_metres(self, uv: np.ndarray) -> np.ndarray:
+        """(N, 2) pixel coordinates (u = column, v = row) -> (N, 2) metres (x, y)."""
+        uv = as_array(uv, "uv", shape=(None, 2))
+        return np.column_stack(((uv[:, 0] - self.cx) * self.sx, (uv[:, 1] - self.cy) * self.sy))
+
+    def metres_to_pixels(self, xy: np.ndarray) -> np.ndarray:
+        """(N, 2) metres (x, y) -> (N, 2) continuous pixel coordinates (u, v)."""
+        xy = as_array(xy, "xy", shape=(None, 2))
+        return np.column_stack((xy[:, 0] / self.sx + self.cx, xy[:, 1] / self.sy + self.cy))
+
+    def mask_points_m(self, mask: np.ndarray) -> np.ndarray:
+        """(N, 2) metric centres of the True pixels of a bool mask of this frame's shape."""
+        if mask.shape != self.image_shape:
+            raise InvalidInputError(
+                f"mask shape {mask.shape} does not match frame image_shape {self.image_shape}"
+            )
+        rows, cols = np.nonzero(mask)
+        return np.column_stack(((cols - self.cx) * self.sx, (rows - self.cy) * self.sy))
+
+    @property
+    def bounds_m(self) -> tuple[float, float, float, float]:
+        """(x_min, x_max, y_min, y_max) [m] of the image footprint (outer pixel edges)."""
+        h, w = self.image_shape
+        return (
+            (-0.5 - self.cx) * self.sx,
+            (w - 0.5 - self.cx) * self.sx,
+            (-0.5 - self.cy) * self.sy,
+            (h - 0.5 - self.cy) * self.sy,
+        )
+
+    @property
+    def pixel_area_m2(self) -> float:
+        """Area of one pixel [m^2]."""
+        return self.sx * self.sy
+
+    def contains(self, xy: np.ndarray, margin_m: float = 0.0) -> np.ndarray:
+        """(N,) bool: points (N, 2) [m] inside the image footprint shrunk by ``margin_m``."""
+        xy = as_array(xy, "xy", shape=(None, 2))
+        x0, x1, y0, y1 = self.bounds_m
+        return (
+            (xy[:, 0] >= x0 + margin_m) & (xy[:, 0] <= x1 - margin_m)
+            & (xy[:, 1] >= y0 + margin_m) & (xy[:, 1] <= y1 - margin_m)
+        )
+
+    def to_dict(self) -> dict:
+        return {"image_shape": list(self.image_shape), "sx": self.sx, "sy": self.sy,
+                "cx": self.cx, "cy": self.cy}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> CaptureFrame:
+        return cls(tuple(d["image_shape"]), d["sx"], d["sy"], d["cx"], d["cy"])
+
+
+# ---------------------------------------------------------------------------------------
+# Rigid poses. Quaternions are scalar-last (x, y, z, w), as in scipy.
+# ---------------------------------------------------------------------------------------
+def as_transform(T: object, name: str = "T") -> np.ndarray:
+    """Validate a 4x4 homogeneous transform (orthonormal rotation, last row 0 0 0 1)."""
+    T = as_array(T, name, shape=(4, 4))
+    R = T[:3, :3]
+    if not np.allclose(T[3], [0, 0, 0, 1], atol=1e-9):
+        raise InvalidInputError(f"{name} must have last row (0, 0, 0, 1), got {T[3]}")
+    if not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+        raise InvalidInputError(f"{name}[:3, :3] must be a rotation matrix")
+    return T
+
+
+def transform_from(position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+    """4x4 transform from a (3,) position [m] and a (3, 3) rotation matrix."""
+    T = np.eye(4)
+    T[:3, :3] = rotation
+    T[:3, 3] = position
+    return T
+
+
+def pose_to_vector(T: np.ndarray) -> np.ndarray:
+    """4x4 transform -> (7,) ``(x, y, z, qx, qy, qz, qw)`` (scalar-last quaternion, w >= 0)."""
+    from scipy.spatial.transform import Rotation
+
+    T = as_transform(T)
+    q = Rotation.from_matrix(T[:3, :3]).as_quat()
+    if q[3] < 0:
+        q = -q
+    return np.concatenate((T[:3, 3], q))
+
+
+def vector_to_pose(v: np.ndarray) -> np.ndarray:
+    """(7,) ``(x, y, z, qx, qy, qz, qw)`` -> 4x4 transform."""
+    from scipy.spatial.transform import Rotation
+
+    v = as_array(v, "v", shape=(7,))
+    return transform_from(v[:3], Rotation.from_quat(v[3:]).as_matrix())
+
+
+def ur_pose_to_transform(pose: np.ndarray) -> np.ndarray:
+    """UR pose ``(x, y, z, rx, ry, rz)`` (rotation vector [rad]) -> 4x4 transform."""
+    from scipy.spatial.transform import Rotation
+
+    pose = as_array(pose, "pose", shape=(6,))
+    return transform_from(pose[:3], Rotation.from_rotvec(pose[3:]).as_matrix())
+
+
+def transform_to_ur_pose(T: np.ndarray) -> np.ndarray:
+    """4x4 transform -> UR pose ``(x, y, z, rx, ry, rz)`` (rotation vector [rad])."""
+    from scipy.spatial.transform import Rotation
+
+    T = as_transform(T)
+    return np.concatenate((T[:3, 3], Rotation.from_matrix(T[:3, :3]).as_rotvec()))
+
+
+def default_capture_pose(height_m: float = 0.45) -> np.ndarray:
+    """``T_base_cap`` of a camera ``height_m`` above a table plane z = 0, looking down.
+
+    Capture z = base -z (towards the table), capture x = base x, capture y = base -y.
+    """
+    R = np.diag([1.0, -1.0, -1.0])
+    return transform_from(np.array([0.45, 0.0, positive(height_m, "height_m")]), R)

@@ -1,0 +1,1 @@
+"""Diffusion policy planner (torch; extra `policy`)."""

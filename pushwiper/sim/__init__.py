@@ -1,0 +1,1 @@
+"""pymunk stain proxy."""

@@ -1,0 +1,198 @@
+"""Strokes: one whole segmented push as ``n`` planar actions in the capture frame.
+
+An action ``a = (x, y, dtheta)``: the sponge centre at ``(x, y)`` [m] in the capture
+frame and the sponge yaw ``dtheta`` [rad] about the capture z axis, relative to the
+yaw of ``p_cap`` (absolute per action, not incremental between actions).  At
+``dtheta = 0`` the sponge's long side (0.11 m) lies along capture x, so a *broadside*
+push moves along the sponge's short axis (capture +-y at zero yaw).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pushwiper._validate import as_array, positive, wrap_angle
+from pushwiper.errors import InvalidInputError
+
+#: Number of actions per stroke (the paper's n).
+N_ACTIONS = 16
+#: Stroke JSON schema version.
+STROKE_FORMAT = 1
+
+
+@dataclass(frozen=True)
+class SpongeSize:
+    """Sponge block face: ``length_m`` along tool x, ``width_m`` along tool y."""
+
+    length_m: float = 0.11
+    width_m: float = 0.07
+
+    def __post_init__(self) -> None:
+        positive(self.length_m, "length_m")
+        positive(self.width_m, "width_m")
+
+
+SPONGE = SpongeSize()
+
+
+def sponge_corners(x: float, y: float, yaw: float, sponge: SpongeSize = SPONGE) -> np.ndarray:
+    """(4, 2) corners [m] of the sponge face centred at ``(x, y)`` with yaw ``yaw`` [rad]."""
+    hl, hw = sponge.length_m / 2.0, sponge.width_m / 2.0
+    local = np.array([[-hl, -hw], [hl, -hw], [hl, hw], [-hl, hw]])
+    c, s = np.cos(yaw), np.sin(yaw)
+    R = np.array([[c, -s], [s, c]])
+    return local @ R.T + np.array([x, y])
+
+
+def sponge_footprint(x: float, y: float, yaw: float, sponge: SpongeSize = SPONGE):
+    """Shapely polygon of the sponge face at one action (metres, capture frame)."""
+    from shapely.geometry import Polygon
+
+    return Polygon(sponge_corners(x, y, yaw, sponge))
+
+
+@dataclass(frozen=True)
+class Stroke:
+    """One pushing stroke: ``actions`` (n, 3) = x [m], y [m], dtheta [rad].
+
+    Validated on construction: finite values, shape (n, 3) with n >= 2, yaw wrapped to
+    [-pi, pi).  If ``bounds_m = (x_min, x_max, y_min, y_max)`` is given every sponge
+    centre must lie inside it (nothing is clipped).  The stored array is read-only.
+    """
+
+    actions: np.ndarray
+    bounds_m: tuple[float, float, float, float] | None = None
+    meta: dict = field(default_factory=dict, compare=False)
+
+    def __post_init__(self) -> None:
+        a = as_array(self.actions, "actions", shape=(None, 3)).copy()
+        if a.shape[0] < 2:
+            raise InvalidInputError(f"actions must hold at least 2 actions, got {a.shape[0]}")
+        a[:, 2] = wrap_angle(a[:, 2])
+        if self.bounds_m is not None:
+            x0, x1, y0, y1 = (float(b) for b in self.bounds_m)
+            if not (x0 < x1 and y0 < y1):
+                raise InvalidInputError(f"bounds_m must be (x_min, x_max, y_min, y_max), got {self.bounds_m}")
+            bad = np.nonzero((a[:, 0] < x0) | (a[:, 0] > x1) | (a[:, 1] < y0) | (a[:, 1] > y1))[0]
+            if bad.size:
+                i = int(bad[0])
+                raise InvalidInputError(
+                    f"actions[{i}] = ({a[i, 0]:.4f}, {a[i, 1]:.4f}) m lies outside the work area "
+                    f"bounds_m {tuple(round(float(b), 4) for b in self.bounds_m)}"
+                )
+            object.__setattr__(self, "bounds_m", (x0, x1, y0, y1))
+        a.setflags(write=False)
+        object.__setattr__(self, "actions", a)
+
+    # -- views --------------------------------------------------------------------------
+    def __len__(self) -> int:
+        return int(self.actions.shape[0])
+
+    @property
+    def positions(self) -> np.ndarray:
+        """(n, 2) sponge centres [m] in the capture frame."""
+        return self.actions[:, :2]
+
+    @property
+    def yaws(self) -> np.ndarray:
+        """(n,) sponge yaw [rad] relative to p_cap."""
+        return self.actions[:, 2]
+
+    @property
+    def length_m(self) -> float:
+        """Polyline length of the sponge-centre path [m]."""
+        return float(np.linalg.norm(np.diff(self.positions, axis=0), axis=1).sum())
+
+    def footprints(self, sponge: SpongeSize = SPONGE) -> list:
+        """Shapely polygons of the sponge face at every action."""
+        return [sponge_footprint(x, y, t, sponge) for x, y, t in self.actions]
+
+    def swept_region(self, sponge: SpongeSize = SPONGE):
+        """Shapely polygon of the area the sponge face sweeps (hulls of consecutive faces)."""
+        from shapely import union_all
+        from shapely.geometry import MultiPoint
+
+        pieces = []
+        for a0, a1 in zip(self.actions[:-1], self.actions[1:], strict=True):
+            pts = np.vstack((sponge_corners(*a0, sponge), sponge_corners(*a1, sponge)))
+            pieces.append(MultiPoint(pts).convex_hull)
+        return union_all(pieces)
+
+    # -- transforms ---------------------------------------------------------------------
+    def resampled(self, n: int = N_ACTIONS) -> Stroke:
+        """The same path resampled to ``n`` actions evenly spaced in arc length."""
+        return resample_polyline(self.positions, self.yaws, n=n, bounds_m=self.bounds_m)
+
+    # -- (de)serialisation --------------------------------------------------------------
+    def to_dict(self) -> dict:
+        d = {"format": STROKE_FORMAT, "actions": self.actions.tolist()}
+        if self.bounds_m is not None:
+            d["bounds_m"] = list(self.bounds_m)
+        if self.meta:
+            d["meta"] = self.meta
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Stroke:
+        if not isinstance(d, dict) or "actions" not in d:
+            raise InvalidInputError("stroke dict must have an 'actions' key")
+        if d.get("format", STROKE_FORMAT) != STROKE_FORMAT:
+            raise InvalidInputError(
+                f"stroke format {d.get('format')} is not supported (expected {STROKE_FORMAT})"
+            )
+        b = d.get("bounds_m")
+        return cls(np.asarray(d["actions"], dtype=float), tuple(b) if b else None,
+                   d.get("meta", {}))
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict())
+
+    @classmethod
+    def from_json(cls, text: str) -> Stroke:
+        try:
+            d = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise InvalidInputError(f"stroke JSON is malformed: {exc}") from exc
+        return cls.from_dict(d)
+
+
+def resample_polyline(
+    points_m: np.ndarray,
+    yaws: np.ndarray | None = None,
+    *,
+    n: int = N_ACTIONS,
+    bounds_m: tuple[float, float, float, float] | None = None,
+) -> Stroke:
+    """Resample a recorded path to a ``Stroke`` of ``n`` actions evenly spaced in arc length.
+
+    Args:
+        points_m: (M, 2) sponge centres [m], M >= 2, in the capture frame.
+        yaws: (M,) sponge yaw [rad] at each point; unwrapped before interpolation so a
+            turn through +-pi is interpolated the short way.  None: each action's yaw is
+            set broadside to the local direction of travel (push along the sponge's short
+            axis), ``yaw = atan2(dy, dx) - pi/2``.
+        n: number of actions (default 16).
+    """
+    pts = as_array(points_m, "points_m", shape=(None, 2))
+    if pts.shape[0] < 2:
+        raise InvalidInputError(f"points_m must hold at least 2 points, got {pts.shape[0]}")
+    if int(n) != n or n < 2:
+        raise InvalidInputError(f"n must be an integer >= 2, got {n}")
+    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    s = np.concatenate(([0.0], np.cumsum(seg)))
+    if s[-1] <= 0:
+        raise InvalidInputError("points_m has zero length: all points coincide")
+    keep = np.concatenate(([True], seg > 0))
+    pts, s = pts[keep], s[keep]
+    targets = np.linspace(0.0, s[-1], int(n))
+    out = np.column_stack((np.interp(targets, s, pts[:, 0]), np.interp(targets, s, pts[:, 1])))
+    if yaws is None:
+        d = np.gradient(out, axis=0)
+        yaw = np.arctan2(d[:, 1], d[:, 0]) - np.pi / 2.0
+    else:
+        y = as_array(yaws, "yaws", shape=(keep.size,))[keep]
+        yaw = np.interp(targets, s, np.unwrap(y))
+    return Stroke(np.column_stack((out, yaw)), bounds_m)

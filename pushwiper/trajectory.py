@@ -1,0 +1,153 @@
+"""``PoseTrajectory``: an immutable, time-stamped 6D tool trajectory.
+
+Positions are in metres in ``frame`` (the robot base by default), quaternions are
+scalar-last ``(x, y, z, w)`` as in scipy and sign-continuous (no flips between samples),
+times are seconds from the start.  Operations return new trajectories.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from pushwiper._validate import as_array
+from pushwiper.errors import InvalidInputError
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, dtype=float, copy=True)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class PoseTrajectory:
+    """Sampled tool poses.
+
+    Attributes:
+        times: (N,) seconds, strictly increasing.
+        positions: (N, 3) TCP positions [m] in ``frame``.
+        quaternions: (N, 4) TCP orientations, scalar-last (x, y, z, w), unit norm.
+        velocities: (N, 3) linear TCP velocity [m/s]; finite differences if omitted.
+        frame: name of the frame the poses are expressed in.
+    """
+
+    times: np.ndarray
+    positions: np.ndarray
+    quaternions: np.ndarray
+    velocities: np.ndarray | None = None
+    frame: str = "base"
+
+    def __post_init__(self) -> None:
+        t = as_array(self.times, "times", shape=(None,))
+        n = t.shape[0]
+        if n < 1:
+            raise InvalidInputError("times must hold at least one sample")
+        if n > 1 and np.any(np.diff(t) <= 0):
+            i = int(np.nonzero(np.diff(t) <= 0)[0][0])
+            raise InvalidInputError(f"times must be strictly increasing; times[{i + 1}] <= times[{i}]")
+        p = as_array(self.positions, "positions", shape=(n, 3))
+        q = as_array(self.quaternions, "quaternions", shape=(n, 4))
+        norms = np.linalg.norm(q, axis=1)
+        if np.any(np.abs(norms - 1.0) > 1e-6):
+            raise InvalidInputError("quaternions must have unit norm (x, y, z, w)")
+        q = q / norms[:, None]
+        # sign continuity: flip any sample whose dot with its predecessor is negative
+        if n > 1:
+            dots = np.einsum("ij,ij->i", q[1:], q[:-1])
+            flips = np.cumsum(dots < 0) % 2
+            q[1:][flips == 1] *= -1.0
+        if self.velocities is None:
+            v = np.gradient(p, t, axis=0) if n > 1 else np.zeros((1, 3))
+        else:
+            v = as_array(self.velocities, "velocities", shape=(n, 3))
+        for name, arr in (("times", t), ("positions", p), ("quaternions", q), ("velocities", v)):
+            object.__setattr__(self, name, _readonly(arr))
+
+    # -- basic properties ---------------------------------------------------------------
+    def __len__(self) -> int:
+        return int(self.times.shape[0])
+
+    @property
+    def duration(self) -> float:
+        """Seconds from the first to the last sample."""
+        return float(self.times[-1] - self.times[0])
+
+    def rotations(self):
+        """scipy ``Rotation`` stack of the N orientations."""
+        from scipy.spatial.transform import Rotation
+
+        return Rotation.from_quat(self.quaternions)
+
+    def rotation_matrices(self) -> np.ndarray:
+        """(N, 3, 3) rotation matrices (tool -> frame)."""
+        return self.rotations().as_matrix()
+
+    def tool_z(self) -> np.ndarray:
+        """(N, 3) tool z axes in ``frame``."""
+        return self.rotation_matrices()[:, :, 2]
+
+    def as_matrices(self) -> np.ndarray:
+        """(N, 4, 4) homogeneous transforms tool -> ``frame``."""
+        T = np.tile(np.eye(4), (len(self), 1, 1))
+        T[:, :3, :3] = self.rotation_matrices()
+        T[:, :3, 3] = self.positions
+        return T
+
+    def as_ur_poses(self) -> np.ndarray:
+        """(N, 6) UR poses (x, y, z, rx, ry, rz), rotation vectors [rad]."""
+        return np.hstack((self.positions, self.rotations().as_rotvec()))
+
+    # -- sampling -----------------------------------------------------------------------
+    def sample(self, t: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Position (linear) and quaternion (Slerp) at time(s) ``t``, clamped to the span."""
+        from scipy.spatial.transform import Slerp
+
+        tt = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), self.times[0], self.times[-1])
+        pos = np.column_stack([np.interp(tt, self.times, self.positions[:, k]) for k in range(3)])
+        if len(self) == 1:
+            quat = np.repeat(self.quaternions, tt.size, axis=0)
+        else:
+            quat = Slerp(self.times, self.rotations())(tt).as_quat()
+        if np.ndim(t) == 0:
+            return pos[0], quat[0]
+        return pos, quat
+
+    # -- value operations ---------------------------------------------------------------
+    def shifted(self, dt: float) -> PoseTrajectory:
+        """The same trajectory with every time shifted by ``dt`` seconds."""
+        return PoseTrajectory(self.times + dt, self.positions, self.quaternions,
+                              self.velocities, self.frame)
+
+    def then(self, other: PoseTrajectory, gap_s: float = 0.0) -> PoseTrajectory:
+        """Concatenate ``other`` after this one (its first sample ``gap_s`` after our last)."""
+        if other.frame != self.frame:
+            raise InvalidInputError(f"cannot join trajectories in frames {self.frame!r} and {other.frame!r}")
+        dt_min = float(np.min(np.diff(self.times))) if len(self) > 1 else 1e-3
+        o = other.shifted(self.times[-1] - other.times[0] + max(gap_s, dt_min))
+        return PoseTrajectory(
+            np.concatenate((self.times, o.times)),
+            np.vstack((self.positions, o.positions)),
+            np.vstack((self.quaternions, o.quaternions)),
+            np.vstack((self.velocities, o.velocities)),
+            self.frame,
+        )
+
+    def transformed(self, T_new_old: np.ndarray, frame: str) -> PoseTrajectory:
+        """Express the trajectory in another frame: ``T_new_old`` maps ``self.frame`` -> new."""
+        from scipy.spatial.transform import Rotation
+
+        T = as_array(T_new_old, "T_new_old", shape=(4, 4))
+        R = T[:3, :3]
+        rot = Rotation.from_matrix(R) * self.rotations()
+        return PoseTrajectory(self.times, self.positions @ R.T + T[:3, 3], rot.as_quat(),
+                              self.velocities @ R.T, frame)
+
+    @classmethod
+    def from_matrices(cls, times: np.ndarray, T: np.ndarray, frame: str = "base") -> PoseTrajectory:
+        """Build from (N,) times and (N, 4, 4) transforms."""
+        from scipy.spatial.transform import Rotation
+
+        T = as_array(T, "T", shape=(None, 4, 4))
+        return cls(times, T[:, :3, 3], Rotation.from_matrix(T[:, :3, :3]).as_quat(), frame=frame)
