@@ -92,6 +92,8 @@ def in_range(value: float, name: str, lo: float, hi: float) -> float:
 
 def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
     """Wrap angles [rad] to the half-open interval [-pi, pi)."""
-    return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi if isinstance(
-        angle, np.ndarray
-    ) else (float(angle) + math.pi) % (2.0 * math.pi) - math.pi
+    return (
+        (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
+        if isinstance(angle, np.ndarray)
+        else (float(angle) + math.pi) % (2.0 * math.pi) - math.pi
+    )

@@ -16,14 +16,20 @@ import sys
 #: subcommand -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("pushwiper.commands.demo", "clean a proxy stain end to end on built-in defaults"),
-    "detect": ("pushwiper.commands.detect", "detect the stain in an image; print area, D, K, layout"),
+    "detect": (
+        "pushwiper.commands.detect",
+        "detect the stain in an image; print area, D, K, layout",
+    ),
     "sim": ("pushwiper.commands.sim", "run the pymunk stain proxy with a scripted push sequence"),
     "collect": ("pushwiper.commands.collect", "collect expert demonstrations in the proxy"),
     "train": ("pushwiper.commands.train", "train the diffusion policy on a demonstration dataset"),
     "eval": ("pushwiper.commands.eval", "reproduce the paper's tables in the proxy"),
     "executors": ("pushwiper.commands.executors", "list the registered executors"),
     "report": ("pushwiper.commands.report", "summarise a cleaning run folder"),
-    "synth": ("pushwiper.commands.synth", "pygame trajectory synthesis (PO sweeps, hand labelling)"),
+    "synth": (
+        "pushwiper.commands.synth",
+        "pygame trajectory synthesis (PO sweeps, hand labelling)",
+    ),
 }
 
 

@@ -48,14 +48,13 @@ class CaptureFrame:
     cy: float
 
     def __post_init__(self) -> None:
-        if (
-            len(self.image_shape) != 2
-            or any(int(s) != s or s < 1 for s in self.image_shape)
-        ):
+        if len(self.image_shape) != 2 or any(int(s) != s or s < 1 for s in self.image_shape):
             raise InvalidInputError(
                 f"image_shape must be two positive integers (H, W), got {self.image_shape}"
             )
-        object.__setattr__(self, "image_shape", (int(self.image_shape[0]), int(self.image_shape[1])))
+        object.__setattr__(
+            self, "image_shape", (int(self.image_shape[0]), int(self.image_shape[1]))
+        )
         positive(self.sx, "sx")
         positive(self.sy, "sy")
         for name in ("cx", "cy"):
@@ -72,8 +71,10 @@ class CaptureFrame:
         """Proxy camera: the image covers ``work_area_m = (width_x, height_y)`` metres,
         centred on the capture-frame origin."""
         h, w = image_shape
-        width, height = (positive(work_area_m[0], "work_area_m[0]"),
-                         positive(work_area_m[1], "work_area_m[1]"))
+        width, height = (
+            positive(work_area_m[0], "work_area_m[0]"),
+            positive(work_area_m[1], "work_area_m[1]"),
+        )
         return cls((h, w), width / w, height / h, (w - 1) / 2.0, (h - 1) / 2.0)
 
     @classmethod
@@ -99,7 +100,10 @@ class CaptureFrame:
         kx, ky = w / nw, h / nh
         # pixel edges stay fixed: u_new + 0.5 = (u_old + 0.5) / kx
         return CaptureFrame(
-            (nh, nw), self.sx * kx, self.sy * ky, (self.cx + 0.5) / kx - 0.5,
+            (nh, nw),
+            self.sx * kx,
+            self.sy * ky,
+            (self.cx + 0.5) / kx - 0.5,
             (self.cy + 0.5) / ky - 0.5,
         )
 
@@ -144,13 +148,20 @@ class CaptureFrame:
         xy = as_array(xy, "xy", shape=(None, 2))
         x0, x1, y0, y1 = self.bounds_m
         return (
-            (xy[:, 0] >= x0 + margin_m) & (xy[:, 0] <= x1 - margin_m)
-            & (xy[:, 1] >= y0 + margin_m) & (xy[:, 1] <= y1 - margin_m)
+            (xy[:, 0] >= x0 + margin_m)
+            & (xy[:, 0] <= x1 - margin_m)
+            & (xy[:, 1] >= y0 + margin_m)
+            & (xy[:, 1] <= y1 - margin_m)
         )
 
     def to_dict(self) -> dict:
-        return {"image_shape": list(self.image_shape), "sx": self.sx, "sy": self.sy,
-                "cx": self.cx, "cy": self.cy}
+        return {
+            "image_shape": list(self.image_shape),
+            "sx": self.sx,
+            "sy": self.sy,
+            "cx": self.cx,
+            "cy": self.cy,
+        }
 
     @classmethod
     def from_dict(cls, d: dict) -> CaptureFrame:

@@ -75,7 +75,9 @@ class Stroke:
         if self.bounds_m is not None:
             x0, x1, y0, y1 = (float(b) for b in self.bounds_m)
             if not (x0 < x1 and y0 < y1):
-                raise InvalidInputError(f"bounds_m must be (x_min, x_max, y_min, y_max), got {self.bounds_m}")
+                raise InvalidInputError(
+                    f"bounds_m must be (x_min, x_max, y_min, y_max), got {self.bounds_m}"
+                )
             bad = np.nonzero((a[:, 0] < x0) | (a[:, 0] > x1) | (a[:, 1] < y0) | (a[:, 1] > y1))[0]
             if bad.size:
                 i = int(bad[0])
@@ -144,8 +146,9 @@ class Stroke:
                 f"stroke format {d.get('format')} is not supported (expected {STROKE_FORMAT})"
             )
         b = d.get("bounds_m")
-        return cls(np.asarray(d["actions"], dtype=float), tuple(b) if b else None,
-                   d.get("meta", {}))
+        return cls(
+            np.asarray(d["actions"], dtype=float), tuple(b) if b else None, d.get("meta", {})
+        )
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict())

@@ -46,7 +46,9 @@ class PoseTrajectory:
             raise InvalidInputError("times must hold at least one sample")
         if n > 1 and np.any(np.diff(t) <= 0):
             i = int(np.nonzero(np.diff(t) <= 0)[0][0])
-            raise InvalidInputError(f"times must be strictly increasing; times[{i + 1}] <= times[{i}]")
+            raise InvalidInputError(
+                f"times must be strictly increasing; times[{i + 1}] <= times[{i}]"
+            )
         p = as_array(self.positions, "positions", shape=(n, 3))
         q = as_array(self.quaternions, "quaternions", shape=(n, 4))
         norms = np.linalg.norm(q, axis=1)
@@ -117,13 +119,16 @@ class PoseTrajectory:
     # -- value operations ---------------------------------------------------------------
     def shifted(self, dt: float) -> PoseTrajectory:
         """The same trajectory with every time shifted by ``dt`` seconds."""
-        return PoseTrajectory(self.times + dt, self.positions, self.quaternions,
-                              self.velocities, self.frame)
+        return PoseTrajectory(
+            self.times + dt, self.positions, self.quaternions, self.velocities, self.frame
+        )
 
     def then(self, other: PoseTrajectory, gap_s: float = 0.0) -> PoseTrajectory:
         """Concatenate ``other`` after this one (its first sample ``gap_s`` after our last)."""
         if other.frame != self.frame:
-            raise InvalidInputError(f"cannot join trajectories in frames {self.frame!r} and {other.frame!r}")
+            raise InvalidInputError(
+                f"cannot join trajectories in frames {self.frame!r} and {other.frame!r}"
+            )
         dt_min = float(np.min(np.diff(self.times))) if len(self) > 1 else 1e-3
         o = other.shifted(self.times[-1] - other.times[0] + max(gap_s, dt_min))
         return PoseTrajectory(
@@ -141,8 +146,9 @@ class PoseTrajectory:
         T = as_array(T_new_old, "T_new_old", shape=(4, 4))
         R = T[:3, :3]
         rot = Rotation.from_matrix(R) * self.rotations()
-        return PoseTrajectory(self.times, self.positions @ R.T + T[:3, 3], rot.as_quat(),
-                              self.velocities @ R.T, frame)
+        return PoseTrajectory(
+            self.times, self.positions @ R.T + T[:3, 3], rot.as_quat(), self.velocities @ R.T, frame
+        )
 
     @classmethod
     def from_matrices(cls, times: np.ndarray, T: np.ndarray, frame: str = "base") -> PoseTrajectory:

@@ -6,8 +6,11 @@ import argparse
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--check", action="store_true",
-                        help="also import each one and say whether its dependencies are installed")
+    parser.add_argument(
+        "--check",
+        action="store_true",
+        help="also import each one and say whether its dependencies are installed",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
