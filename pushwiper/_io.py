@@ -1,0 +1,67 @@
+"""Atomic file writes: write to a temporary file in the same folder, fsync, rename.
+
+A crash mid-write never leaves a truncated file behind: readers see the old file or the
+new one.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically (parent folders are created)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
+    """Write UTF-8 ``text`` to ``path`` atomically."""
+    return atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def _json_default(obj: object) -> object:
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(f"{type(obj).__name__} is not JSON serialisable")
+
+
+def atomic_write_json(path: str | os.PathLike, obj: object, indent: int = 2) -> Path:
+    """Write ``obj`` as JSON (numpy arrays and scalars allowed) to ``path`` atomically."""
+    return atomic_write_text(path, json.dumps(obj, indent=indent, default=_json_default) + "\n")
+
+
+def write_png(path: str | os.PathLike, image: np.ndarray) -> Path:
+    """Write an image atomically as PNG. bool masks are written as 0/255; RGB is (H, W, 3)."""
+    import cv2
+
+    img = np.asarray(image)
+    if img.dtype == np.bool_:
+        img = img.astype(np.uint8) * 255
+    elif img.ndim == 3 and img.shape[2] == 3:
+        img = np.ascontiguousarray(img[:, :, ::-1])  # RGB -> BGR for OpenCV
+    ok, buf = cv2.imencode(".png", img)
+    if not ok:
+        raise OSError(f"could not encode {path} as PNG")
+    return atomic_write_bytes(path, buf.tobytes())
