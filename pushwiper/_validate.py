@@ -30,8 +30,10 @@ def as_mask(mask: object, name: str = "mask", *, allow_empty: bool = True) -> np
     if mask.dtype == np.bool_:
         out = mask
     elif mask.dtype == np.uint8:
-        values = np.unique(mask)
-        if not (set(values.tolist()) <= {0, 1} or set(values.tolist()) <= {0, 255}):
+        hi = int(mask.max())
+        # O(n) check (no sort): every value is 0 or the maximum, which is 1 or 255
+        if hi not in (0, 1, 255) or np.count_nonzero((mask != 0) & (mask != hi)):
+            values = np.unique(mask)
             raise InvalidInputError(
                 f"{name} of dtype uint8 must hold only 0/1 or 0/255, got values {values[:6]}"
             )
@@ -62,7 +64,8 @@ def as_array(
         if arr.ndim != len(shape) or any(
             s is not None and a != s for a, s in zip(arr.shape, shape, strict=True)
         ):
-            want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
+            dims = ["N" if s is None else str(s) for s in shape]
+            want = "(" + ", ".join(dims) + ("," if len(dims) == 1 else "") + ")"
             raise InvalidInputError(f"{name} must have shape {want}, got {arr.shape}")
     if finite and not np.all(np.isfinite(arr)):
         raise InvalidInputError(f"{name} must be finite, got NaN or inf")

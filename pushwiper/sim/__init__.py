@@ -1,1 +1,33 @@
-"""pymunk stain proxy."""
+"""pymunk stain proxy: viscous, liquid and solid stains under a pressed sponge.
+
+``from pushwiper.sim import StainEnv, SimConfig`` is light: pymunk and pygame are
+imported when an episode is reset / rendered.  See docs/sim.md.
+"""
+
+from __future__ import annotations
+
+from pushwiper.sim.config import SimConfig
+from pushwiper.sim.env import StainEnv, downsample_mask
+from pushwiper.sim.layouts import LAYOUT_KINDS, classify, load_mask_png, make_layout
+from pushwiper.sim.materials import (
+    MATERIALS,
+    TRAINING_MATERIALS,
+    Material,
+    get_material,
+    load_materials,
+)
+
+__all__ = [
+    "LAYOUT_KINDS",
+    "MATERIALS",
+    "TRAINING_MATERIALS",
+    "Material",
+    "SimConfig",
+    "StainEnv",
+    "classify",
+    "downsample_mask",
+    "get_material",
+    "load_mask_png",
+    "load_materials",
+    "make_layout",
+]

@@ -1,0 +1,92 @@
+"""Benchmarks of the UR7e model and the Pinocchio executor (prints medians).
+
+1. IK for a whole stroke trajectory: a 16-action stroke through ASPI at 100 Hz
+   (~500 samples), solved with warm-started DLS (target <= 50 ms), with and without
+   the pre-motion checks.
+2. Simulated real-time factor of the Pinocchio executor: simulated seconds of closed-loop
+   control (100 Hz, contact + sensor model) per wall-clock second (target >= 20x).
+
+Run: ``python benchmarks/bench_ik.py [--repeats 7]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+
+
+def stroke_trajectory(n_samples: int = 500):
+    """A curved 16-action stroke on the table whose ASPI trajectory has ~n_samples samples."""
+    from pushwiper import aspi
+    from pushwiper.frames import default_capture_pose
+    from pushwiper.stroke import Stroke
+
+    T_cap = default_capture_pose()
+    s = np.linspace(0.0, 1.0, 16)
+    actions = np.column_stack((-0.12 + 0.24 * s, 0.06 * np.sin(2 * np.pi * s), 0.6 * s - 0.3))
+    # pick the speed so the trajectory has about n_samples samples at 100 Hz
+    traj = aspi.interpolate(Stroke(actions), T_cap)
+    v = 0.06 * traj.duration * 100.0 / n_samples
+    return aspi.interpolate(Stroke(actions), T_cap, None, aspi.ASPIConfig(v_max_mps=v)), T_cap
+
+
+def bench_ik(repeats: int) -> None:
+    from pushwiper.executors.ur7e_model import UR7eModel
+
+    traj, _ = stroke_trajectory()
+    model = UR7eModel()
+    T = traj.as_matrices()
+    q0, ok = model.ik(T[0])
+    assert ok
+    model.ik_trajectory(T, q0)  # warm-up
+    times_ik, times_checked = [], []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        res = model.ik_trajectory(T, q0)
+        times_ik.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        model.solve_checked(T, traj.times, q0)
+        times_checked.append(time.perf_counter() - t)
+    n = len(traj)
+    print(f"IK whole stroke: {n} samples, {res.iterations.sum()} DLS iterations in total")
+    print(
+        f"  ik_trajectory        median {statistics.median(times_ik) * 1e3:7.2f} ms  (target <= 50 ms)"
+    )
+    print(
+        f"  solve_checked        median {statistics.median(times_checked) * 1e3:7.2f} ms  (IK + limit/speed/singularity checks)"
+    )
+    print(f"  per sample           median {statistics.median(times_ik) / n * 1e6:7.1f} us")
+
+
+def bench_rtf(repeats: int) -> None:
+    from pushwiper.executors.pinocchio import PinocchioExecutor
+
+    traj, _ = stroke_trajectory(400)
+    factors = []
+    for k in range(repeats):
+        ex = PinocchioExecutor(stain=False, seed=k)
+        t = time.perf_counter()
+        rep = ex.execute(traj)
+        wall = time.perf_counter() - t
+        factors.append(rep.duration_s / wall)
+    print(
+        f"Pinocchio executor: {rep.duration_s:.2f} s of closed-loop control per stroke, fault={rep.fault}"
+    )
+    print(
+        f"  real-time factor     median {statistics.median(factors):7.1f} x  (target >= 20x; execute() incl. checks)"
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=7)
+    args = ap.parse_args()
+    bench_ik(args.repeats)
+    bench_rtf(max(3, args.repeats // 2))
+
+
+if __name__ == "__main__":
+    main()

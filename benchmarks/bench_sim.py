@@ -1,0 +1,134 @@
+"""Benchmark the pymunk stain proxy; prints medians.
+
+    python benchmarks/bench_sim.py [--repeats 5]
+
+* one 16-waypoint stroke of ~3 s simulated time (a broadside push through the stain,
+  ASPI-interpolated beforehand) with 500, 1000 and 2000 blob particles: wall time of
+  ``execute_path`` and physics steps per second;
+* ``reset`` time of a complex layout;
+* a 10-stroke episode (scripted inward pushes with a scrape after each, ASPI included).
+
+Targets (issue 3): one stroke with 1000 particles <= 50 ms; a 10-stroke episode <= 1 s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import time
+
+import numpy as np
+
+os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+
+
+def particle_mask(n: int, shape=(480, 640), cell: int = 8) -> np.ndarray:
+    """A solid rectangle of about ``n`` full blob cells, centred in the image."""
+    cols = int(np.ceil(np.sqrt(n * 1.3)))
+    rows = int(np.ceil(n / cols))
+    m = np.zeros(shape, bool)
+    h, w = rows * cell, cols * cell
+    r0 = (shape[0] - h) // 2 // cell * cell
+    c0 = (shape[1] - w) // 2 // cell * cell
+    m[r0 : r0 + h, c0 : c0 + w] = True
+    extra = rows * cols - n
+    if extra > 0:  # trim the last row to exactly n cells
+        m[r0 + h - cell : r0 + h, c0 + w - extra * cell : c0 + w] = False
+    return m
+
+
+def stroke_path(duration_s: float = 3.0):
+    from pushwiper.planar import PlanarPath
+    from pushwiper.stroke import Stroke
+
+    # 16 waypoints along x through the middle, sponge broadside (yaw pi/2)
+    xs = np.linspace(-0.16, 0.0, 16)
+    s = Stroke(np.column_stack((xs, np.zeros(16), np.full(16, np.pi / 2))))
+    path = PlanarPath.from_stroke(s)
+    return s, path
+
+
+def bench_stroke(n: int, repeats: int, material: str) -> tuple[float, float, int, float]:
+    from pushwiper.sim import StainEnv
+
+    _, path = stroke_path()
+    times, rates = [], []
+    env = StainEnv()
+    count = 0
+    for _ in range(repeats):
+        env.reset(seed=0, options={"layout": particle_mask(n), "material": material})
+        count = env.world.n
+        t0 = time.perf_counter()
+        rep = env.execute_path(path)
+        dt = time.perf_counter() - t0
+        times.append(dt)
+        rates.append(rep["steps"] / dt)
+    return statistics.median(times), statistics.median(rates), count, path.duration
+
+
+def bench_reset(repeats: int) -> float:
+    from pushwiper.sim import StainEnv
+
+    env = StainEnv()
+    out = []
+    for k in range(repeats):
+        t0 = time.perf_counter()
+        env.reset(seed=k, options={"layout": "complex", "material": "ketchup"})
+        out.append(time.perf_counter() - t0)
+    return statistics.median(out)
+
+
+def bench_episode(repeats: int, material: str) -> tuple[float, float, int]:
+    from pushwiper.commands.sim import inward_stroke
+    from pushwiper.sim import StainEnv
+
+    env = StainEnv()
+    out, sim_t, blobs = [], [], 0
+    for k in range(repeats):
+        env.reset(seed=k, options={"layout": "complex", "material": material})
+        blobs = env.world.n
+        t0 = time.perf_counter()
+        for j in range(10):
+            obs = env.observation()
+            if not obs.mask.any():
+                break
+            env.step(inward_stroke(obs.mask, obs.frame, j))
+        out.append(time.perf_counter() - t0)
+        sim_t.append(env.sim_time_s)
+    return statistics.median(out), statistics.median(sim_t), blobs
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--material", default="ketchup")
+    args = ap.parse_args(argv)
+    from pushwiper.sim import StainEnv
+
+    StainEnv().reset(seed=0)  # warm imports
+    stroke_path()
+    t0 = time.perf_counter()
+    for _ in range(args.repeats):
+        stroke_path()
+    aspi_ms = (time.perf_counter() - t0) / args.repeats * 1e3
+    print(f"ASPI interpolation of the 16-waypoint stroke: {aspi_ms:.1f} ms (mean)")
+    for n in (500, 1000, 2000):
+        wall, rate, count, dur = bench_stroke(n, args.repeats, args.material)
+        flag = "  (target <= 50 ms)" if n == 1000 else ""
+        print(
+            f"stroke {dur:.2f} s sim, {count} particles: median {wall * 1e3:.1f} ms wall, "
+            f"{rate:.0f} physics steps/s{flag}"
+        )
+    print(f"reset (complex layout): median {bench_reset(args.repeats) * 1e3:.1f} ms")
+    wall, sim_t, blobs = bench_episode(max(3, args.repeats // 2), args.material)
+    print(
+        f"10-stroke episode (complex, {blobs} particles, {sim_t:.0f} s sim): median {wall:.2f} s wall "
+        "(target <= 1 s)"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

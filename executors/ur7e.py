@@ -1,0 +1,1101 @@
+"""The real UR7e executor over ``ur_rtde`` (extra ``ur``: ``pip install 'pushwiper[ur]'``).
+
+One cycle of the paper on the arm::
+
+    observe():  moveL to the capture pose -> camera image -> detect_stain -> Observation
+    execute(traj):
+        refuse (TrajectoryRefused) anything outside the workspace box, above the speed
+        limits, unreachable or beyond the joint limits (Pinocchio model, when ``pin`` is
+        installed), or outside the controller's safety limits -- before anything moves;
+        moveL to a point ``approach_clearance_m`` above the first pose (along -tool z);
+        settle, zero the F/T sensor (free of contact);
+        hybrid controller loop at 100 or 500 Hz:  initPeriod -> getActualTCPPose, force
+        -> checks (NaN, stale, over-force) -> controller.step -> command checks
+        (workspace box, jump) -> servoL -> kickWatchdog -> waitPeriod;
+        servoStop.
+    run_primitive(p): the same for a post-processing primitive (scrape, dab, ...).
+
+Safety: on any fault, exception or Ctrl-C the ``finally`` path runs ``servoStop``, a
+retract of ``retract_m`` along -tool z (moveL), and ``stopScript``, each attempted even if
+an earlier one failed; the executor then stays latched (every motion raises
+:class:`~pushwiper.errors.ExecutionFault`) until :meth:`UR7eExecutor.recover`.  With
+``dry_run=True`` only the *receive* interface is opened (the control interface, which
+uploads a script and takes control of the arm, is never constructed): state is read and
+the planned motion printed, nothing moves.
+
+Frames: poses are in the controller's ``base`` frame (what RTDE reports), UR poses are
+``(x, y, z, rx, ry, rz)`` with a rotation vector.  The F/T reading is converted to the
+tool frame (see :mod:`pushwiper.executors.ft_sensor` for the stated assumption about
+``getActualTCPForce``: base axes, payload-compensated, wrench on the tool).
+
+``ur_rtde`` is imported only when no factories are injected; tests inject the fake of
+:mod:`pushwiper.executors.ur7e_fake` and a simulated clock.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+from pushwiper.executors.ur7e_math import matrix_to_pose, pose_to_matrix
+
+from pushwiper._validate import as_array, in_range, positive
+from pushwiper.errors import (
+    ExecutionFault,
+    InvalidInputError,
+    InvalidTypeError,
+    TrajectoryRefused,
+)
+from pushwiper.executor import ExecutionReport, Observation
+from pushwiper.frames import CaptureFrame, transform_to_ur_pose, ur_pose_to_transform
+from pushwiper.trajectory import PoseTrajectory
+
+if TYPE_CHECKING:  # pragma: no cover
+    from pushwiper.postprocess import StationConfig
+
+#: Controller rates the executor accepts [Hz] (UR e-series: 500 Hz RTDE, 100 Hz paper).
+FREQUENCIES_HZ = (100.0, 500.0)
+#: Where the F/T wrench comes from.
+FT_SOURCES = ("rtde", "external")
+
+
+def _tuple(value: object, name: str, n: int) -> tuple[float, ...]:
+    return tuple(float(v) for v in as_array(value, name, shape=(n,)))
+
+
+@dataclass(frozen=True)
+class UR7eConfig:
+    """Connection, limits and stations of the real UR7e (SI units, base frame).
+
+    Attributes:
+        host: robot controller IP address or host name.
+        frequency_hz: RTDE and controller rate, 100 or 500 [Hz].
+        servo_lookahead_s: servoL lookahead time, in [0.03, 0.2] [s] (adds lag, smooths).
+        servo_gain: servoL proportional gain, in [100, 2000].
+        workspace_min_m, workspace_max_m: corners of the axis-aligned box (base frame)
+            that every trajectory sample and every servo command must stay in [m].
+        max_tcp_speed_mps: largest linear TCP speed a trajectory may ask for [m/s].
+        max_tcp_angular_speed_radps: largest TCP rotation speed [rad/s].
+        move_speed_mps, move_accel_mps2: moveL speed/acceleration for free moves.
+        max_force_n: abort if the contact force magnitude exceeds this [N] (independent
+            of the controller's own limit; a free move aborts on this change of force).
+        max_torque_nm: abort if the torque magnitude exceeds this [N m].
+        max_command_step_m: abort if a servo command is farther than this from the
+            measured TCP [m] (guards against a controller jump).
+        capture_pose: TCP pose at which the wrist camera sees the work area (UR pose).
+        camera_in_tcp: camera optical frame in the TCP frame (UR pose; z = viewing
+            direction, x = image columns, y = image rows); zeros = camera at the TCP.
+        stations: :class:`pushwiper.postprocess.StationConfig` (scraper edge, rinse
+            basin, squeeze plate, base frame) used by :meth:`UR7eExecutor.scrape`;
+            None = the postprocess defaults (measure and set them for a real cell).
+        scrape_after_execute: run :meth:`UR7eExecutor.scrape` at the end of every
+            :meth:`UR7eExecutor.execute` (leave False when a runner scrapes itself).
+        ft_source: ``"rtde"`` (``getActualTCPForce``) or ``"external"`` (a sensor object
+            passed to the executor, e.g. :class:`~pushwiper.executors.ft_sensor.SerialFTSensor`).
+        rtde_force_frame: axes of ``getActualTCPForce``: ``"base"`` (assumed) or ``"tool"``.
+        rtde_force_sign: +1 if ``getActualTCPForce`` is the wrench on the tool (assumed).
+        approach_clearance_m: the free move ends this far above the first pose [m].
+        settle_s: wait after a free move before zeroing the sensor / taking a picture [s].
+        retract_m: distance of the safety retract along -tool z [m].
+        retract_speed_mps: speed of the safety retract [m/s].
+        stop_decel_mps2: deceleration of servoStop/stopL [m/s^2].
+        stale_after_s: a measurement whose timestamp has not advanced for this long is
+            stale (fault) [s].
+        watchdog_min_hz: RTDE watchdog frequency (``setWatchdog``); None = no watchdog.
+        move_timeout_s: a free move that has not finished after this long is a fault [s].
+        loop_timeout_margin_s: the contact loop may run this much longer than the
+            trajectory before it is a fault [s].
+        check_ik: run the Pinocchio IK/joint-limit/speed/singularity checks before motion
+            when ``pin`` is installed.
+        safety_limit_stride: ask the controller ``isPoseWithinSafetyLimits`` for every
+            k-th trajectory sample (first and last always); 0 = never.
+        tcp_offset_pose: TCP in the flange frame (UR pose) for the kinematic model when
+            the control interface cannot be asked (dry run).
+        dry_run: receive-only connection; print the plan, never move.
+    """
+
+    host: str
+    frequency_hz: float = 100.0
+    servo_lookahead_s: float = 0.1
+    servo_gain: float = 300.0
+    workspace_min_m: tuple[float, float, float] = (0.15, -0.45, -0.02)
+    workspace_max_m: tuple[float, float, float] = (0.80, 0.45, 0.60)
+    max_tcp_speed_mps: float = 0.25
+    max_tcp_angular_speed_radps: float = 1.0
+    move_speed_mps: float = 0.10
+    move_accel_mps2: float = 0.5
+    max_force_n: float = 60.0
+    max_torque_nm: float = 8.0
+    max_command_step_m: float = 0.02
+    capture_pose: tuple[float, ...] = (0.45, 0.0, 0.45, math.pi, 0.0, 0.0)
+    camera_in_tcp: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    stations: StationConfig | None = None
+    scrape_after_execute: bool = False
+    ft_source: str = "rtde"
+    rtde_force_frame: str = "base"
+    rtde_force_sign: float = 1.0
+    approach_clearance_m: float = 0.01
+    settle_s: float = 0.3
+    retract_m: float = 0.05
+    retract_speed_mps: float = 0.05
+    stop_decel_mps2: float = 2.0
+    stale_after_s: float = 0.05
+    watchdog_min_hz: float | None = 10.0
+    move_timeout_s: float = 30.0
+    loop_timeout_margin_s: float = 5.0
+    check_ik: bool = True
+    safety_limit_stride: int = 10
+    tcp_offset_pose: tuple[float, ...] = (0.0, 0.0, 0.15, 0.0, 0.0, 0.0)
+    dry_run: bool = False
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.host, str) or not self.host.strip():
+            raise InvalidInputError(f"host must be a non-empty string, got {self.host!r}")
+        if float(self.frequency_hz) not in FREQUENCIES_HZ:
+            raise InvalidInputError(
+                f"frequency_hz must be one of {FREQUENCIES_HZ}, got {self.frequency_hz}"
+            )
+        in_range(self.servo_lookahead_s, "servo_lookahead_s", 0.03, 0.2)
+        in_range(self.servo_gain, "servo_gain", 100.0, 2000.0)
+        lo = _tuple(self.workspace_min_m, "workspace_min_m", 3)
+        hi = _tuple(self.workspace_max_m, "workspace_max_m", 3)
+        if not all(a < b for a, b in zip(lo, hi, strict=True)):
+            raise InvalidInputError(
+                f"workspace_min_m must be < workspace_max_m on every axis, got {lo} and {hi}"
+            )
+        object.__setattr__(self, "workspace_min_m", lo)
+        object.__setattr__(self, "workspace_max_m", hi)
+        for name in (
+            "max_tcp_speed_mps",
+            "max_tcp_angular_speed_radps",
+            "move_speed_mps",
+            "move_accel_mps2",
+            "max_force_n",
+            "max_torque_nm",
+            "max_command_step_m",
+            "approach_clearance_m",
+            "retract_m",
+            "retract_speed_mps",
+            "stop_decel_mps2",
+            "stale_after_s",
+            "move_timeout_s",
+            "loop_timeout_margin_s",
+        ):
+            positive(getattr(self, name), name)
+        positive(self.settle_s, "settle_s", allow_zero=True)
+        if self.move_speed_mps > self.max_tcp_speed_mps:
+            raise InvalidInputError(
+                f"move_speed_mps ({self.move_speed_mps}) must not exceed max_tcp_speed_mps "
+                f"({self.max_tcp_speed_mps})"
+            )
+        for name in ("capture_pose", "camera_in_tcp", "tcp_offset_pose"):
+            object.__setattr__(self, name, _tuple(getattr(self, name), name, 6))
+        if self.stations is not None and type(self.stations).__name__ != "StationConfig":
+            raise InvalidTypeError(
+                f"stations must be a postprocess.StationConfig or None, got {type(self.stations).__name__}"
+            )
+        cap = np.array(self.capture_pose[:3])
+        if np.any(cap < np.array(lo)) or np.any(cap > np.array(hi)):
+            raise InvalidInputError(
+                f"capture_pose position {cap.tolist()} must lie inside the workspace box"
+            )
+        if self.ft_source not in FT_SOURCES:
+            raise InvalidInputError(
+                f"ft_source must be one of {FT_SOURCES}, got {self.ft_source!r}"
+            )
+        if self.rtde_force_frame not in ("base", "tool"):
+            raise InvalidInputError(
+                f"rtde_force_frame must be 'base' or 'tool', got {self.rtde_force_frame!r}"
+            )
+        if self.rtde_force_sign not in (1.0, -1.0):
+            raise InvalidInputError(f"rtde_force_sign must be +1 or -1, got {self.rtde_force_sign}")
+        if self.watchdog_min_hz is not None:
+            positive(self.watchdog_min_hz, "watchdog_min_hz")
+            if self.watchdog_min_hz > self.frequency_hz:
+                raise InvalidInputError(
+                    f"watchdog_min_hz ({self.watchdog_min_hz}) must not exceed frequency_hz "
+                    f"({self.frequency_hz})"
+                )
+        if (
+            isinstance(self.safety_limit_stride, bool)
+            or not isinstance(self.safety_limit_stride, int)
+            or self.safety_limit_stride < 0
+        ):
+            raise InvalidInputError(
+                f"safety_limit_stride must be an int >= 0, got {self.safety_limit_stride!r}"
+            )
+        for name in ("scrape_after_execute", "check_ik", "dry_run"):
+            if not isinstance(getattr(self, name), bool):
+                raise InvalidTypeError(f"{name} must be a bool, got {getattr(self, name)!r}")
+
+    @property
+    def period_s(self) -> float:
+        """Control period [s]."""
+        return 1.0 / self.frequency_hz
+
+    def inside_workspace(self, positions: np.ndarray) -> np.ndarray:
+        """(N,) bool: positions (N, 3) [m] inside the workspace box (boundary included)."""
+        p = np.asarray(positions, dtype=float).reshape(-1, 3)
+        return np.all(
+            (p >= np.array(self.workspace_min_m)) & (p <= np.array(self.workspace_max_m)), axis=1
+        )
+
+
+@dataclass
+class MotionPlan:
+    """What :meth:`UR7eExecutor.execute` would do, computed before any motion.
+
+    Attributes:
+        start_pose: current TCP pose (UR pose) [m, rad].
+        approach_pose: where the free move ends, above the first sample (UR pose).
+        first_pose, last_pose: first and last trajectory samples (UR poses).
+        samples: number of trajectory samples; duration_s: their time span [s].
+        servo_cycles: control cycles the loop is expected to take.
+        path_length_m: TCP path length [m]; max_speed_mps, max_angular_speed_radps: peaks.
+        bbox_min_m, bbox_max_m: bounding box of the samples [m].
+        ik_checked: whether the Pinocchio checks ran (and passed).
+        safety_limits_checked: poses the controller checked with isPoseWithinSafetyLimits.
+    """
+
+    start_pose: np.ndarray
+    approach_pose: np.ndarray
+    first_pose: np.ndarray
+    last_pose: np.ndarray
+    samples: int
+    duration_s: float
+    servo_cycles: int
+    path_length_m: float
+    max_speed_mps: float
+    max_angular_speed_radps: float
+    bbox_min_m: np.ndarray
+    bbox_max_m: np.ndarray
+    ik_checked: bool = False
+    safety_limits_checked: int = 0
+    notes: list[str] = field(default_factory=list)
+
+    def describe(self) -> str:
+        """Human-readable summary (what ``--dry-run`` prints)."""
+
+        def f(v: np.ndarray) -> str:
+            return "(" + ", ".join(f"{x:.4f}" for x in np.asarray(v)) + ")"
+
+        lines = [
+            f"  current TCP pose      {f(self.start_pose)}",
+            f"  moveL to approach     {f(self.approach_pose)}",
+            f"  first / last sample   {f(self.first_pose)} / {f(self.last_pose)}",
+            f"  samples {self.samples}, duration {self.duration_s:.3f} s, "
+            f"~{self.servo_cycles} servoL cycles",
+            f"  path {self.path_length_m:.4f} m, peak speed {self.max_speed_mps:.4f} m/s, "
+            f"peak rotation {self.max_angular_speed_radps:.4f} rad/s",
+            f"  bounding box          {f(self.bbox_min_m)} .. {f(self.bbox_max_m)} m",
+            f"  IK/joint checks       {'passed' if self.ik_checked else 'not run (pin missing or disabled)'}",
+            f"  safety-limit queries  {self.safety_limits_checked}",
+        ]
+        return "\n".join(lines + [f"  note: {n}" for n in self.notes])
+
+
+def _angular_speeds(traj: PoseTrajectory) -> np.ndarray:
+    if len(traj) < 2:
+        return np.zeros(0)
+    q = traj.quaternions
+    dots = np.clip(np.abs(np.einsum("ij,ij->i", q[1:], q[:-1])), 0.0, 1.0)
+    return 2.0 * np.arccos(dots) / np.diff(traj.times)
+
+
+def check_trajectory_limits(traj: PoseTrajectory, config: UR7eConfig) -> None:
+    """Raise :class:`TrajectoryRefused` if ``traj`` leaves the workspace box or the speed limits.
+
+    Pure check on the trajectory samples (no robot needed); the index of the first
+    offending sample is in ``.index``.
+    """
+    if not isinstance(traj, PoseTrajectory):
+        raise InvalidTypeError(f"trajectory must be a PoseTrajectory, got {type(traj).__name__}")
+    if traj.frame != "base":
+        raise TrajectoryRefused(
+            f"trajectory is expressed in frame {traj.frame!r}; the UR7e executor needs 'base'"
+        )
+    inside = config.inside_workspace(traj.positions)
+    if not inside.all():
+        i = int(np.nonzero(~inside)[0][0])
+        raise TrajectoryRefused(
+            f"sample {i} at {np.round(traj.positions[i], 4).tolist()} m lies outside the "
+            f"workspace box {config.workspace_min_m} .. {config.workspace_max_m} m",
+            index=i,
+        )
+    if len(traj) > 1:
+        speed = np.linalg.norm(np.diff(traj.positions, axis=0), axis=1) / np.diff(traj.times)
+        vel = np.linalg.norm(traj.velocities, axis=1)
+        both = np.maximum(np.concatenate(([0.0], speed)), vel)
+        bad = np.nonzero(both > config.max_tcp_speed_mps)[0]
+        if bad.size:
+            i = int(bad[0])
+            raise TrajectoryRefused(
+                f"sample {i} asks for {both[i]:.4f} m/s, above max_tcp_speed_mps "
+                f"{config.max_tcp_speed_mps} m/s",
+                index=i,
+            )
+        w = _angular_speeds(traj)
+        bad = np.nonzero(w > config.max_tcp_angular_speed_radps)[0]
+        if bad.size:
+            i = int(bad[0]) + 1
+            raise TrajectoryRefused(
+                f"sample {i} rotates at {w[i - 1]:.4f} rad/s, above "
+                f"max_tcp_angular_speed_radps {config.max_tcp_angular_speed_radps} rad/s",
+                index=i,
+            )
+
+
+class _PositionPlayback:
+    """Controller-shaped player of a position-level trajectory (no force control).
+
+    Same ``reset`` / ``step`` / ``command`` interface as the hybrid controller; the
+    command is the trajectory sample at time ``t`` (previous sample, no interpolation:
+    the trajectory is sampled at the control rate)."""
+
+    def __init__(self) -> None:
+        self.command = np.eye(4)
+        self.phase = None
+        self.fault_reason = None
+
+    def reset(self, trajectory: PoseTrajectory) -> None:
+        self._T = trajectory.as_matrices()
+        self._t = trajectory.times
+        self.command[:] = self._T[0]
+
+    def step(self, T_base_tcp: np.ndarray, wrench_tool: np.ndarray, t: float):
+        from pushwiper.control import ControlStatus
+
+        i = int(np.searchsorted(self._t, t, side="right")) - 1
+        self.command[:] = self._T[min(max(i, 0), len(self._t) - 1)]
+        return ControlStatus.FINISHED if t >= self._t[-1] else ControlStatus.WORKING
+
+
+def _concat_reports(reports: list[ExecutionReport]) -> ExecutionReport:
+    """One report from consecutive pieces (times shifted to continue each other)."""
+    if len(reports) == 1:
+        return reports[0]
+    times, offset = [], 0.0
+    for r in reports:
+        if r.times.size:
+            times.append(r.times - r.times[0] + offset)
+            offset = times[-1][-1] + 1e-3
+    cat = {
+        name: np.concatenate([getattr(r, name) for r in reports])
+        for name in (
+            "achieved_positions",
+            "commanded_positions",
+            "force_z_n",
+            "tracking_error_m",
+            "force_error_n",
+        )
+    }
+    faults = [r for r in reports if r.fault is not None]
+    return ExecutionReport(
+        times=np.concatenate(times) if times else np.zeros(0),
+        duration_s=float(sum(r.duration_s for r in reports)),
+        fault=faults[0].fault if faults else None,
+        message="; ".join(r.message for r in reports if r.message),
+        extra={
+            "pieces": len(reports),
+            "phase": [ph for r in reports for ph in r.extra.get("phase", [])],
+        },
+        **cat,
+    )
+
+
+def _offset_along_tool_z(T: np.ndarray, distance_m: float) -> np.ndarray:
+    """``T`` moved by ``distance_m`` along its own z axis (negative = back, away from the surface)."""
+    out = T.copy()
+    out[:3, 3] = T[:3, 3] + distance_m * T[:3, 2]
+    return out
+
+
+class UR7eExecutor:
+    """Executor protocol on a real UR7e (``ur_rtde``), with a camera and an F/T source.
+
+    Args:
+        config: a :class:`UR7eConfig`, or just the host string.
+        controller_config: :class:`pushwiper.control.ControllerConfig` (its ``rate_hz``
+            must equal ``config.frequency_hz``; default: the controller defaults at that rate).
+        camera: a :class:`pushwiper.camera.Camera` (``read() -> (image_bgr, t)``); needed
+            by :meth:`observe`.
+        frame: the camera's calibrated :class:`~pushwiper.frames.CaptureFrame`.
+        detector: ``image_bgr -> bool mask``; default :func:`pushwiper.mask.detect_stain`.
+        ft_sensor: an external :class:`~pushwiper.executors.ft_sensor.FTSensor` (with
+            ``config.ft_source="external"``).
+        rtde_control_factory, rtde_receive_factory: ``(host, frequency) -> interface``;
+            default the ``ur_rtde`` classes.  Inject a fake for tests.
+        clock, sleep: time source [s] and sleep; inject a simulated clock for tests.
+        log: where progress lines go (default ``print``).
+    """
+
+    name = "ur7e"
+
+    def __init__(
+        self,
+        config: UR7eConfig | str,
+        *,
+        controller_config: object | None = None,
+        camera: object | None = None,
+        frame: CaptureFrame | None = None,
+        detector: Callable[[np.ndarray], np.ndarray] | None = None,
+        ft_sensor: object | None = None,
+        rtde_control_factory: Callable[[str, float], object] | None = None,
+        rtde_receive_factory: Callable[[str, float], object] | None = None,
+        clock: Callable[[], float] = time.monotonic,
+        sleep: Callable[[float], None] = time.sleep,
+        log: Callable[[str], None] | None = None,
+    ) -> None:
+        if isinstance(config, str):
+            config = UR7eConfig(host=config)
+        if not isinstance(config, UR7eConfig):
+            raise InvalidTypeError(
+                f"config must be a UR7eConfig or a host string, got {type(config).__name__}"
+            )
+        self.config = config
+        if config.ft_source == "external" and ft_sensor is None:
+            raise InvalidInputError("ft_source='external' needs an ft_sensor object")
+        if config.ft_source == "rtde" and ft_sensor is not None:
+            raise InvalidInputError("an ft_sensor was given but config.ft_source is 'rtde'")
+        if frame is not None and not isinstance(frame, CaptureFrame):
+            raise InvalidTypeError(f"frame must be a CaptureFrame, got {type(frame).__name__}")
+        self.camera = camera
+        self.frame = frame
+        self._detector = detector
+        self._clock = clock
+        self._sleep = sleep
+        self._log = log if log is not None else print
+        self._controller_config = controller_config
+        self._controller = None
+        self._latched: str | None = None
+        self._last_T: np.ndarray | None = None
+        self._t_created = clock()
+        self._closed = False
+
+        if rtde_receive_factory is None or (rtde_control_factory is None and not config.dry_run):
+            from pushwiper._deps import require
+
+            if rtde_receive_factory is None:
+                rtde_receive_factory = require("rtde_receive", extra="ur").RTDEReceiveInterface
+            if rtde_control_factory is None and not config.dry_run:
+                rtde_control_factory = require("rtde_control", extra="ur").RTDEControlInterface
+        self.rtde_r = rtde_receive_factory(config.host, config.frequency_hz)
+        self.rtde_c = None
+        if not config.dry_run:
+            self.rtde_c = rtde_control_factory(config.host, config.frequency_hz)
+            if config.watchdog_min_hz is not None:
+                self.rtde_c.setWatchdog(config.watchdog_min_hz)
+        if config.ft_source == "rtde":
+            from pushwiper.executors.ft_sensor import RTDEForceSource
+
+            self.ft = RTDEForceSource(
+                self.rtde_r, self.rtde_c, frame=config.rtde_force_frame, sign=config.rtde_force_sign
+            )
+        else:
+            self.ft = ft_sensor
+
+    # -- construction helpers ---------------------------------------------------------
+    @classmethod
+    def fake(
+        cls, config: UR7eConfig | None = None, *, cell: object | None = None, **kwargs
+    ) -> UR7eExecutor:
+        """An executor wired to :class:`~pushwiper.executors.ur7e_fake.FakeUR7e` (simulated clock)."""
+        from pushwiper.executors.ur7e_fake import FakeUR7e
+
+        cell = FakeUR7e() if cell is None else cell
+        kwargs.setdefault("clock", cell.clock)
+        kwargs.setdefault("sleep", cell.sleep)
+        kwargs.setdefault("log", lambda _msg: None)
+        ex = cls(
+            config or UR7eConfig(host="fake"),
+            rtde_control_factory=cell.control_factory,
+            rtde_receive_factory=cell.receive_factory,
+            **kwargs,
+        )
+        ex.cell = cell  # type: ignore[attr-defined]
+        return ex
+
+    @property
+    def controller(self):
+        """The :class:`pushwiper.control.HybridController` (built on first use)."""
+        if self._controller is None:
+            from pushwiper.control import ControllerConfig, HybridController
+
+            cc = self._controller_config
+            if cc is None:
+                cc = ControllerConfig(rate_hz=self.config.frequency_hz)
+            elif not math.isclose(float(cc.rate_hz), self.config.frequency_hz):
+                raise InvalidInputError(
+                    f"controller_config.rate_hz ({cc.rate_hz}) must equal "
+                    f"config.frequency_hz ({self.config.frequency_hz})"
+                )
+            self._controller_config = cc
+            self._controller = HybridController(cc)
+        return self._controller
+
+    # -- Executor protocol ------------------------------------------------------------
+    @property
+    def elapsed_s(self) -> float:
+        return self._clock() - self._t_created
+
+    @property
+    def capture_transform(self) -> np.ndarray:
+        """Planned ``T_base_cap``: the configured capture pose times the camera mounting."""
+        return ur_pose_to_transform(np.array(self.config.capture_pose)) @ ur_pose_to_transform(
+            np.array(self.config.camera_in_tcp)
+        )
+
+    def read_state(self) -> dict:
+        """Receive-side state: TCP pose, force, joints, timestamp, robot/safety mode."""
+        r = self.rtde_r
+        return {
+            "tcp_pose": np.asarray(r.getActualTCPPose(), dtype=float),
+            "tcp_force": np.asarray(r.getActualTCPForce(), dtype=float),
+            "q": np.asarray(r.getActualQ(), dtype=float),
+            "timestamp_s": float(r.getTimestamp()),
+            "robot_mode": int(r.getRobotMode()),
+            "safety_mode": int(r.getSafetyMode()),
+            "protective_stop": bool(r.isProtectiveStopped()),
+            "emergency_stop": bool(r.isEmergencyStopped()),
+        }
+
+    def observe(self) -> Observation:
+        """Move to the capture pose, take a picture, detect the stain.
+
+        The capture frame is the camera's optical frame at the *measured* TCP pose.  In a
+        dry run the arm is not moved: the picture is taken wherever it is and the
+        configured capture pose is used for ``T_base_cap``.
+        """
+        if self.camera is None or self.frame is None:
+            raise InvalidInputError("observe() needs a camera and its calibrated CaptureFrame")
+        T_cap_tcp = ur_pose_to_transform(np.array(self.config.capture_pose))
+        if self.config.dry_run:
+            self._log(
+                f"[dry run] would moveL to the capture pose {np.round(self.config.capture_pose, 4).tolist()}"
+            )
+            T_tcp = T_cap_tcp
+        else:
+            self._begin_motion()
+            completed = False
+            try:
+                self._move_to(T_cap_tcp, monitor="free")
+                self._wait(self.config.settle_s)
+                T_tcp = self._read_pose_checked()
+                completed = True
+            finally:
+                if not completed:
+                    self._safe_stop("observe_failed")
+        image, _t_img = self.camera.read()
+        if self.rtde_c is not None:
+            self.rtde_c.kickWatchdog()
+        mask = self._detect(image)
+        if mask.shape != self.frame.image_shape:
+            raise InvalidInputError(
+                f"detected mask shape {mask.shape} does not match the camera frame "
+                f"{self.frame.image_shape}; calibrate the frame at the camera resolution"
+            )
+        T_base_cap = T_tcp @ ur_pose_to_transform(np.array(self.config.camera_in_tcp))
+        return Observation(mask, T_base_cap, self.frame, self.elapsed_s, image)
+
+    def execute(self, trajectory: PoseTrajectory) -> ExecutionReport:
+        """Run a pushing trajectory under the hybrid controller (refused before motion if unsafe)."""
+        plan = self.plan(trajectory)
+        if self.config.dry_run:
+            self._log("[dry run] planned motion (nothing is sent):\n" + plan.describe())
+            return ExecutionReport(message="dry run: nothing moved", extra={"plan": plan})
+        report = self._run_contact(trajectory, plan)
+        if report.ok and self.config.scrape_after_execute:
+            report.extra["scrape"] = self.scrape()
+        return report
+
+    def run_primitive(self, primitive) -> ExecutionReport:
+        """Run a :class:`pushwiper.postprocess.Primitive` with the same controller and checks.
+
+        Every piece is checked before the first one moves.  The primitive's ``contact``
+        trajectories run one after the other under the hybrid controller (each with its
+        own free move, sensor zeroing and approach); a primitive without contact pieces
+        (the rinse) plays its position-level ``trajectory`` with servoL.
+        """
+        traj = getattr(primitive, "trajectory", None)
+        if not isinstance(traj, PoseTrajectory):
+            raise InvalidTypeError("primitive must have a PoseTrajectory 'trajectory' attribute")
+        kind = getattr(primitive, "kind", "primitive")
+        pieces = tuple(getattr(primitive, "contact", ()) or ())
+        check_trajectory_limits(traj, self.config)
+        plans = [self.plan(c) for c in pieces] if pieces else [self.plan(traj)]
+        if self.config.dry_run:
+            text = "\n".join(p.describe() for p in plans)
+            self._log(f"[dry run] planned {kind}, {len(plans)} piece(s) (nothing is sent):\n{text}")
+            return ExecutionReport(message=f"dry run: {kind} not executed", extra={"plans": plans})
+        if not pieces:
+            report = self._run_contact(traj, plans[0], position_only=True)
+        else:
+            reports = []
+            for c, plan in zip(pieces, plans, strict=True):
+                reports.append(self._run_contact(c, plan))
+                if not reports[-1].ok:
+                    break
+            report = _concat_reports(reports)
+        report.extra["primitive"] = kind
+        return report
+
+    def scrape(self) -> ExecutionReport:
+        """Scrape the sponge at the configured scraper edge (``config.stations``)."""
+        from pushwiper import postprocess
+
+        return self.run_primitive(postprocess.scrape(stations=self.config.stations))
+
+    def close(self) -> None:
+        """Stop the control script and disconnect both interfaces (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        if self.rtde_c is not None:
+            for call in (self.rtde_c.stopScript, self.rtde_c.disconnect):
+                try:
+                    call()
+                except Exception as exc:  # closing must not raise
+                    self._log(f"close: {exc}")
+        try:
+            self.rtde_r.disconnect()
+        except Exception as exc:
+            self._log(f"close: {exc}")
+
+    def __enter__(self) -> UR7eExecutor:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def recover(self) -> None:
+        """After a fault: re-upload the control script, re-arm the watchdog, clear the latch."""
+        if self.rtde_c is None:
+            return
+        if not self.rtde_c.reuploadScript():
+            raise ExecutionFault("reuploadScript failed", "connection_lost")
+        if self.config.watchdog_min_hz is not None:
+            self.rtde_c.setWatchdog(self.config.watchdog_min_hz)
+        self._latched = None
+
+    # -- planning and checks (no motion) ---------------------------------------------
+    def plan(self, traj: PoseTrajectory) -> MotionPlan:
+        """Check ``traj`` against every limit and describe the motion; raises before motion.
+
+        Checks: frame, workspace box and speed limits of the samples
+        (:func:`check_trajectory_limits`); the approach point inside the box; IK, joint
+        limits, joint speeds and singularities along the free move and the trajectory
+        (Pinocchio, if installed and ``check_ik``); the controller's own safety limits
+        (``isPoseWithinSafetyLimits``, not in a dry run).
+        """
+        cfg = self.config
+        check_trajectory_limits(traj, cfg)
+        T_all = traj.as_matrices()
+        T_app = _offset_along_tool_z(T_all[0], -cfg.approach_clearance_m)
+        if not cfg.inside_workspace(T_app[:3, 3])[0]:
+            raise TrajectoryRefused(
+                f"approach point {np.round(T_app[:3, 3], 4).tolist()} m lies outside the workspace box",
+                index=0,
+            )
+        start = np.asarray(self.rtde_r.getActualTCPPose(), dtype=float)
+        if start.shape != (6,) or not np.all(np.isfinite(start)):
+            raise TrajectoryRefused(f"the measured TCP pose is invalid: {start.tolist()}")
+        T_start = ur_pose_to_transform(start)
+        poses = traj.as_ur_poses()
+        ur_traj_len = float(np.linalg.norm(np.diff(traj.positions, axis=0), axis=1).sum())
+        speeds = np.linalg.norm(traj.velocities, axis=1)
+        w = _angular_speeds(traj)
+        plan = MotionPlan(
+            start_pose=start,
+            approach_pose=transform_to_ur_pose(T_app),
+            first_pose=poses[0],
+            last_pose=poses[-1],
+            samples=len(traj),
+            duration_s=traj.duration,
+            servo_cycles=math.ceil(traj.duration * cfg.frequency_hz) + 1,
+            path_length_m=ur_traj_len,
+            max_speed_mps=float(speeds.max()),
+            max_angular_speed_radps=float(w.max()) if w.size else 0.0,
+            bbox_min_m=traj.positions.min(axis=0),
+            bbox_max_m=traj.positions.max(axis=0),
+        )
+        if not cfg.inside_workspace(start[:3])[0]:
+            plan.notes.append("the arm is currently outside the workspace box")
+        self._check_kinematics(T_start, T_app, traj, plan)
+        if self.rtde_c is not None and cfg.safety_limit_stride > 0:
+            idx = sorted({0, len(traj) - 1, *range(0, len(traj), cfg.safety_limit_stride)})
+            for i in [-1, *idx]:
+                pose = transform_to_ur_pose(T_app) if i < 0 else poses[i]
+                if not self.rtde_c.isPoseWithinSafetyLimits(pose.tolist()):
+                    raise TrajectoryRefused(
+                        f"the controller reports sample {max(i, 0)} outside its safety limits "
+                        f"(isPoseWithinSafetyLimits): {np.round(pose, 4).tolist()}",
+                        index=max(i, 0),
+                    )
+                plan.safety_limits_checked += 1
+        return plan
+
+    def _check_kinematics(
+        self, T_start: np.ndarray, T_app: np.ndarray, traj: PoseTrajectory, plan: MotionPlan
+    ) -> None:
+        from pushwiper._deps import is_available
+
+        if not self.config.check_ik or not is_available("pinocchio"):
+            return
+        from pushwiper.executors.ur7e_model import UR7eConfig as ModelConfig
+        from pushwiper.executors.ur7e_model import UR7eModel
+
+        tcp = self.config.tcp_offset_pose
+        if self.rtde_c is not None:
+            tcp = tuple(float(v) for v in self.rtde_c.getTCPOffset())
+        model = UR7eModel(ModelConfig(tcp_pose=tcp))
+        # the free move, sampled along its straight line at move speed, then the trajectory
+        dist = float(np.linalg.norm(T_app[:3, 3] - T_start[:3, 3]))
+        n_move = max(2, math.ceil(dist / 0.01) + 1)
+        s = np.linspace(0.0, 1.0, n_move)
+        from scipy.spatial.transform import Rotation, Slerp
+
+        rots = Slerp([0.0, 1.0], Rotation.from_matrix([T_start[:3, :3], T_app[:3, :3]]))(s)
+        T_move = np.tile(np.eye(4), (n_move, 1, 1))
+        T_move[:, :3, :3] = rots.as_matrix()
+        T_move[:, :3, 3] = T_start[:3, 3] + s[:, None] * (T_app[:3, 3] - T_start[:3, 3])
+        t_move = s * max(dist / self.config.move_speed_mps, 1e-3)
+        # the descent from the approach point to the first sample takes at least
+        # clearance / max speed
+        t_traj = (
+            traj.times
+            - traj.times[0]
+            + t_move[-1]
+            + max(self.config.approach_clearance_m / self.config.max_tcp_speed_mps, 1e-3)
+        )
+        T_targets = np.concatenate((T_move, traj.as_matrices()))
+        times = np.concatenate((t_move, t_traj))
+        q_seed = np.asarray(self.rtde_r.getActualQ(), dtype=float)
+        try:
+            model.solve_checked(T_targets, times, q_seed)
+        except TrajectoryRefused as exc:
+            k = exc.index
+            where = (
+                "the free move to the approach point"
+                if k is not None and k < n_move
+                else f"trajectory sample {None if k is None else k - n_move}"
+            )
+            err = TrajectoryRefused(
+                f"{exc} (in {where})", index=None if k is None else max(k - n_move, 0)
+            )
+            err.reason = getattr(exc, "reason", "kinematics")  # type: ignore[attr-defined]
+            raise err from exc
+        plan.ik_checked = True
+
+    # -- motion internals ----------------------------------------------------------------
+    def _begin_motion(self) -> None:
+        if self._latched is not None:
+            raise ExecutionFault(
+                f"the executor stopped after a fault ({self._latched}); call recover() first",
+                self._latched,
+            )
+        if self.rtde_c is None:
+            raise ExecutionFault("no control interface (dry run)", "dry_run")
+        if not self.rtde_c.isProgramRunning():
+            # e.g. the watchdog stopped the idle script while the host was planning
+            self._log("control script not running: re-uploading it")
+            if not self.rtde_c.reuploadScript():
+                raise ExecutionFault(
+                    "the control script is not running and could not be re-uploaded",
+                    "connection_lost",
+                )
+            if self.config.watchdog_min_hz is not None:
+                self.rtde_c.setWatchdog(self.config.watchdog_min_hz)
+
+    def _detect(self, image: np.ndarray) -> np.ndarray:
+        if self._detector is not None:
+            from pushwiper._validate import as_mask
+
+            return as_mask(self._detector(image), "detector output")
+        from pushwiper.mask import detect_stain
+
+        return detect_stain(image)
+
+    def _read_pose_checked(self) -> np.ndarray:
+        pose = np.asarray(self.rtde_r.getActualTCPPose(), dtype=float)
+        if pose.shape != (6,) or not np.all(np.isfinite(pose)):
+            raise ExecutionFault(f"non-finite TCP pose {pose.tolist()}", "nan_input")
+        T = ur_pose_to_transform(pose)
+        self._last_T = T
+        return T
+
+    def _wait(self, seconds: float) -> None:
+        """Wait ``seconds``, kicking the watchdog every control period."""
+        end = self._clock() + seconds
+        while (remaining := end - self._clock()) > 1e-6:
+            self.rtde_c.kickWatchdog()
+            self._sleep(min(self.config.period_s, remaining))
+
+    def _move_to(self, T_target: np.ndarray, *, monitor: str, speed: float | None = None) -> None:
+        """Asynchronous moveL to ``T_target``, polled every control period.
+
+        ``monitor="free"``: kicks the watchdog and aborts (stopL + ExecutionFault) on a
+        stale or NaN measurement or a force change above ``max_force_n`` (unexpected
+        contact).  ``monitor="retract"`` (the safety path): uses the control interface only
+        (progress + watchdog), so it still works when the receive side is stale, NaN or
+        lost.  Returns when the move has finished."""
+        cfg = self.config
+        c, r = self.rtde_c, self.rtde_r
+        if not cfg.inside_workspace(T_target[:3, 3])[0]:
+            raise ExecutionFault(
+                f"move target {np.round(T_target[:3, 3], 4).tolist()} m lies outside the workspace box",
+                "outside_workspace",
+            )
+        free = monitor == "free"
+        target = transform_to_ur_pose(T_target)
+        speed = cfg.move_speed_mps if speed is None else speed
+        f0 = np.asarray(r.getActualTCPForce(), dtype=float) if free else None
+        if not c.moveL(target.tolist(), speed, cfg.move_accel_mps2, True):
+            raise ExecutionFault("moveL was rejected by the controller", "command_rejected")
+        t0 = self._clock()
+        expected_s = (
+            float(np.linalg.norm(target[:3] - self._last_T[:3, 3])) / speed
+            if (self._last_T is not None)
+            else 0.0
+        )
+        ts_last, t_change = None, t0
+        started = False
+        while True:
+            c.kickWatchdog()
+            progress = c.getAsyncOperationProgress()
+            started = started or progress >= 0
+            now = self._clock()
+            near = False
+            if free:
+                pose = np.asarray(r.getActualTCPPose(), dtype=float)
+                ts = float(r.getTimestamp())
+                df = np.asarray(r.getActualTCPForce(), dtype=float) - f0
+                if ts != ts_last:
+                    ts_last, t_change = ts, now
+                elif now - t_change > cfg.stale_after_s:
+                    c.stopL(cfg.stop_decel_mps2)
+                    raise ExecutionFault(
+                        "RTDE timestamps stopped advancing during a move", "stale_measurement"
+                    )
+                if not (np.all(np.isfinite(pose)) and np.all(np.isfinite(df))):
+                    c.stopL(cfg.stop_decel_mps2)
+                    raise ExecutionFault("non-finite pose or force during a move", "nan_input")
+                self._last_T = pose_to_matrix(pose)
+                if np.linalg.norm(df[:3]) > cfg.max_force_n:
+                    c.stopL(cfg.stop_decel_mps2)
+                    raise ExecutionFault(
+                        f"force changed by {np.linalg.norm(df[:3]):.1f} N during a free move "
+                        f"(limit {cfg.max_force_n} N): unexpected contact",
+                        "over_force",
+                    )
+                near = float(np.linalg.norm(pose[:3] - target[:3])) < 1e-3
+            else:
+                near = now - t0 > expected_s + 1.0
+            if progress < 0 and (started or near):
+                return
+            if now - t0 > cfg.move_timeout_s:
+                c.stopL(cfg.stop_decel_mps2)
+                raise ExecutionFault(
+                    f"moveL did not finish within {cfg.move_timeout_s} s", "timeout"
+                )
+            self._sleep(cfg.period_s)
+
+    def _run_contact(
+        self, traj: PoseTrajectory, plan: MotionPlan, *, position_only: bool = False
+    ) -> ExecutionReport:
+        """Approach, zero the sensor, run the controller loop; the safety path on any fault.
+
+        ``position_only``: the trajectory starts in free air and is played as is (servoL
+        of the samples, no admittance), e.g. the rinse.  Faults (:class:`ExecutionFault`, ``RuntimeError`` from ``ur_rtde``) end in a report
+        with ``fault`` set; ``KeyboardInterrupt`` and unexpected exceptions propagate.  In
+        every one of these cases the ``finally`` clause has run the safety stop first."""
+        self._begin_motion()
+        ctrl = _PositionPlayback() if position_only else self.controller
+        start = plan.first_pose if position_only else plan.approach_pose
+        rec: dict[str, list] = {k: [] for k in ("t", "tau", "p", "cmd", "fz", "phase")}
+        fault: str | None = None
+        message = ""
+        completed = False
+        try:
+            self._move_to(ur_pose_to_transform(start), monitor="free")
+            self._wait(self.config.settle_s)
+            self.ft.zero()
+            ctrl.reset(traj)
+            self._servo_loop(ctrl, traj, rec)
+            self.rtde_c.servoStop(self.config.stop_decel_mps2)
+            completed = True
+        except ExecutionFault as exc:
+            fault, message = exc.reason, str(exc)
+        except RuntimeError as exc:  # ur_rtde raises RuntimeError on a lost connection
+            fault, message = "connection_lost", f"RTDE error: {exc}"
+        except BaseException as exc:  # Ctrl-C and anything unexpected: stop, then re-raise
+            fault = "interrupted" if isinstance(exc, KeyboardInterrupt) else "error"
+            message = repr(exc)
+            raise
+        finally:
+            if not completed:
+                message += self._safe_stop(fault or "error")
+        return self._report(traj, rec, fault, message)
+
+    def _servo_loop(self, ctrl, traj: PoseTrajectory, rec: dict[str, list]) -> None:
+        from pushwiper.executors.ft_sensor import wrench_to_tool
+
+        from pushwiper.control import ControlStatus
+
+        cfg = self.config
+        c, r, ft = self.rtde_c, self.rtde_r, self.ft
+        dt = cfg.period_s
+        lo, hi = np.array(cfg.workspace_min_m), np.array(cfg.workspace_max_m)
+        t_end = traj.duration + cfg.loop_timeout_margin_s
+        t0 = self._clock()
+        last = {"pose": (None, t0), "ft": (None, t0)}
+        while True:
+            t_cycle = c.initPeriod()
+            now = self._clock()
+            t = now - t0
+            pose = np.asarray(r.getActualTCPPose(), dtype=float)
+            ts_pose = float(r.getTimestamp())
+            wrench, ts_ft = ft.read()
+            wrench = np.asarray(wrench, dtype=float)
+            for key, ts in (("pose", ts_pose), ("ft", ts_ft)):
+                prev, since = last[key]
+                if ts != prev:
+                    last[key] = (ts, now)
+                elif now - since > cfg.stale_after_s:
+                    raise ExecutionFault(
+                        f"{key} timestamp has not advanced for {now - since:.3f} s "
+                        f"(limit {cfg.stale_after_s} s)",
+                        "stale_measurement",
+                    )
+            if not (np.all(np.isfinite(pose)) and np.all(np.isfinite(wrench))):
+                raise ExecutionFault("non-finite pose or wrench from the robot", "nan_input")
+            T = pose_to_matrix(pose)
+            self._last_T = T
+            w_tool = wrench_to_tool(wrench, ft.frame, T[:3, :3])
+            f_mag = float(np.linalg.norm(w_tool[:3]))
+            if f_mag > cfg.max_force_n:
+                raise ExecutionFault(
+                    f"contact force {f_mag:.1f} N exceeds max_force_n {cfg.max_force_n} N",
+                    "over_force",
+                )
+            if float(np.linalg.norm(w_tool[3:])) > cfg.max_torque_nm:
+                raise ExecutionFault(
+                    f"torque {np.linalg.norm(w_tool[3:]):.2f} N m exceeds max_torque_nm "
+                    f"{cfg.max_torque_nm} N m",
+                    "over_force",
+                )
+            status = ctrl.step(T, w_tool, traj.times[0] + t)
+            if status == ControlStatus.FAULT:
+                reason = getattr(ctrl, "fault_reason", None) or "controller_fault"
+                raise ExecutionFault(f"controller fault: {reason}", str(reason))
+            cmd_T = np.array(ctrl.command, dtype=float)
+            cmd_p = cmd_T[:3, 3]
+            if not np.all(np.isfinite(cmd_T)):
+                raise ExecutionFault("the controller produced a non-finite command", "nan_input")
+            if np.any(cmd_p < lo) or np.any(cmd_p > hi):
+                raise ExecutionFault(
+                    f"servo command {np.round(cmd_p, 4).tolist()} m outside the workspace box; not sent",
+                    "outside_workspace",
+                )
+            step = float(np.linalg.norm(cmd_p - T[:3, 3]))
+            if step > cfg.max_command_step_m:
+                raise ExecutionFault(
+                    f"servo command {step * 1e3:.1f} mm away from the measured TCP "
+                    f"(limit {cfg.max_command_step_m * 1e3:.1f} mm); not sent",
+                    "command_jump",
+                )
+            cmd = matrix_to_pose(cmd_T)
+            if not c.servoL(cmd.tolist(), 0.0, 0.0, dt, cfg.servo_lookahead_s, cfg.servo_gain):
+                raise ExecutionFault(
+                    "servoL was rejected (control script not running?)", "command_rejected"
+                )
+            c.kickWatchdog()
+            rec["t"].append(t)
+            rec["tau"].append(float(getattr(ctrl, "trajectory_time_s", t)))
+            rec["p"].append(T[:3, 3].copy())
+            rec["cmd"].append(cmd_p.copy())
+            rec["fz"].append(-w_tool[2])
+            rec["phase"].append(
+                getattr(getattr(ctrl, "phase", None), "name", str(getattr(ctrl, "phase", "")))
+            )
+            if status == ControlStatus.FINISHED:
+                return
+            if t > t_end:
+                raise ExecutionFault(
+                    f"the contact loop ran {t:.2f} s, longer than the trajectory "
+                    f"({traj.duration:.2f} s) + {cfg.loop_timeout_margin_s} s",
+                    "timeout",
+                )
+            c.waitPeriod(t_cycle)
+
+    def _safe_stop(self, reason: str) -> str:
+        """servoStop, retract along -tool z, stopScript: each attempted; latch the fault.
+
+        Returns a note of the steps that failed (empty if all succeeded)."""
+        self._latched = reason
+        if self.rtde_c is None:
+            return ""
+        cfg = self.config
+        notes: list[str] = []
+
+        def attempt(name: str, fn: Callable[[], object]) -> None:
+            try:
+                fn()
+            except Exception as exc:  # every step must be attempted
+                notes.append(f"{name} failed: {exc}")
+
+        attempt("servoStop", lambda: self.rtde_c.servoStop(cfg.stop_decel_mps2))
+        attempt("retract", self._retract)
+        attempt("stopScript", self.rtde_c.stopScript)
+        for n in notes:
+            self._log(f"safety stop ({reason}): {n}")
+        return "" if not notes else "; " + "; ".join(notes)
+
+    def _retract(self) -> None:
+        T = self._last_T
+        try:
+            pose = np.asarray(self.rtde_r.getActualTCPPose(), dtype=float)
+            if np.all(np.isfinite(pose)):
+                T = ur_pose_to_transform(pose)
+        except Exception:  # fall back to the last good pose
+            pass
+        if T is None:
+            raise ExecutionFault("no valid TCP pose to retract from", "nan_input")
+        target = _offset_along_tool_z(T, -self.config.retract_m)
+        self._move_to(target, monitor="retract", speed=self.config.retract_speed_mps)
+
+    def _report(
+        self, traj: PoseTrajectory, rec: dict[str, list], fault: str | None, message: str
+    ) -> ExecutionReport:
+        t = np.asarray(rec["t"], dtype=float)
+        p = np.asarray(rec["p"], dtype=float).reshape(-1, 3)
+        cmd = np.asarray(rec["cmd"], dtype=float).reshape(-1, 3)
+        fz = np.asarray(rec["fz"], dtype=float)
+        tt = np.clip(np.asarray(rec["tau"], dtype=float), 0.0, traj.duration) + traj.times[0]
+        ref = np.column_stack([np.interp(tt, traj.times, traj.positions[:, k]) for k in range(3)])
+        setpoint = float(getattr(self._controller_config, "force_setpoint_n", 20.0))
+        return ExecutionReport(
+            times=t,
+            achieved_positions=p,
+            commanded_positions=cmd,
+            force_z_n=fz,
+            tracking_error_m=np.linalg.norm(p - ref, axis=1) if t.size else np.zeros(0),
+            force_error_n=fz - setpoint,
+            duration_s=float(t[-1]) if t.size else 0.0,
+            fault=fault,
+            message=message,
+            extra={"phase": list(rec["phase"]), "reference_positions": ref},
+        )
+
+
+__all__ = [
+    "FREQUENCIES_HZ",
+    "FT_SOURCES",
+    "MotionPlan",
+    "UR7eConfig",
+    "UR7eExecutor",
+    "check_trajectory_limits",
+]

@@ -1,0 +1,587 @@
+"""A fake UR7e at the ``rtde_control`` / ``rtde_receive`` Python API boundary.
+
+There is no mock mode in ``ur_rtde`` and URSim needs Docker, so the real-robot executor
+is tested against this fake instead.  It models what matters for the executor's logic:
+
+- a **position-servoed arm**: ``servoL`` sets a target that the TCP follows with a
+  first-order lag (time constant ``lag_s``); ``moveL`` moves linearly at the requested
+  speed (blocking, or asynchronously while the clock advances); ``teachMode`` lets a
+  scripted "operator" (``operator(t) -> UR pose``) move the arm; ``speedL`` integrates a
+  tool velocity;
+- a **spring contact**: a table plane ``z = table_z_m`` in the base frame; the sponge face
+  (the TCP) penetrating it by ``d`` gets the force ``k d`` along base +z and Coulomb
+  friction ``mu k d`` against its sliding direction.  The arm is infinitely stiff (a
+  position-controlled UR ignores contact forces), so the force follows the command;
+- the **force reading** ``getActualTCPForce``: the wrench the environment exerts on the
+  tool at the TCP, in base-frame axes (``ft_frame="base"``, what the executor assumes by
+  default) or tool axes, plus a constant sensor bias (removed by ``zeroFtSensor``) and
+  optional Gaussian noise;
+- the **RTDE watchdog**: after ``setWatchdog(f)`` the control script stops (the arm
+  halts and motion commands return False) when no control input arrives for ``1/f`` s;
+- a **simulated clock**: ``initPeriod``/``waitPeriod`` and :meth:`FakeUR7e.sleep`
+  advance simulated time, so a 3 s trajectory runs in milliseconds;
+- **injected faults** (:class:`InjectedFault`): a force spike, connection loss
+  (``RuntimeError`` from a call, like ``ur_rtde``), a NaN pose, stale data (timestamps
+  and values stop advancing).
+
+Every call on either interface is recorded in :attr:`FakeUR7e.calls` as
+``(interface, method, args)`` with ``interface`` ``"control"`` or ``"receive"``, so tests
+can assert the exact call sequence.  Method names and positional signatures follow
+``ur_rtde`` 1.6 (checked against the 1.6.5 wheel's docstrings).
+
+This module is numpy/scipy only and ships with the package so that
+``examples/clean_ur7e.py --fake`` runs on a fresh install.
+"""
+
+from __future__ import annotations
+
+import datetime
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from pushwiper.executors.ur7e_math import matrix_to_rotvec, rotvec_to_matrix
+
+from pushwiper._validate import as_array, positive
+from pushwiper.errors import InvalidInputError
+
+#: Fault kinds understood by :class:`InjectedFault`.
+FAULT_KINDS = ("force_spike", "connection_loss", "nan_pose", "stale")
+#: Joint vector the fake reports [rad] (elbow up, tool down; not used by the physics).
+FAKE_Q = (math.pi, -math.pi / 2, math.pi / 2, -math.pi / 2, -math.pi / 2, 0.0)
+#: RTDE runs at 500 Hz on e-series: the fake's timestamps tick with this period [s].
+RTDE_TICK_S = 0.002
+
+
+@dataclass(frozen=True)
+class InjectedFault:
+    """A fault that starts at simulated time ``at_s`` [s].
+
+    Attributes:
+        kind: ``"force_spike"`` (``magnitude_n`` added along base +z for ``duration_s``),
+            ``"connection_loss"`` (calls on ``interface`` raise ``RuntimeError``; the next
+            ``calls`` calls, or all of them if None), ``"nan_pose"`` (``getActualTCPPose``
+            returns NaN from then on), ``"stale"`` (timestamp, pose and force freeze).
+        at_s: simulated time [s] the fault starts.
+        magnitude_n: force spike size [N].
+        duration_s: force spike duration [s].
+        interface: ``"receive"``, ``"control"`` or ``"both"`` (connection loss).
+        calls: number of calls that fail for a connection loss (None = every later call).
+    """
+
+    kind: str
+    at_s: float
+    magnitude_n: float = 150.0
+    duration_s: float = math.inf
+    interface: str = "receive"
+    calls: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.kind not in FAULT_KINDS:
+            raise InvalidInputError(f"kind must be one of {FAULT_KINDS}, got {self.kind!r}")
+        positive(self.at_s, "at_s", allow_zero=True)
+        positive(self.duration_s, "duration_s")
+        if self.interface not in ("receive", "control", "both"):
+            raise InvalidInputError(
+                f"interface must be 'receive', 'control' or 'both', got {self.interface!r}"
+            )
+        if self.calls is not None and (not isinstance(self.calls, int) or self.calls < 1):
+            raise InvalidInputError(f"calls must be None or an int >= 1, got {self.calls!r}")
+
+
+def _rot(rv: np.ndarray) -> np.ndarray:
+    return rotvec_to_matrix(np.asarray(rv, dtype=float))
+
+
+def _rotvec(R: np.ndarray) -> np.ndarray:
+    return matrix_to_rotvec(R)
+
+
+class FakeUR7e:
+    """The simulated robot cell shared by one fake control and one fake receive interface.
+
+    Args:
+        initial_pose: starting TCP pose, UR ``(x, y, z, rx, ry, rz)`` [m, rad] in base.
+        table_z_m: height of the table plane in the base frame [m].
+        stiffness_n_per_m: contact stiffness of the sponge on the table [N/m].
+        friction: Coulomb friction coefficient of the sponge on the table.
+        lag_s: time constant of the servo tracking (first-order lag) [s].
+        ft_frame: axes of ``getActualTCPForce``: ``"base"`` or ``"tool"``.
+        ft_bias: (6,) constant offset of the force reading before zeroing [N, N m].
+        force_noise_n: standard deviation of Gaussian force noise [N].
+        faults: injected faults.
+        operator: in teach mode the TCP follows ``operator(t_since_teach_start)`` (a UR pose).
+        seed: RNG seed of the noise.
+        substep_s: physics integration step [s].
+    """
+
+    def __init__(
+        self,
+        initial_pose: np.ndarray | tuple[float, ...] = (0.45, 0.0, 0.30, math.pi, 0.0, 0.0),
+        *,
+        table_z_m: float = 0.0,
+        stiffness_n_per_m: float = 5.0e3,
+        friction: float = 0.3,
+        lag_s: float = 0.02,
+        ft_frame: str = "base",
+        ft_bias: np.ndarray | tuple[float, ...] = (1.5, -0.8, 3.0, 0.02, -0.01, 0.005),
+        force_noise_n: float = 0.0,
+        faults: tuple[InjectedFault, ...] | list[InjectedFault] = (),
+        operator: Callable[[float], np.ndarray] | None = None,
+        seed: int = 0,
+        substep_s: float = 0.002,
+    ) -> None:
+        pose = as_array(initial_pose, "initial_pose", shape=(6,))
+        self.p = pose[:3].copy()
+        self.R = _rot(pose[3:])
+        self.v = np.zeros(3)
+        self.table_z_m = float(table_z_m)
+        self.stiffness = positive(stiffness_n_per_m, "stiffness_n_per_m")
+        self.friction = positive(friction, "friction", allow_zero=True)
+        self.lag_s = positive(lag_s, "lag_s")
+        if ft_frame not in ("base", "tool"):
+            raise InvalidInputError(f"ft_frame must be 'base' or 'tool', got {ft_frame!r}")
+        self.ft_frame = ft_frame
+        self.ft_bias = as_array(ft_bias, "ft_bias", shape=(6,)).copy()
+        self.ft_zero = np.zeros(6)
+        self.force_noise_n = positive(force_noise_n, "force_noise_n", allow_zero=True)
+        self.faults = list(faults)
+        self.operator = operator
+        self.rng = np.random.default_rng(seed)
+        self.substep_s = positive(substep_s, "substep_s")
+
+        self.t = 0.0  # simulated seconds
+        self.boot_s = 1000.0  # controller uptime at t = 0 (getTimestamp)
+        self.calls: list[tuple[str, str, tuple]] = []
+        self.script_running = True
+        self.mode = "idle"  # idle | servo | move | teach | speed
+        self.servo_target: tuple[np.ndarray, np.ndarray] | None = None
+        self._move: dict | None = None
+        self._speed = np.zeros(6)
+        self._teach_t0 = 0.0
+        self.async_progress = -1
+        self.watchdog_min_hz: float | None = None
+        self._last_input_t = 0.0
+        self.watchdog_tripped = False
+        self._failures_left: dict[int, int | None] = {}
+        self._frozen: dict | None = None
+        self.period_s = 0.01
+        self.max_penetration_m = 0.0
+        self.max_force_n = 0.0
+
+    # -- factories with the ur_rtde constructor signatures ------------------------------
+    def control_factory(self, hostname: str, frequency: float = -1.0) -> FakeRTDEControl:
+        """Stands in for ``rtde_control.RTDEControlInterface(hostname, frequency)``."""
+        self.calls.append(("control", "RTDEControlInterface", (hostname, frequency)))
+        if frequency > 0:
+            self.period_s = 1.0 / frequency
+        return FakeRTDEControl(self)
+
+    def receive_factory(self, hostname: str, frequency: float = -1.0) -> FakeRTDEReceive:
+        """Stands in for ``rtde_receive.RTDEReceiveInterface(hostname, frequency)``."""
+        self.calls.append(("receive", "RTDEReceiveInterface", (hostname, frequency)))
+        return FakeRTDEReceive(self)
+
+    # -- clock ----------------------------------------------------------------------------
+    def clock(self) -> float:
+        """Simulated time [s] (use as the executor's ``clock``)."""
+        return self.t
+
+    def sleep(self, seconds: float) -> None:
+        """Advance simulated time (use as the executor's ``sleep``)."""
+        self.advance(max(0.0, float(seconds)))
+
+    def advance(self, dt: float) -> None:
+        """Integrate the arm and the watchdog over ``dt`` seconds."""
+        end = self.t + dt
+        while end - self.t > 1e-9:
+            h = min(self.substep_s, end - self.t)
+            self._substep(h)
+            self.t += h
+            self._check_watchdog()
+        self.t = max(self.t, end)
+
+    def _check_watchdog(self) -> None:
+        if (
+            self.script_running
+            and self.watchdog_min_hz is not None
+            and self.t - self._last_input_t > 1.0 / self.watchdog_min_hz + 1e-9
+        ):
+            self.script_running = False
+            self.watchdog_tripped = True
+            self._halt()
+
+    def _halt(self) -> None:
+        self.mode = "idle"
+        self.servo_target = None
+        self._move = None
+        self._speed[:] = 0.0
+        if self.async_progress >= 0:
+            self.async_progress = -1
+
+    def _substep(self, h: float) -> None:
+        p_old = self.p.copy()
+        if self.mode == "servo" and self.servo_target is not None:
+            a = 1.0 - math.exp(-h / self.lag_s)
+            p_t, R_t = self.servo_target
+            self.p = self.p + a * (p_t - self.p)
+            self.R = self.R @ _rot(a * _rotvec(self.R.T @ R_t))
+        elif self.mode == "move" and self._move is not None:
+            m = self._move
+            s = min(1.0, (self.t + h - m["t0"]) / m["duration"])
+            self.p = m["p0"] + s * (m["p1"] - m["p0"])
+            self.R = m["R0"] @ _rot(s * m["rv01"])
+            if s >= 1.0:
+                self._move = None
+                self.mode = "idle"
+                self.async_progress = -1
+        elif self.mode == "teach" and self.operator is not None:
+            pose = as_array(self.operator(self.t + h - self._teach_t0), "operator pose", shape=(6,))
+            self.p = pose[:3].copy()
+            self.R = _rot(pose[3:])
+        elif self.mode == "speed":
+            self.p = self.p + h * self._speed[:3]
+            self.R = _rot(h * self._speed[3:]) @ self.R
+        self.v = (self.p - p_old) / h
+        pen = self.table_z_m - self.p[2]
+        self.max_penetration_m = max(self.max_penetration_m, pen)
+
+    # -- measurements ---------------------------------------------------------------------
+    def contact_force_base(self) -> np.ndarray:
+        """(3,) force of the table on the tool [N], base frame (no bias, no noise)."""
+        pen = self.table_z_m - self.p[2]
+        if pen <= 0:
+            return np.zeros(3)
+        fn = self.stiffness * pen
+        v_t = self.v[:2]
+        speed = float(np.hypot(*v_t))
+        f = np.array([0.0, 0.0, fn])
+        if speed > 0:
+            f[:2] = -self.friction * fn * math.tanh(speed / 1e-3) * v_t / speed
+        return f
+
+    def _active(self, kind: str) -> InjectedFault | None:
+        for f in self.faults:
+            if f.kind == kind and self.t >= f.at_s - 1e-12:
+                if kind == "force_spike" and self.t > f.at_s + f.duration_s:
+                    continue
+                return f
+        return None
+
+    def _stale(self) -> dict | None:
+        if self._active("stale") is None:
+            return None
+        if self._frozen is None:
+            self._frozen = {
+                "ts": self._timestamp_now(),
+                "pose": self._pose_now(),
+                "force": self._force_now(),
+            }
+        return self._frozen
+
+    def _timestamp_now(self) -> float:
+        return self.boot_s + math.floor(self.t / RTDE_TICK_S + 1e-9) * RTDE_TICK_S
+
+    def _pose_now(self) -> list[float]:
+        if self._active("nan_pose") is not None:
+            return [math.nan] * 6
+        return [*self.p.tolist(), *_rotvec(self.R).tolist()]
+
+    def _force_now(self) -> list[float]:
+        f = self.contact_force_base()
+        spike = self._active("force_spike")
+        if spike is not None:
+            f = f + np.array([0.0, 0.0, spike.magnitude_n])
+        w = np.concatenate((f, np.zeros(3)))
+        if self.ft_frame == "tool":
+            w = np.concatenate((self.R.T @ w[:3], self.R.T @ w[3:]))
+        w = w + self.ft_bias - self.ft_zero
+        if self.force_noise_n > 0:
+            w[:3] += self.rng.normal(0.0, self.force_noise_n, 3)
+        self.max_force_n = max(self.max_force_n, float(np.linalg.norm(f)))
+        return w.tolist()
+
+    def _raw_force_for_zero(self) -> np.ndarray:
+        w = np.array(self._force_now()) + self.ft_zero
+        return w
+
+    # -- call bookkeeping -----------------------------------------------------------------
+    def record(self, interface: str, method: str, args: tuple, *, is_input: bool) -> None:
+        """Record a call, raise for a connection loss, count control inputs (watchdog)."""
+        self.calls.append((interface, method, args))
+        for i, f in enumerate(self.faults):
+            if (
+                f.kind == "connection_loss"
+                and self.t >= f.at_s
+                and f.interface in (interface, "both")
+            ):
+                left = self._failures_left.setdefault(i, f.calls)
+                if left is None or left > 0:
+                    if left is not None:
+                        self._failures_left[i] = left - 1
+                    raise RuntimeError(f"fake RTDE: connection lost ({interface}.{method})")
+        if is_input and self.script_running:
+            self._last_input_t = self.t
+
+    def motion_calls(self) -> list[tuple[str, tuple]]:
+        """``(method, args)`` of the control calls that command or stop motion."""
+        return [(m, a) for i, m, a in self.calls if i == "control" and m in MOTION_METHODS]
+
+    def methods(self, interface: str | None = None) -> list[str]:
+        """Method names of the recorded calls (optionally of one interface)."""
+        return [m for i, m, _ in self.calls if interface is None or i == interface]
+
+    def pose(self) -> np.ndarray:
+        """(6,) true TCP pose (UR pose), bypassing faults and recording."""
+        return np.concatenate((self.p, _rotvec(self.R)))
+
+
+#: Control-interface methods that start, change or stop motion.
+MOTION_METHODS = frozenset(
+    {
+        "moveL",
+        "moveJ",
+        "servoL",
+        "servoJ",
+        "speedL",
+        "servoStop",
+        "stopL",
+        "stopJ",
+        "speedStop",
+        "stopScript",
+        "teachMode",
+        "endTeachMode",
+        "forceMode",
+        "forceModeStop",
+        "zeroFtSensor",
+        "triggerProtectiveStop",
+    }
+)
+
+
+def _pose_arg(pose: object, name: str) -> tuple[np.ndarray, np.ndarray]:
+    arr = np.asarray(pose, dtype=float)
+    if arr.shape != (6,):
+        raise TypeError(f"{name}: incompatible function arguments (expected 6 floats)")
+    return arr[:3].copy(), _rot(arr[3:])
+
+
+class FakeRTDEControl:
+    """Fake ``rtde_control.RTDEControlInterface`` bound to a :class:`FakeUR7e`."""
+
+    def __init__(self, cell: FakeUR7e) -> None:
+        self._cell = cell
+
+    def _rec(self, method: str, *args: object, is_input: bool = True) -> FakeUR7e:
+        self._cell.record("control", method, args, is_input=is_input)
+        return self._cell
+
+    # -- timing ---------------------------------------------------------------------------
+    def initPeriod(self) -> datetime.timedelta:
+        c = self._rec("initPeriod", is_input=False)
+        return datetime.timedelta(seconds=c.t)
+
+    def waitPeriod(self, t_cycle_start: datetime.timedelta) -> None:
+        c = self._rec("waitPeriod", t_cycle_start, is_input=False)
+        end = t_cycle_start.total_seconds() + c.period_s
+        if end > c.t:
+            c.advance(end - c.t)
+
+    # -- state ----------------------------------------------------------------------------
+    def isConnected(self) -> bool:
+        self._rec("isConnected", is_input=False)
+        return True
+
+    def isProgramRunning(self) -> bool:
+        return self._rec("isProgramRunning", is_input=False).script_running
+
+    def getAsyncOperationProgress(self) -> int:
+        return self._rec("getAsyncOperationProgress", is_input=False).async_progress
+
+    def getTCPOffset(self) -> list[float]:
+        self._rec("getTCPOffset")
+        return [0.0, 0.0, 0.15, 0.0, 0.0, 0.0]
+
+    def isPoseWithinSafetyLimits(self, pose: list[float]) -> bool:
+        self._rec("isPoseWithinSafetyLimits", list(pose))
+        return True
+
+    # -- watchdog -------------------------------------------------------------------------
+    def setWatchdog(self, min_frequency: float = 10.0) -> bool:
+        c = self._rec("setWatchdog", min_frequency)
+        c.watchdog_min_hz = float(min_frequency)
+        return True
+
+    def kickWatchdog(self) -> bool:
+        self._rec("kickWatchdog")
+        return True
+
+    def reuploadScript(self) -> bool:
+        c = self._rec("reuploadScript")
+        if not c.script_running:
+            c.script_running = True
+            c.watchdog_tripped = False
+            c.watchdog_min_hz = None
+            c._last_input_t = c.t
+        return True
+
+    # -- motion ---------------------------------------------------------------------------
+    def moveL(
+        self,
+        pose: list[float],
+        speed: float = 0.25,
+        acceleration: float = 1.2,
+        asynchronous: bool = False,
+    ) -> bool:
+        c = self._rec("moveL", list(pose), speed, acceleration, asynchronous)
+        if not c.script_running:
+            return False
+        p1, R1 = _pose_arg(pose, "moveL")
+        dist = float(np.linalg.norm(p1 - c.p))
+        ang = float(np.linalg.norm(_rotvec(c.R.T @ R1)))
+        duration = max(dist / speed, ang / 1.0, 1e-3)
+        c.servo_target = None
+        c._move = {"p0": c.p.copy(), "p1": p1, "R0": c.R.copy(), "t0": c.t}
+        c._move.update(rv01=_rotvec(c.R.T @ R1), duration=duration)
+        c.mode = "move"
+        if asynchronous:
+            c.async_progress = 0
+            return True
+        c.advance(duration + c.substep_s)
+        return c.script_running
+
+    def servoL(
+        self,
+        pose: list[float],
+        speed: float,
+        acceleration: float,
+        time: float,
+        lookahead_time: float,
+        gain: float,
+    ) -> bool:
+        c = self._rec("servoL", list(pose), speed, acceleration, time, lookahead_time, gain)
+        if not c.script_running:
+            return False
+        if not 0.03 <= lookahead_time <= 0.2 or not 100 <= gain <= 2000:
+            raise RuntimeError("fake RTDE: servoL lookahead_time/gain out of range")
+        c.servo_target = _pose_arg(pose, "servoL")
+        c._move = None
+        c.mode = "servo"
+        return True
+
+    def servoStop(self, a: float = 10.0) -> bool:
+        c = self._rec("servoStop", a)
+        if c.mode == "servo":
+            c.servo_target = None
+            c.mode = "idle"
+        return True
+
+    def stopL(self, a: float = 10.0, asynchronous: bool = False) -> None:
+        c = self._rec("stopL", a, asynchronous)
+        c._halt()
+
+    def speedL(self, xd: list[float], acceleration: float = 0.25, time: float = 0.0) -> bool:
+        c = self._rec("speedL", list(xd), acceleration, time)
+        if not c.script_running:
+            return False
+        c._speed = np.asarray(xd, dtype=float).copy()
+        c.mode = "speed"
+        return True
+
+    def speedStop(self, a: float = 10.0) -> bool:
+        c = self._rec("speedStop", a)
+        c._speed[:] = 0.0
+        if c.mode == "speed":
+            c.mode = "idle"
+        return True
+
+    def teachMode(self) -> bool:
+        c = self._rec("teachMode")
+        if not c.script_running:
+            return False
+        c.mode = "teach"
+        c._teach_t0 = c.t
+        return True
+
+    def endTeachMode(self) -> bool:
+        c = self._rec("endTeachMode")
+        if c.mode == "teach":
+            c.mode = "idle"
+        return True
+
+    def zeroFtSensor(self) -> bool:
+        c = self._rec("zeroFtSensor")
+        c.ft_zero = c._raw_force_for_zero()
+        return True
+
+    def stopScript(self) -> None:
+        c = self._rec("stopScript")
+        c._halt()
+        c.script_running = False
+
+    def disconnect(self) -> None:
+        self._rec("disconnect", is_input=False)
+
+
+class FakeRTDEReceive:
+    """Fake ``rtde_receive.RTDEReceiveInterface`` bound to a :class:`FakeUR7e`."""
+
+    def __init__(self, cell: FakeUR7e) -> None:
+        self._cell = cell
+
+    def _rec(self, method: str, *args: object) -> FakeUR7e:
+        self._cell.record("receive", method, args, is_input=False)
+        return self._cell
+
+    def getTimestamp(self) -> float:
+        c = self._rec("getTimestamp")
+        frozen = c._stale()
+        return frozen["ts"] if frozen else c._timestamp_now()
+
+    def getActualTCPPose(self) -> list[float]:
+        c = self._rec("getActualTCPPose")
+        frozen = c._stale()
+        return list(frozen["pose"]) if frozen else c._pose_now()
+
+    def getActualTCPForce(self) -> list[float]:
+        c = self._rec("getActualTCPForce")
+        frozen = c._stale()
+        return list(frozen["force"]) if frozen else c._force_now()
+
+    def getActualQ(self) -> list[float]:
+        self._rec("getActualQ")
+        return list(FAKE_Q)
+
+    def getRobotMode(self) -> int:
+        self._rec("getRobotMode")
+        return 7  # ROBOT_MODE_RUNNING
+
+    def getSafetyMode(self) -> int:
+        self._rec("getSafetyMode")
+        return 1  # NORMAL
+
+    def isProtectiveStopped(self) -> bool:
+        self._rec("isProtectiveStopped")
+        return False
+
+    def isEmergencyStopped(self) -> bool:
+        self._rec("isEmergencyStopped")
+        return False
+
+    def isConnected(self) -> bool:
+        self._rec("isConnected")
+        return True
+
+    def disconnect(self) -> None:
+        self._rec("disconnect")
+
+
+__all__ = [
+    "FAULT_KINDS",
+    "MOTION_METHODS",
+    "FakeRTDEControl",
+    "FakeRTDEReceive",
+    "FakeUR7e",
+    "InjectedFault",
+]

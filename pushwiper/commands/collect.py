@@ -1,0 +1,99 @@
+"""Collect expert demonstrations in the stain proxy (the paper's 150-task protocol).
+
+Every push is recorded with the mask it was planned from and p_cap in a
+LeRobotDataset v3-style folder (see docs/policy.md).  Re-running with the same
+--output_dir resumes: finished tasks are skipped.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--output_dir", required=True, help="dataset folder (created or resumed)")
+    parser.add_argument(
+        "--tasks", type=int, default=150, help="tasks: half ketchup, half peanut butter, 1/3 simple"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="task seeds are seed*100000 + i")
+    parser.add_argument("--jobs", type=int, default=1, help="worker processes")
+    parser.add_argument("--max_strokes", type=int, default=6, help="pushes per task at most")
+    parser.add_argument("--no_progress", action="store_true", help="no progress bar")
+
+
+def _episode(args: tuple):
+    from pushwiper.expert import ExpertPlanner
+    from pushwiper.policy.closed_loop import run_episode
+
+    task, max_strokes = args
+    return run_episode(task, ExpertPlanner(seed=task.seed), max_strokes=max_strokes)
+
+
+def collect(
+    output_dir, *, tasks: int = 150, seed: int = 0, jobs: int = 1, max_strokes: int = 6, progress=True
+) -> dict:
+    """Run the expert on the protocol tasks and write the dataset; returns totals."""
+    from pushwiper.errors import InvalidInputError
+    from pushwiper.policy.closed_loop import protocol_tasks
+    from pushwiper.policy.dataset import DemoWriter
+    from pushwiper.sim import SimConfig
+
+    if tasks < 1 or jobs < 1 or max_strokes < 1:
+        raise InvalidInputError(
+            f"tasks, jobs and max_strokes must be >= 1, got {tasks}, {jobs}, {max_strokes}"
+        )
+    writer = DemoWriter(output_dir, frame=SimConfig().frame, robot_type="pushwiper_proxy")
+    todo = [t for t in protocol_tasks(tasks, seed) if not writer.has_episode(t.key)]
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(todo), desc="collect", unit="task")
+    work = [(t, max_strokes) for t in todo]
+    if jobs > 1:
+        import multiprocessing as mp
+
+        pool = mp.get_context("spawn").Pool(jobs)
+        results = pool.imap(_episode, work)
+    else:
+        pool = None
+        results = map(_episode, work)
+    try:
+        for res in results:
+            t = res.task
+            writer.begin_episode(t.key, material=t.material, layout=t.layout, seed=t.seed)
+            for m, a in zip(res.masks, res.actions, strict=True):
+                writer.add(m, res.p_cap, a)
+            writer.end_episode(
+                cs=res.cs,
+                initial_pixels=res.initial_pixels,
+                final_pixels=res.final_pixels,
+                strokes=len(res.actions),
+                stop_reason=res.stop_reason,
+            )
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(pushes=writer.num_frames)
+    finally:
+        if pool is not None:
+            pool.terminate()
+        if bar is not None:
+            bar.close()
+        writer.close()
+    return {"episodes": writer.num_episodes, "frames": writer.num_frames, "new_tasks": len(todo)}
+
+
+def run(args: argparse.Namespace) -> int:
+    totals = collect(
+        args.output_dir,
+        tasks=args.tasks,
+        seed=args.seed,
+        jobs=args.jobs,
+        max_strokes=args.max_strokes,
+        progress=not args.no_progress,
+    )
+    print(
+        f"{args.output_dir}: {totals['episodes']} episodes, {totals['frames']} pushes "
+        f"({totals['new_tasks']} tasks collected now)"
+    )
+    return 0

@@ -1,0 +1,78 @@
+"""Reproduce the paper's tables in the pymunk stain proxy.
+
+Table I (FC, PO, Push-Wiper on ketchup and peanut butter, simple and complex, matched
+time budget), unseen stains (Push-Wiper zero-shot), the post-processing ablation and,
+with ``--table curved``, the curved-surface table.  Writes results.json, tables.md,
+CSV files and PNG plots (CS versus time, masks per step) to ``--output_dir``, and prints
+the Markdown tables with the paper's real-robot numbers beside the proxy's.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+TABLE_CHOICES = ("main", "unseen", "post", "curved", "all")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--quick", action="store_true", help="1 trial per cell, few strokes (seconds)"
+    )
+    parser.add_argument(
+        "--table",
+        choices=TABLE_CHOICES,
+        default="all",
+        help="which table to run (all = main, unseen, post; curved needs the robot extra)",
+    )
+    parser.add_argument(
+        "--trials", type=int, default=None, help="trials per cell (default 10; quick 1)"
+    )
+    parser.add_argument(
+        "--jobs", type=int, default=1, help="worker processes (results do not depend on it)"
+    )
+    parser.add_argument(
+        "--output_dir", default="outputs/eval", help="folder for JSON/Markdown/CSV/PNG"
+    )
+    parser.add_argument(
+        "--seed", type=int, default=0, help="base seed of every trial's layout and planner"
+    )
+    parser.add_argument(
+        "--push_wiper",
+        choices=("policy", "expert"),
+        default="policy",
+        help="Push-Wiper planner: the shipped policy checkpoint or the scripted expert",
+    )
+    parser.add_argument(
+        "--po",
+        choices=("po", "po_synth"),
+        default="po",
+        help="PO planner: the PO checkpoint or the synthesis tool directly (oracle)",
+    )
+    parser.add_argument(
+        "--max_strokes", type=int, default=None, help="Push-Wiper stroke cap (default 25; quick 4)"
+    )
+    parser.add_argument("--no_progress", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    from pushwiper.evaluation import EvalConfig, evaluate
+
+    tables = ("main", "unseen", "post") if args.table == "all" else (args.table,)
+    overrides: dict = {
+        "tables": tables,
+        "seed": args.seed,
+        "jobs": args.jobs,
+        "push_wiper": args.push_wiper,
+        "po": args.po,
+    }
+    if args.trials is not None:
+        overrides["trials"] = args.trials
+        overrides["post_trials"] = None if not args.quick else args.trials
+    if args.max_strokes is not None:
+        overrides["max_strokes"] = args.max_strokes
+    config = EvalConfig.quick(**overrides) if args.quick else EvalConfig(**overrides)
+    report = evaluate(config, args.output_dir, progress=not args.no_progress)
+    print(report["markdown"])
+    for name, path in report["files"].items():
+        print(f"{name}: {path}")
+    return 0

@@ -1,0 +1,97 @@
+"""Run the pymunk stain proxy with a scripted push sequence and print the cleaning score.
+
+Example::
+
+    pushwiper sim --layout complex --material peanut_butter --record out.mp4
+
+The pushes come from the scripted expert (``pushwiper.expert.ExpertPlanner``) when it is
+installed, else from a built-in inward-push script (broadside pushes from the stain's
+far side towards its centroid).  A scrape follows every push.  ``--record`` writes an
+mp4 or a GIF of the episode (pygame, headless).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--layout", default="complex", help="simple, complex, solid or a PNG mask path")
+    parser.add_argument("--material", default="ketchup", help="ketchup, peanut_butter, liquid, solid, ...")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--strokes", type=int, default=12, help="maximum number of pushes")
+    parser.add_argument("--budget_s", type=float, default=130.0, help="simulated time budget [s]")
+    parser.add_argument("--planner", choices=("auto", "expert", "inward", "full_cover"), default="auto")
+    parser.add_argument("--record", default=None, help="write the episode to this .mp4 or .gif")
+    parser.add_argument("--fps", type=float, default=8.0, help="frames per simulated second")
+
+
+def inward_stroke(mask, frame, k: int):
+    """A broadside push from beyond the farthest stain pixel (in a rotating direction) to
+    the stain centroid; ``k`` selects the direction (8 directions, 135 deg apart)."""
+    import numpy as np
+
+    from pushwiper.stroke import SPONGE, Stroke
+
+    pts = frame.mask_points_m(mask)
+    c = pts.mean(axis=0)
+    ang = k * 3.0 * math.pi / 4.0
+    d = np.array([math.cos(ang), math.sin(ang)])
+    reach = float(np.max((pts - c) @ d))
+    x0, x1, y0, y1 = frame.bounds_m
+    start = c + d * (reach + SPONGE.width_m / 2 + 0.01)
+    end = c + d * (SPONGE.width_m / 2)
+    start = np.clip(start, [x0, y0], [x1, y1])
+    line = np.linspace(start, end, 16)
+    yaw = math.atan2(-d[1], -d[0]) - math.pi / 2
+    return Stroke(np.column_stack((line, np.full(16, yaw))), frame.bounds_m, {"planner": "inward"})
+
+
+def run(args: argparse.Namespace) -> int:
+    from pushwiper.errors import NothingToClean
+    from pushwiper.sim import StainEnv
+    from pushwiper.sim.video import VideoWriter
+
+    env = StainEnv()
+    _, info = env.reset(seed=args.seed, options={"layout": args.layout, "material": args.material})
+    planner = None
+    if args.planner in ("auto", "expert"):
+        try:
+            from pushwiper.expert import ExpertPlanner
+
+            planner = ExpertPlanner(seed=args.seed)
+        except ImportError:
+            if args.planner == "expert":
+                raise
+    if args.planner == "full_cover":
+        from pushwiper.baselines.full_cover import FullCoverPlanner
+
+        planner = FullCoverPlanner()
+    writer = VideoWriter(args.record, fps=args.fps) if args.record else None
+    if writer:
+        writer.add(env.render())
+        env.start_recording(writer.add, fps=args.fps)
+    name = type(planner).__name__ if planner else "inward pushes"
+    print(f"sim: {args.layout} {args.material} seed {args.seed}: {info['stain_pixels']} px, planner {name}")
+    for k in range(args.strokes):
+        obs = env.observation()
+        try:
+            stroke = planner.plan(obs) if planner else inward_stroke(obs.mask, obs.frame, k)
+        except NothingToClean:
+            break
+        _, _, terminated, _, info = env.step(stroke)
+        print(
+            f"  stroke {k + 1}: {info['stain_pixels']} px, CS {info['cs']:.1f}, "
+            f"K {info['components']}, t {info['sim_time_s']:.1f} s"
+        )
+        if writer:
+            for _ in range(3):
+                writer.add(env.render())
+        if terminated or env.sim_time_s >= args.budget_s:
+            break
+    print(f"CS {env.cleaning_score():.2f}  (sim time {env.sim_time_s:.1f} s)")
+    if writer:
+        env.stop_recording()
+        print(f"wrote {writer.close()}")
+    return 0

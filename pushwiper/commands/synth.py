@@ -1,0 +1,67 @@
+"""pygame trajectory synthesis on a binary stain map.
+
+Without ``--interactive``: synthesise the PO global sweep for ``MASK.png`` (non-zero =
+stain), render it like the paper's PO figure (sponge blue at the start, green at the end)
+to ``--output`` and print the stroke as JSON.  With ``--interactive``: open a window over
+the mask to label strokes by hand (drag the sponge with the mouse; r/R rotate, Enter
+accept, Backspace undo, Esc quit); the strokes are written as JSON to ``--strokes``.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("mask", help="binary stain PNG (non-zero = stain), 480x640 or any size")
+    parser.add_argument("--output", default="plan.png", help="PNG of the plan (sweep mode)")
+    parser.add_argument("--interactive", action="store_true", help="label strokes by hand")
+    parser.add_argument("--strokes", default="strokes.json", help="JSON of the labelled strokes")
+    parser.add_argument(
+        "--work_area",
+        type=float,
+        nargs=2,
+        default=(0.50, 0.40),
+        metavar=("WIDTH_M", "HEIGHT_M"),
+        help="metres covered by the image along x (columns) and y (rows)",
+    )
+    parser.add_argument("--scale", type=float, default=1.0, help="display/render scale")
+    parser.add_argument("--lane_spacing", type=float, default=0.09, help="sweep lane spacing [m]")
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+    from pathlib import Path
+
+    import cv2
+
+    from pushwiper._io import atomic_write_json
+    from pushwiper.baselines.po_synthesis import (
+        SweepConfig,
+        label_interactively,
+        save_plan_png,
+        synthesise_sweep,
+        synthesise_sweep_path,
+    )
+    from pushwiper.errors import InvalidInputError
+    from pushwiper.frames import CaptureFrame
+
+    img = cv2.imread(str(Path(args.mask)), cv2.IMREAD_GRAYSCALE)
+    if img is None:
+        raise InvalidInputError(f"mask {args.mask} is not a readable image")
+    mask = img > 127
+    frame = CaptureFrame.orthographic(mask.shape, tuple(args.work_area))
+    if args.interactive:
+        strokes = label_interactively(mask, frame, scale=args.scale)
+        atomic_write_json(
+            args.strokes, {"frame": frame.to_dict(), "strokes": [s.to_dict() for s in strokes]}
+        )
+        print(f"{len(strokes)} strokes -> {args.strokes}")
+        return 0
+    config = SweepConfig(lane_spacing_m=args.lane_spacing)
+    stroke = synthesise_sweep(mask, frame, config)
+    path = synthesise_sweep_path(mask, frame, config)
+    save_plan_png(args.output, mask, stroke, frame, path_m=path, scale=args.scale)
+    print(json.dumps(stroke.to_dict()))
+    print(f"plan -> {args.output}")
+    return 0

@@ -1,0 +1,112 @@
+"""Closed-loop gathering in the proxy: perceive -> plan -> execute -> scrape, repeated.
+
+Used by ``pushwiper collect`` (expert demonstrations) and by the policy-vs-expert
+evaluation.  Imports the proxy (pymunk) only when called.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pushwiper.errors import NothingToClean
+
+#: The paper's protocol: 75 ketchup + 75 peanut butter, each 25 simple + 50 complex.
+MATERIALS = ("ketchup", "peanut_butter")
+
+
+@dataclass(frozen=True)
+class Task:
+    """One cleaning task: ``key`` is stable across runs (used to resume)."""
+
+    key: str
+    material: str
+    layout: str
+    seed: int
+
+
+def protocol_tasks(n_tasks: int = 150, seed: int = 0, materials=MATERIALS) -> list[Task]:
+    """The paper's task mix for ``n_tasks``: split evenly over ``materials``, a third simple.
+
+    ``n_tasks=150`` gives 75 + 75 tasks, each 25 simple + 50 complex.  Task seeds are
+    ``seed * 100_000 + i`` so disjoint ``seed`` values give held-out layouts.
+    """
+    tasks = []
+    per = [n_tasks // len(materials) + (1 if i < n_tasks % len(materials) else 0) for i in range(len(materials))]
+    i = 0
+    for mat, n in zip(materials, per, strict=True):
+        n_simple = round(n / 3)
+        for j in range(n):
+            layout = "simple" if j < n_simple else "complex"
+            tasks.append(Task(f"{mat}/{layout}/{i:04d}", mat, layout, seed * 100_000 + i))
+            i += 1
+    return tasks
+
+
+@dataclass
+class EpisodeResult:
+    """Outcome of one closed-loop episode (masks at the proxy's resolution)."""
+
+    task: Task
+    masks: list[np.ndarray] = field(default_factory=list)  # mask each stroke was planned from
+    actions: list[np.ndarray] = field(default_factory=list)  # (16, 3) per stroke
+    p_cap: np.ndarray | None = None
+    initial_pixels: int = 0
+    final_pixels: int = 0
+    cs: float = 0.0
+    stop_reason: str = ""
+    plan_seconds: list[float] = field(default_factory=list)
+
+
+def run_episode(
+    task: Task,
+    planner,
+    *,
+    max_strokes: int = 8,
+    sim_config=None,
+    on_stroke=None,
+) -> EpisodeResult:
+    """Run ``planner`` (``plan(obs) -> Stroke``) on ``task`` until the stain is below
+    q_th, the planner finds nothing to clean, or ``max_strokes`` pushes were made.
+
+    ``on_stroke(mask, p_cap, actions)`` is called after each planned push.
+    """
+    import time
+
+    from pushwiper.sim import SimConfig, StainEnv
+
+    env = StainEnv(sim_config or SimConfig())
+    _, info = env.reset(seed=task.seed, options={"layout": task.layout, "material": task.material})
+    res = EpisodeResult(task, initial_pixels=int(info["stain_pixels"]), p_cap=env.T_base_cap.copy())
+    q_th = env.config.q_th_px
+    stop = "max_strokes"
+    pixels = res.initial_pixels
+    for _ in range(max_strokes):
+        if pixels < q_th:
+            stop = "q_th"
+            break
+        obs = env.observation()
+        t0 = time.perf_counter()
+        try:
+            stroke = planner.plan(obs)
+        except NothingToClean:
+            stop = "nothing_to_clean"
+            break
+        res.plan_seconds.append(time.perf_counter() - t0)
+        res.masks.append(obs.mask.copy())
+        res.actions.append(np.array(stroke.actions))
+        if on_stroke is not None:
+            on_stroke(obs.mask, obs.T_base_cap, stroke.actions)
+        _, _, terminated, truncated, info = env.step(stroke)
+        pixels = int(info["stain_pixels"])
+        if terminated:
+            stop = "q_th"
+            break
+        if truncated:
+            stop = "time_budget"
+            break
+    res.final_pixels = pixels
+    res.cs = float(env.cleaning_score(pixels))
+    res.stop_reason = stop
+    return res

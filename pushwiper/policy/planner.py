@@ -1,0 +1,264 @@
+"""``plan_stroke(mask)`` and the :class:`Planner` behind it.
+
+The planner loads a checkpoint once (the shipped default lazily, cached), owns its RNG
+and caches the traced U-Net per batch size.  One plan: resize the mask to 96 x 96
+(``cv2.INTER_AREA`` + threshold 0.5), encode it once, run 10 DDIM steps on K noise
+samples in one batch, unnormalise, map from the training frame to the caller's frame
+and, for K > 1, return the sample whose mask-space predicted push
+(:func:`pushwiper.expert.predict_push`) gives the lowest ``J = D + lambda K``:
+the policy's multimodality is used, not averaged away.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import threading
+from pathlib import Path
+
+import numpy as np
+
+from pushwiper._validate import as_array, as_mask
+from pushwiper.errors import InvalidInputError, NothingToClean
+from pushwiper.frames import DEFAULT_WORK_AREA_M, CaptureFrame, default_capture_pose, pose_to_vector
+from pushwiper.stroke import Stroke
+
+#: The checkpoint shipped in the package.
+DEFAULT_CHECKPOINT = Path(__file__).resolve().parent.parent / "checkpoints" / "pushwiper_dp"
+
+
+def _resolve(checkpoint_dir: str | os.PathLike | None) -> Path:
+    """Accept a pretrained_model dir, a training output dir, or None (shipped default)."""
+    if checkpoint_dir is None:
+        return DEFAULT_CHECKPOINT
+    p = Path(checkpoint_dir)
+    for cand in (p, p / "pretrained_model", p / "last" / "pretrained_model"):
+        if (cand / "config.json").exists():
+            return cand
+    return p  # load_checkpoint raises a CheckpointError naming it
+
+
+class Planner:
+    """Diffusion-policy stroke planner.
+
+    Args:
+        checkpoint_dir: checkpoint folder (``config.json`` + ``model.safetensors``), a
+            ``pushwiper train`` output folder, or None for the shipped default.
+        device: torch device ("cpu" or "cuda").
+        seed: seeds the planner's RNG (per-call ``seed`` overrides it for that call).
+        num_threads: torch CPU threads (None: leave torch's setting).
+        trace: trace the U-Net with ``torch.jit.trace`` once per batch size (faster on CPU).
+        num_samples: samples drawn per :meth:`plan` call (best by predicted J).
+    """
+
+    name = "policy"
+
+    def __init__(
+        self,
+        checkpoint_dir: str | os.PathLike | None = None,
+        *,
+        device: str = "cpu",
+        seed: int | None = None,
+        num_threads: int | None = None,
+        trace: bool = True,
+        num_samples: int = 1,
+    ) -> None:
+        import torch
+
+        from pushwiper.policy.checkpoint import load_checkpoint
+        from pushwiper.policy.ddim import DDIM
+
+        if num_threads is not None:
+            torch.set_num_threads(int(num_threads))
+        self.checkpoint_dir = _resolve(checkpoint_dir)
+        self.model, self.meta = load_checkpoint(self.checkpoint_dir, device)
+        self.config = self.meta.policy
+        self.device = device
+        c = self.config
+        self.ddim = DDIM(c.num_train_timesteps, c.num_inference_steps, c.beta_schedule, c.clip_sample)
+        self.train_frame96 = self.meta.frame.resized(tuple(c.image_shape))
+        self._torch_gen = torch.Generator(device=device)
+        self.rng = np.random.default_rng(seed)
+        self._trace = trace
+        self._traced: dict[int, object] = {}
+        self._lock = threading.Lock()
+        if isinstance(num_samples, bool) or not isinstance(num_samples, int) or num_samples < 1:
+            raise InvalidInputError(f"num_samples must be an integer >= 1, got {num_samples!r}")
+        self.num_samples = num_samples
+
+    # -- public -------------------------------------------------------------------------
+    def plan(self, obs) -> Stroke:
+        """StrokePlanner protocol: plan from an Observation (mask, T_base_cap, frame)."""
+        return self.plan_mask(obs.mask, obs.T_base_cap, obs.frame, num_samples=self.num_samples)
+
+    def reset(self, seed: int | None = None) -> None:
+        """Reseed the planner's RNG (weights and traces are kept)."""
+        self.rng = np.random.default_rng(seed)
+
+    def plan_mask(
+        self,
+        mask: np.ndarray,
+        p_cap: np.ndarray | None = None,
+        frame: CaptureFrame | None = None,
+        *,
+        seed: int | None = None,
+        num_samples: int = 1,
+    ) -> Stroke:
+        """Plan one stroke for ``mask`` (bool H x W, True = stain); see :func:`plan_stroke`."""
+        m = as_mask(mask)
+        if not m.any():
+            raise NothingToClean("the mask holds no stain pixel: nothing to plan")
+        if frame is None:
+            frame = CaptureFrame.orthographic(m.shape, DEFAULT_WORK_AREA_M)
+        elif not isinstance(frame, CaptureFrame):
+            raise InvalidInputError(f"frame must be a CaptureFrame, got {type(frame).__name__}")
+        elif frame.image_shape != m.shape:
+            raise InvalidInputError(
+                f"mask shape {m.shape} does not match frame.image_shape {frame.image_shape}"
+            )
+        if isinstance(num_samples, bool) or not isinstance(num_samples, (int, np.integer)):
+            raise InvalidInputError(f"num_samples must be an integer >= 1, got {num_samples!r}")
+        if num_samples < 1:
+            raise InvalidInputError(f"num_samples must be >= 1, got {num_samples}")
+        state = self._state(p_cap)
+        from pushwiper.expert import resize_mask
+
+        m96 = resize_mask(m, tuple(self.config.image_shape))
+        if not m96.any():  # a stain smaller than half a policy pixel: keep any coverage
+            m96 = resize_mask(m, tuple(self.config.image_shape), threshold=0.0)
+        actions = self.sample(m96, state, int(num_samples), seed)  # (K, 16, 3), training frame
+        best = 0
+        scores = None
+        if num_samples > 1:
+            scores = self.score(m96, actions)
+            best = int(np.argmin(scores))
+        out = self._to_frame(actions[best], frame)
+        meta = {"planner": "policy", "checkpoint": str(self.checkpoint_dir), "num_samples": int(num_samples)}
+        if scores is not None:
+            meta["predicted_J"] = float(scores[best])
+        return Stroke(out, frame.bounds_m, meta)
+
+    def sample(
+        self, mask96: np.ndarray, state7: np.ndarray, num_samples: int, seed: int | None = None
+    ) -> np.ndarray:
+        """(K, 16, 3) float64 strokes in metres of the *training* frame."""
+        import torch
+
+        seed = int(self.rng.integers(2**63 - 1)) if seed is None else int(seed)
+        with self._lock, torch.inference_mode():
+            self._torch_gen.manual_seed(seed)
+            c = self.config
+            mt = torch.as_tensor(mask96, dtype=torch.float32, device=self.device)[None, None]
+            st = torch.as_tensor(
+                self.meta.state_normalizer.normalize(state7)[None], dtype=torch.float32, device=self.device
+            )
+            cond = self.model.encode(mt, st).expand(num_samples, -1)
+            x = torch.randn(
+                (num_samples, c.horizon, c.action_dim), generator=self._torch_gen, device=self.device
+            )
+            unet = self._unet(num_samples, x, cond)
+            tt = {t: torch.full((num_samples,), int(t), device=self.device) for t in self.ddim.timesteps}
+            x = self.ddim.sample(lambda xt, t: unet(xt, tt[t], cond), x)
+            if c.clip_sample:
+                x = x.clamp(-1.0, 1.0)
+            y = x.cpu().numpy().astype(np.float64)
+        return self.meta.action_normalizer.unnormalize(y)
+
+    def score(self, mask96: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """(K,) predicted J [m] after each candidate (training frame, policy-resolution mask)."""
+        from pushwiper.expert import predict_push
+        from pushwiper.objective import aggregation_cost
+
+        out = np.empty(len(actions))
+        for i, a in enumerate(actions):
+            pred = predict_push(mask96, a, self.train_frame96)
+            out[i] = aggregation_cost(pred, frame=self.train_frame96) if pred.any() else 0.0
+        return out
+
+    # -- internals ----------------------------------------------------------------------
+    def _state(self, p_cap: object) -> np.ndarray:
+        if p_cap is None:
+            return pose_to_vector(default_capture_pose())
+        arr = np.asarray(p_cap, dtype=float) if not isinstance(p_cap, np.ndarray) else p_cap
+        if arr.shape == (4, 4):
+            return pose_to_vector(arr)
+        return as_array(arr, "p_cap", shape=(7,))
+
+    def _unet(self, k: int, x, cond):
+        if not self._trace or self.device != "cpu":
+            return self.model.unet
+        if k not in self._traced:
+            import warnings
+
+            import torch
+
+            t = torch.zeros(k, device=self.device)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                self._traced[k] = torch.jit.freeze(
+                    torch.jit.trace(self.model.unet, (x, t, cond), check_trace=False).eval()
+                )
+        return self._traced[k]
+
+    def _to_frame(self, actions: np.ndarray, frame: CaptureFrame) -> np.ndarray:
+        """Training-frame metres -> metres of ``frame`` through the 96 x 96 pixel grid."""
+        f96 = frame.resized(tuple(self.config.image_shape))
+        t96 = self.train_frame96
+        if f96 == t96:
+            return actions
+        xy = f96.pixels_to_metres(t96.metres_to_pixels(actions[:, :2]))
+        k = np.array([f96.sx / t96.sx, f96.sy / t96.sy])
+        axis = np.column_stack((np.cos(actions[:, 2]), np.sin(actions[:, 2]))) * k
+        return np.column_stack((xy, np.arctan2(axis[:, 1], axis[:, 0])))
+
+
+@functools.lru_cache(maxsize=4)
+def _cached_planner(path: str) -> Planner:
+    return Planner(path)
+
+
+def default_planner() -> Planner:
+    """The shipped checkpoint's planner, loaded on first use and cached."""
+    return _cached_planner(str(DEFAULT_CHECKPOINT))
+
+
+def plan_stroke(
+    mask: np.ndarray,
+    p_cap: np.ndarray | None = None,
+    frame: CaptureFrame | None = None,
+    *,
+    seed: int | None = None,
+    num_samples: int = 1,
+    policy: Planner | str | os.PathLike | None = None,
+) -> Stroke:
+    """Plan one segmented push for a stain mask with the diffusion policy.
+
+    Args:
+        mask: (H, W) bool, True = stain (uint8 0/1 or 0/255 accepted); any size,
+            resized to 96 x 96 with ``cv2.INTER_AREA`` + threshold 0.5.
+        p_cap: capture pose as 4x4 ``T_base_cap`` or (7,) (x, y, z, qx, qy, qz, qw);
+            None = :func:`pushwiper.frames.default_capture_pose`.
+        frame: pixel <-> metre map of ``mask``; None = the proxy's orthographic
+            0.50 x 0.40 m frame of the mask's shape.
+        seed: makes this call deterministic (None: the planner's RNG).
+        num_samples: K strokes drawn in one batch; the one with the lowest predicted
+            J after a mask-space push is returned.
+        policy: a :class:`Planner` or a checkpoint folder; None = the shipped default.
+
+    Returns:
+        A :class:`~pushwiper.stroke.Stroke` of 16 actions (x [m], y [m], dtheta [rad]) in
+        the capture frame of ``frame``, inside its work area.
+
+    Raises:
+        NothingToClean: the mask has no stain pixel.
+        InvalidInputError (ValueError): wrong mask shape/values, frame shape mismatch,
+            bad num_samples.  InvalidTypeError (TypeError): mask not a bool/uint8 array.
+        CheckpointError: the checkpoint is missing, of another version or shape.
+    """
+    if policy is None:
+        planner = default_planner()
+    elif isinstance(policy, Planner):
+        planner = policy
+    else:
+        planner = _cached_planner(str(_resolve(policy)))
+    return planner.plan_mask(mask, p_cap, frame, seed=seed, num_samples=num_samples)

@@ -1,0 +1,299 @@
+"""Training loop: AdamW, warm-up + cosine LR, EMA weights, seeded, resumable.
+
+Output folder::
+
+    output_dir/last/pretrained_model/{model.safetensors, config.json}   EMA weights: load
+                                                                        with Planner(dir)
+    output_dir/last/training_state/state.pt    raw weights, EMA, optimiser, step, RNGs
+                                               (torch.save of tensors/dicts, read back
+                                               with weights_only=True)
+
+A checkpoint is written every ``val_every`` steps and at the end; ``resume=True``
+continues from ``last`` (the same data and seed give the same run).  Works on CUDA
+when present (``device="auto"``), CPU otherwise.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from pushwiper._io import atomic_write_bytes
+from pushwiper.errors import CheckpointError, InvalidInputError
+from pushwiper.policy.checkpoint import CheckpointMeta, save_checkpoint
+from pushwiper.policy.config import PolicyConfig, TrainConfig
+from pushwiper.policy.dataset import DemoArrays, DemoDataset
+from pushwiper.policy.normalizer import MinMaxNormalizer
+
+LAST = "last"
+MODEL_DIR = "pretrained_model"
+STATE_FILE = "training_state/state.pt"
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    """Summary of a run: checkpoint dir, steps done, last losses, wall time [s]."""
+
+    checkpoint_dir: Path
+    steps: int
+    train_loss: float
+    val_loss: float | None
+    seconds: float
+    num_train_samples: int
+
+
+def lr_factor(step: int, warmup: int, total: int) -> float:
+    """Linear warm-up to 1 over ``warmup`` steps, then cosine decay to 0 at ``total``."""
+    if step < warmup:
+        return (step + 1) / warmup
+    progress = (step - warmup) / max(1, total - warmup)
+    return 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress)))
+
+
+def ema_decay(step: int, power: float, max_decay: float) -> float:
+    """Diffusion Policy's EMA warm-up: ``1 - (1 + step) ** -power``, capped."""
+    return min(max_decay, max(0.0, 1.0 - (1.0 + step) ** -power))
+
+
+def split_episodes(
+    episode_index: np.ndarray, val_fraction: float, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """Boolean (train, val) row masks, split by whole episodes."""
+    eps = np.unique(episode_index)
+    n_val = int(round(val_fraction * len(eps)))
+    if val_fraction > 0 and len(eps) >= 2:
+        n_val = max(1, n_val)
+    val_eps = rng.choice(eps, size=min(n_val, len(eps) - 1), replace=False) if n_val else []
+    val = np.isin(episode_index, val_eps)
+    return ~val, val
+
+
+def prepare_arrays(
+    arrays: DemoArrays, frame, policy: PolicyConfig, factor: int, rng: np.random.Generator
+):
+    """Augment, resize to the policy shape -> (masks (M,H,W) bool, states (M,7), actions (M,16,3))."""
+    from pushwiper.expert import resize_mask
+    from pushwiper.policy.augment import augment
+
+    masks = arrays.masks
+    shape = tuple(policy.image_shape)
+    f = frame.resized(masks.shape[1:])
+    m, a, src = augment(masks, arrays.actions.astype(float), f, factor, rng)
+    if m.shape[1:] != shape:
+        m = np.stack([resize_mask(x, shape) for x in m])
+    return m, arrays.states[src].astype(float), a
+
+
+def _device(name: str) -> str:
+    import torch
+
+    if name == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if name == "cuda" and not torch.cuda.is_available():
+        raise InvalidInputError("device 'cuda' was asked for but torch sees no CUDA device")
+    return name
+
+
+def train(
+    dataset: str | os.PathLike | DemoDataset,
+    output_dir: str | os.PathLike,
+    *,
+    policy: PolicyConfig | None = None,
+    config: TrainConfig | None = None,
+    resume: bool = False,
+    progress: bool = True,
+    log=print,
+) -> TrainResult:
+    """Train a diffusion policy on a :class:`DemoDataset`; returns the summary.
+
+    ``resume=True`` continues from ``output_dir/last`` (its stored configs win).
+    """
+    import torch
+
+    from pushwiper.policy.ddim import DDIM
+    from pushwiper.policy.model import DiffusionPolicyNet
+
+    out = Path(output_dir)
+    ds = dataset if isinstance(dataset, DemoDataset) else DemoDataset(dataset)
+    state_path = out / LAST / STATE_FILE
+    saved = None
+    if resume:
+        if not state_path.exists():
+            raise CheckpointError(f"cannot resume: {state_path} does not exist")
+        saved = torch.load(state_path, map_location="cpu", weights_only=True)
+        policy = PolicyConfig.from_dict(saved["policy"])
+        old = TrainConfig.from_dict(saved["train"])
+        new_steps = config.steps if config is not None else old.steps
+        config = TrainConfig.from_dict({**old.to_dict(), "steps": new_steps})
+    policy = policy or PolicyConfig()
+    config = config or TrainConfig()
+    if config.num_threads:
+        torch.set_num_threads(config.num_threads)
+    device = _device(config.device)
+
+    # -- data (deterministic for the seed) ----------------------------------------------
+    rng = np.random.default_rng(config.seed)
+    arrays = ds.arrays()
+    tr, va = split_episodes(arrays.episode_index, config.val_fraction, rng)
+    m_tr, s_tr, a_tr = prepare_arrays(arrays.subset(tr), ds.frame, policy, config.augment_factor, rng)
+    act_norm = MinMaxNormalizer.fit(a_tr)
+    state_norm = MinMaxNormalizer.fit(s_tr)
+
+    def tensors(m, s, a):
+        return (
+            torch.as_tensor(m[:, None], dtype=torch.float32, device=device),
+            torch.as_tensor(state_norm.normalize(s), dtype=torch.float32, device=device),
+            torch.as_tensor(act_norm.normalize(a), dtype=torch.float32, device=device),
+        )
+
+    M, S, A = tensors(m_tr, s_tr, a_tr)
+    if va.any():
+        m_va, s_va, a_va = prepare_arrays(arrays.subset(va), ds.frame, policy, 1, rng)
+        VM, VS, VA = tensors(m_va, s_va, a_va)
+    else:
+        VM = None
+
+    # -- model, EMA, optimiser ------------------------------------------------------------
+    torch.manual_seed(config.seed)
+    model = DiffusionPolicyNet(policy).to(device)
+    ema = copy.deepcopy(model).eval()
+    for p in ema.parameters():
+        p.requires_grad_(False)
+    opt = torch.optim.AdamW(
+        model.parameters(), lr=config.lr, betas=(0.95, 0.999), weight_decay=config.weight_decay
+    )
+    sched = torch.optim.lr_scheduler.LambdaLR(
+        opt, lambda s: lr_factor(s, config.warmup_steps, config.steps)
+    )
+    ddim = DDIM(
+        policy.num_train_timesteps,
+        policy.num_inference_steps,
+        policy.beta_schedule,
+        policy.clip_sample,
+    )
+    gen = torch.Generator(device=device).manual_seed(config.seed)
+    step = 0
+    if saved is not None:
+        model.load_state_dict(saved["model"])
+        ema.load_state_dict(saved["ema"])
+        opt.load_state_dict(saved["optimizer"])
+        sched.load_state_dict(saved["scheduler"])
+        gen.set_state(saved["generator"].to(gen.get_state().device))
+        step = int(saved["step"])
+    n = M.shape[0]
+
+    def loss_on(net, m, s, a, g):
+        t = torch.randint(0, policy.num_train_timesteps, (a.shape[0],), device=device, generator=g)
+        noise = torch.randn(a.shape, device=device, generator=g)
+        pred = net.denoise(ddim.add_noise(a, noise, t), t, net.encode(m, s))
+        return torch.nn.functional.mse_loss(pred, a)
+
+    def val_loss() -> float | None:
+        if VM is None:
+            return None
+        g = torch.Generator(device=device).manual_seed(12345)
+        with torch.no_grad():
+            total, count = 0.0, 0
+            for i in range(0, VM.shape[0], 256):
+                sl = slice(i, i + 256)
+                b = VM[sl].shape[0]
+                total += float(loss_on(ema, VM[sl], VS[sl], VA[sl], g)) * b
+                count += b
+        return total / count
+
+    def save(train_loss: float, vloss: float | None, seconds: float) -> Path:
+        ckpt = out / LAST / MODEL_DIR
+        save_checkpoint(
+            ckpt,
+            ema.state_dict(),
+            CheckpointMeta(
+                policy,
+                act_norm,
+                state_norm,
+                ds.frame,
+                {
+                    "train": config.to_dict(),
+                    "training": {
+                        "step": step,
+                        "train_loss": train_loss,
+                        "val_loss": vloss,
+                        "wall_time_s": seconds,
+                        "num_train_samples": int(n),
+                        "dataset": str(ds.root),
+                        "dataset_frames": len(arrays),
+                        "device": device,
+                    },
+                },
+            ),
+        )
+        import io
+
+        buf = io.BytesIO()
+        torch.save(
+            {
+                "policy": policy.to_dict(),
+                "train": config.to_dict(),
+                "model": model.state_dict(),
+                "ema": ema.state_dict(),
+                "optimizer": opt.state_dict(),
+                "scheduler": sched.state_dict(),
+                "generator": gen.get_state(),
+                "step": step,
+            },
+            buf,
+        )
+        atomic_write_bytes(state_path, buf.getvalue())
+        return ckpt
+
+    log(
+        f"training on {n} samples ({len(arrays)} pushes x{config.augment_factor} augmentation), "
+        f"device {device}, steps {step}->{config.steps}"
+    )
+    t0 = time.perf_counter()
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=config.steps, initial=step, desc="train", unit="step")
+    running = float("nan")
+    vloss = None
+    model.train()
+    while step < config.steps:
+        idx = torch.randint(0, n, (min(config.batch_size, n),), device=device, generator=gen)
+        loss = loss_on(model, M[idx], S[idx], A[idx], gen)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        sched.step()
+        decay = ema_decay(step, config.ema_power, config.ema_max_decay)
+        with torch.no_grad():
+            for pe, pm in zip(ema.parameters(), model.parameters(), strict=True):
+                pe.mul_(decay).add_(pm.detach(), alpha=1.0 - decay)
+            for be, bm in zip(ema.buffers(), model.buffers(), strict=True):
+                be.copy_(bm)
+        step += 1
+        lv = loss.item()
+        running = lv if math.isnan(running) else 0.98 * running + 0.02 * lv
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(loss=f"{running:.4f}", lr=f"{sched.get_last_lr()[0]:.1e}")
+        if step % config.val_every == 0 or step == config.steps:
+            vloss = val_loss()
+            save(running, vloss, time.perf_counter() - t0)
+            msg = f"step {step}: train loss {running:.4f}"
+            if vloss is not None:
+                msg += f", val loss {vloss:.4f}"
+            (bar.write if bar is not None else log)(msg)
+    if bar is not None:
+        bar.close()
+    seconds = time.perf_counter() - t0
+    if saved is not None and step == int(saved["step"]):
+        vloss = val_loss()
+    ckpt = save(running, vloss, seconds)
+    return TrainResult(ckpt, step, running, vloss, seconds, int(n))

@@ -1,0 +1,442 @@
+"""The cleaning runner: the paper's cycle, the same for every executor and planner.
+
+::
+
+    observe -> plan (Stroke) -> ASPI (PoseTrajectory) -> execute -> scrape -> observe ...
+
+until the stain area is below ``q_th_px`` (the paper's 100 px), a stroke cap or a time
+budget is reached; then the post-processing phase (dab, scrape, rinse, squeeze, final
+wipe; :func:`pushwiper.postprocess.post_processing_sequence`).  Every step can be
+logged to a run folder (:mod:`pushwiper.run_report` describes the layout) that
+``pushwiper report RUN`` summarises.
+
+The runner only knows the :class:`~pushwiper.executor.Executor` protocol and the
+``plan(obs) -> Stroke`` planner protocol; executors come from the registry.
+"""
+
+from __future__ import annotations
+
+import io
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from pushwiper._io import atomic_write_bytes, atomic_write_json, write_png
+from pushwiper._validate import positive
+from pushwiper.errors import (
+    ExecutionFault,
+    InvalidInputError,
+    InvalidTypeError,
+    NothingToClean,
+    TrajectoryRefused,
+)
+from pushwiper.executor import ExecutionReport, Executor, Observation
+from pushwiper.run_report import MASK_DIR, REPORT_DIR, RUN_FILE, RUN_FORMAT, STROKE_DIR, step_name
+from pushwiper.stroke import Stroke
+
+#: Reasons the gathering phase stops.
+STOP_REASONS = ("q_th", "max_strokes", "time_budget", "nothing_to_clean", "refused", "fault")
+
+
+@dataclass
+class CleaningResult:
+    """Outcome of one :func:`clean` run.
+
+    Attributes:
+        cs_before_post: CS [%] at the end of the gathering phase.
+        cs_after_post: CS [%] after post-processing (None if it did not run).
+        n_strokes: strokes executed in the gathering phase.
+        sim_time_s: executor time from the first observation to the end [s].
+        gathering_time_s: executor time spent in the gathering phase [s].
+        stain_pixels: stain pixels observed before the first stroke and after each one.
+        times_s: executor clock [s] at each of those observations.
+        strokes: the executed strokes.
+        reports: the execution reports of the strokes (same order).
+        stop_reason: one of :data:`STOP_REASONS`.
+        initial_mask, gathered_mask: masks before the first and after the last stroke.
+        post_mask: mask after post-processing (None if it did not run).
+        post_pixels: stain pixels of ``post_mask`` (None if it did not run).
+        refusals: trajectories the executor refused (they were replanned).
+        run_dir: the run folder, if one was written.
+        wall_time_s: wall-clock seconds the run took.
+    """
+
+    cs_before_post: float
+    cs_after_post: float | None
+    n_strokes: int
+    sim_time_s: float
+    gathering_time_s: float
+    stain_pixels: list[int]
+    times_s: list[float]
+    strokes: list[Stroke]
+    reports: list[ExecutionReport]
+    stop_reason: str
+    initial_mask: np.ndarray
+    gathered_mask: np.ndarray
+    post_mask: np.ndarray | None = None
+    post_pixels: int | None = None
+    refusals: list[str] = field(default_factory=list)
+    run_dir: Path | None = None
+    wall_time_s: float = 0.0
+
+    @property
+    def cs(self) -> float:
+        """The final CS [%]: after post-processing if it ran, else after gathering."""
+        return self.cs_before_post if self.cs_after_post is None else self.cs_after_post
+
+    def to_dict(self) -> dict:
+        """JSON-ready summary (no masks, no reports)."""
+        return {
+            "cs_before_post": self.cs_before_post,
+            "cs_after_post": self.cs_after_post,
+            "n_strokes": self.n_strokes,
+            "sim_time_s": self.sim_time_s,
+            "gathering_time_s": self.gathering_time_s,
+            "stain_pixels": list(self.stain_pixels),
+            "times_s": list(self.times_s),
+            "stop_reason": self.stop_reason,
+            "post_pixels": self.post_pixels,
+            "refusals": list(self.refusals),
+            "wall_time_s": self.wall_time_s,
+        }
+
+
+def default_score(before: np.ndarray, after: np.ndarray) -> float:
+    """The paper's CS on stain pixels (:func:`pushwiper.mask.cleaning_score`)."""
+    from pushwiper.mask import cleaning_score
+
+    return cleaning_score(before, after)
+
+
+# ---------------------------------------------------------------------------------------
+# run folder writer
+# ---------------------------------------------------------------------------------------
+def _report_arrays(report: ExecutionReport) -> tuple[dict[str, np.ndarray], dict]:
+    arrays = {
+        "times": report.times,
+        "achieved_positions": report.achieved_positions,
+        "commanded_positions": report.commanded_positions,
+        "force_z_n": report.force_z_n,
+        "tracking_error_m": report.tracking_error_m,
+        "force_error_n": report.force_error_n,
+    }
+    scalars: dict = {
+        "duration_s": report.duration_s,
+        "fault": report.fault,
+        "message": report.message,
+    }
+    extra = {}
+    for k, v in report.extra.items():
+        if isinstance(v, np.ndarray) and v.dtype != object:
+            arrays[f"extra_{k}"] = v
+        elif isinstance(v, (str, int, float, bool, type(None))) or (
+            isinstance(v, (list, tuple, dict)) and _jsonable(v)
+        ):
+            extra[k] = v
+        elif isinstance(v, np.generic):
+            extra[k] = v.item()
+    scalars["extra"] = extra
+    return {k: np.asarray(v) for k, v in arrays.items()}, scalars
+
+
+def _jsonable(v: object) -> bool:
+    import json
+
+    try:
+        json.dumps(v)
+    except (TypeError, ValueError):
+        return False
+    return True
+
+
+class _RunLog:
+    """Writes the run folder step by step (atomic files, ``run.json`` rewritten last)."""
+
+    def __init__(self, path: Path, meta: dict) -> None:
+        self.path = path
+        if (path / RUN_FILE).exists():
+            raise InvalidInputError(
+                f"run_dir {path} already holds a run ({RUN_FILE}); pick a new folder"
+            )
+        path.mkdir(parents=True, exist_ok=True)
+        self.meta = {"format": RUN_FORMAT, "status": "running", **meta, "steps": [], "events": []}
+        self._flush()
+
+    def _flush(self) -> None:
+        atomic_write_json(self.path / RUN_FILE, self.meta)
+
+    def observation(self, index: int, obs: Observation, stain_pixels: int) -> None:
+        write_png(self.path / MASK_DIR / f"{step_name(index)}.png", obs.mask)
+        entry = {"index": index, "stain_pixels": stain_pixels, "time_s": float(obs.time_s)}
+        if index == 0:
+            entry["T_base_cap"] = np.asarray(obs.T_base_cap).tolist()
+            entry["frame"] = obs.frame.to_dict()
+        self.meta["steps"].append(entry)
+        self._flush()
+
+    def stroke(self, index: int, stroke: Stroke, report: ExecutionReport) -> None:
+        name = step_name(index)
+        atomic_write_json(self.path / STROKE_DIR / f"{name}.json", stroke.to_dict())
+        arrays, scalars = _report_arrays(report)
+        buf = io.BytesIO()
+        np.savez_compressed(buf, **arrays)
+        atomic_write_bytes(self.path / REPORT_DIR / f"{name}.npz", buf.getvalue())
+        atomic_write_json(self.path / REPORT_DIR / f"{name}.json", scalars)
+        self._pending = {
+            "stroke": f"{STROKE_DIR}/{name}.json",
+            "report": f"{REPORT_DIR}/{name}",
+            "fault": report.fault,
+        }
+
+    def attach_pending(self) -> None:
+        if getattr(self, "_pending", None):
+            self.meta["steps"][-1].update(self._pending)
+            self._pending = None
+            self._flush()
+
+    def event(self, kind: str, **info) -> None:
+        self.meta["events"].append({"kind": kind, **info})
+        self._flush()
+
+    def post(self, obs: Observation, primitives: list[dict]) -> None:
+        write_png(self.path / MASK_DIR / "post.png", obs.mask)
+        self.meta["post"] = {"primitives": primitives, "time_s": float(obs.time_s)}
+        self._flush()
+
+    def finish(self, result: CleaningResult, status: str = "done") -> None:
+        self.meta["status"] = status
+        self.meta["result"] = result.to_dict()
+        self._flush()
+
+
+# ---------------------------------------------------------------------------------------
+# the cycle
+# ---------------------------------------------------------------------------------------
+def _name_of(obj: object) -> str:
+    n = getattr(obj, "name", None)
+    return n if isinstance(n, str) else type(obj).__name__
+
+
+def _scrape(obs: Observation, surface) -> object:
+    from pushwiper import postprocess
+
+    return postprocess.scrape(obs.T_base_cap, surface=surface)
+
+
+def clean(
+    executor: Executor,
+    planner,
+    *,
+    q_th_px: int = 100,
+    max_strokes: int = 30,
+    time_budget_s: float | None = None,
+    post_process: bool = True,
+    run_dir: str | Path | None = None,
+    aspi_config=None,
+    surface=None,
+    scrape_after_stroke: bool = True,
+    max_refusals: int = 3,
+    score: Callable[[np.ndarray, np.ndarray], float] | None = None,
+    meta: dict | None = None,
+) -> CleaningResult:
+    """Run the Push-Wiper cycle on ``executor`` with ``planner`` until the stain is gathered.
+
+    Args:
+        executor: any :class:`~pushwiper.executor.Executor` (sim, pinocchio, ur7e, ...).
+        planner: anything with ``plan(obs) -> Stroke`` (policy, expert, FC, PO).
+        q_th_px: stop gathering once fewer stain pixels than this remain (paper: 100).
+        max_strokes: stroke cap of the gathering phase.
+        time_budget_s: executor seconds available to the gathering phase; a stroke whose
+            trajectory would end past it is not started (the paper's matched budget).
+        post_process: run the post-processing phase afterwards.
+        run_dir: folder to log every step into (must not hold a run yet); None = no log.
+        aspi_config: :class:`pushwiper.aspi.ASPIConfig` for the stroke trajectories.
+        surface: the surface ASPI maps strokes onto; None = the executor's ``surface``
+            attribute if it has one, else the plane facing the camera.
+        scrape_after_stroke: scrape the sponge after every stroke (paper protocol).
+        max_refusals: consecutive refused trajectories tolerated (each is replanned).
+        score: CS function ``(mask_before, mask_after) -> %``; default the paper's CS
+            (pass :func:`pushwiper.mask.solid_cleaning_score`-based scoring for solids).
+        meta: extra entries for ``run.json`` (layout, material, seed ...).
+
+    Returns:
+        :class:`CleaningResult`.
+
+    Raises:
+        NothingToClean: the first observation holds no stain.
+        ExecutionFault: the executor faulted (the run folder is closed with status
+            ``"fault"`` first).
+    """
+    from pushwiper import aspi
+
+    if isinstance(q_th_px, bool) or not isinstance(q_th_px, (int, np.integer)) or q_th_px < 0:
+        raise InvalidInputError(f"q_th_px must be an integer >= 0, got {q_th_px!r}")
+    if (
+        isinstance(max_strokes, bool)
+        or not isinstance(max_strokes, (int, np.integer))
+        or max_strokes < 0
+    ):
+        raise InvalidInputError(f"max_strokes must be an integer >= 0, got {max_strokes!r}")
+    if time_budget_s is not None:
+        positive(time_budget_s, "time_budget_s")
+    if not callable(getattr(planner, "plan", None)):
+        raise InvalidTypeError(
+            f"planner must have a plan(obs) method, got {type(planner).__name__}"
+        )
+    for attr in ("observe", "execute", "run_primitive"):
+        if not callable(getattr(executor, attr, None)):
+            raise InvalidTypeError(f"executor must have {attr}(), got {type(executor).__name__}")
+    score_fn = score or default_score
+    surf = surface if surface is not None else getattr(executor, "surface", None)
+    wall0 = time.perf_counter()
+
+    obs = executor.observe()
+    initial = obs.mask.copy()
+    n0 = int(np.count_nonzero(initial))
+    if n0 == 0:
+        raise NothingToClean("the first observation holds no stain pixel")
+    t_start = float(executor.elapsed_s)
+    log = None
+    if run_dir is not None:
+        log = _RunLog(
+            Path(run_dir),
+            {
+                "executor": _name_of(executor),
+                "planner": _name_of(planner),
+                "settings": {
+                    "q_th_px": int(q_th_px),
+                    "max_strokes": int(max_strokes),
+                    "time_budget_s": time_budget_s,
+                    "post_process": post_process,
+                    "scrape_after_stroke": scrape_after_stroke,
+                },
+                **(meta or {}),
+            },
+        )
+        log.observation(0, obs, n0)
+
+    pixels, times = [n0], [float(obs.time_s)]
+    strokes: list[Stroke] = []
+    reports: list[ExecutionReport] = []
+    refusals: list[str] = []
+    consecutive_refusals = 0
+    stop = "max_strokes"
+
+    def _fail(exc: ExecutionFault) -> None:
+        if log is not None:
+            res = _result(stop_reason="fault")
+            log.event("fault", message=str(exc), reason=getattr(exc, "reason", "fault"))
+            log.finish(res, status="fault")
+
+    def _result(
+        stop_reason: str, post_obs: Observation | None = None, t_gather: float | None = None
+    ):
+        t_now = float(executor.elapsed_s)
+        gathered = obs.mask
+        return CleaningResult(
+            cs_before_post=score_fn(initial, gathered),
+            cs_after_post=None if post_obs is None else score_fn(initial, post_obs.mask),
+            n_strokes=len(strokes),
+            sim_time_s=t_now - t_start,
+            gathering_time_s=(t_now if t_gather is None else t_gather) - t_start,
+            stain_pixels=list(pixels),
+            times_s=list(times),
+            strokes=list(strokes),
+            reports=list(reports),
+            stop_reason=stop_reason,
+            initial_mask=initial,
+            gathered_mask=gathered.copy(),
+            post_mask=None if post_obs is None else post_obs.mask.copy(),
+            post_pixels=None if post_obs is None else int(np.count_nonzero(post_obs.mask)),
+            refusals=list(refusals),
+            run_dir=None if log is None else log.path,
+            wall_time_s=time.perf_counter() - wall0,
+        )
+
+    while True:
+        if pixels[-1] < q_th_px:
+            stop = "q_th"
+            break
+        if len(strokes) >= max_strokes:
+            stop = "max_strokes"
+            break
+        if time_budget_s is not None and executor.elapsed_s - t_start >= time_budget_s:
+            stop = "time_budget"
+            break
+        try:
+            stroke = planner.plan(obs)
+        except NothingToClean:
+            stop = "nothing_to_clean"
+            break
+        traj = aspi.interpolate(stroke, obs.T_base_cap, surf, aspi_config)
+        if (
+            time_budget_s is not None
+            and (executor.elapsed_s - t_start) + traj.duration > time_budget_s
+        ):
+            stop = "time_budget"
+            break
+        try:
+            report = executor.execute(traj)
+        except TrajectoryRefused as exc:
+            refusals.append(str(exc))
+            consecutive_refusals += 1
+            if log is not None:
+                log.event("refused", step=len(strokes) + 1, message=str(exc), index=exc.index)
+            if consecutive_refusals > max_refusals:
+                stop = "refused"
+                break
+            continue
+        except ExecutionFault as exc:
+            _fail(exc)
+            raise
+        consecutive_refusals = 0
+        strokes.append(stroke)
+        reports.append(report)
+        if log is not None:
+            log.stroke(len(strokes), stroke, report)
+        if scrape_after_stroke:
+            try:
+                executor.run_primitive(_scrape(obs, surf))
+            except ExecutionFault as exc:
+                _fail(exc)
+                raise
+        obs = executor.observe()
+        n = int(np.count_nonzero(obs.mask))
+        pixels.append(n)
+        times.append(float(obs.time_s))
+        if log is not None:
+            log.observation(len(strokes), obs, n)
+            log.attach_pending()
+        if report.fault is not None:
+            stop = "fault"
+            break
+
+    t_gather = float(executor.elapsed_s)
+    post_obs = None
+    if post_process:
+        from pushwiper import postprocess
+
+        prims = postprocess.post_processing_sequence(
+            obs.mask, obs.frame, obs.T_base_cap, surface=surf
+        )
+        done = []
+        for prim in prims:
+            try:
+                rep = executor.run_primitive(prim)
+            except ExecutionFault as exc:
+                _fail(exc)
+                raise
+            done.append({"kind": prim.kind, "duration_s": rep.duration_s, "fault": rep.fault})
+        post_obs = executor.observe()
+        if log is not None:
+            log.post(post_obs, done)
+    result = _result(stop, post_obs, t_gather)
+    if log is not None:
+        log.finish(result)
+    return result
+
+
+__all__ = ["STOP_REASONS", "CleaningResult", "clean", "default_score"]

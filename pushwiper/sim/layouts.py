@@ -1,0 +1,222 @@
+"""Seeded stain layouts: the paper's "simple" and "complex" cases, solids, user masks.
+
+* ``simple``: exactly one 8-connected region covering < 20 % of the image (a digit or
+  letter drawn with an OpenCV font, a blob, or a thick stroke);
+* ``complex``: two or more regions, or >= 20 % of the image (scattered digits,
+  splatters, smears);
+* ``solid``: five disks (solid residue pieces), pairwise apart;
+* a user mask: a bool array or a PNG path (e.g. a real camera mask, resized to the
+  image shape with nearest-neighbour sampling).
+
+Every generator checks its output against the rule by construction and redraws until it
+holds.  Sizes are in pixels of the (H, W) mask.
+"""
+
+from __future__ import annotations
+
+import string
+from pathlib import Path
+
+import numpy as np
+
+from pushwiper._validate import as_mask
+from pushwiper.errors import InvalidInputError, InvalidTypeError, UnknownNameError
+
+#: Layout kinds the generators know.
+LAYOUT_KINDS = ("simple", "complex", "solid")
+#: Simple layouts cover less than this fraction of the image (paper: 20 %).
+SIMPLE_MAX_FRACTION = 0.20
+#: Glyphs that an OpenCV Hershey font draws as one connected stroke.
+CONNECTED_GLYPHS = "0123456789" + "".join(c for c in string.ascii_uppercase if c not in "IJ")
+_MAX_TRIES = 200
+
+
+def _components(mask: np.ndarray) -> int:
+    import cv2
+
+    return int(cv2.connectedComponents(mask.view(np.uint8), connectivity=8)[0]) - 1
+
+
+def classify(mask: np.ndarray) -> str:
+    """``"simple"`` (one 8-connected region, < 20 % of the image) or ``"complex"``."""
+    m = as_mask(mask, allow_empty=False)
+    return "simple" if _components(m) == 1 and m.mean() < SIMPLE_MAX_FRACTION else "complex"
+
+
+def _glyph(canvas: np.ndarray, rng: np.random.Generator, height_px: float, centre: tuple) -> None:
+    import cv2
+
+    ch = str(rng.choice(list(CONNECTED_GLYPHS)))
+    font = cv2.FONT_HERSHEY_SIMPLEX
+    scale = height_px / 22.0  # Hershey simplex cap height is ~22 px at scale 1
+    thick = max(3, int(round(height_px * rng.uniform(0.12, 0.2))))
+    (w, h), _ = cv2.getTextSize(ch, font, scale, thick)
+    org = (int(centre[0] - w / 2), int(centre[1] + h / 2))
+    glyph = np.zeros_like(canvas)
+    cv2.putText(glyph, ch, org, font, scale, 255, thick, cv2.LINE_8)
+    angle = rng.uniform(-30, 30)
+    rot = cv2.getRotationMatrix2D((float(centre[0]), float(centre[1])), angle, 1.0)
+    glyph = cv2.warpAffine(glyph, rot, canvas.shape[::-1], flags=cv2.INTER_NEAREST)
+    canvas |= glyph
+
+
+def _blob(canvas: np.ndarray, rng: np.random.Generator, radius_px: float, centre: tuple) -> None:
+    """A smooth star-convex blob (random low-order Fourier radius)."""
+    import cv2
+
+    t = np.linspace(0, 2 * np.pi, 72, endpoint=False)
+    r = np.ones_like(t)
+    for k in range(2, 5):
+        r += rng.uniform(-0.25, 0.25) / k * np.cos(k * t + rng.uniform(0, 2 * np.pi))
+    pts = np.column_stack((centre[0] + radius_px * r * np.cos(t), centre[1] + radius_px * r * np.sin(t)))
+    cv2.fillPoly(canvas, [np.round(pts).astype(np.int32)], 255)
+
+
+def _stroke(canvas: np.ndarray, rng: np.random.Generator, length_px: float, centre: tuple, thick: int) -> None:
+    """A thick smooth curve (a squeezed line of sauce)."""
+    import cv2
+
+    heading = rng.uniform(0, 2 * np.pi)
+    curv = rng.uniform(-2.0, 2.0) / length_px
+    s = np.linspace(-length_px / 2, length_px / 2, 40)
+    ang = heading + curv * s
+    x = centre[0] + np.cumsum(np.cos(ang)) * (s[1] - s[0])
+    y = centre[1] + np.cumsum(np.sin(ang)) * (s[1] - s[0])
+    x += centre[0] - x.mean()
+    y += centre[1] - y.mean()
+    cv2.polylines(canvas, [np.round(np.column_stack((x, y))).astype(np.int32)], False, 255, thick)
+
+
+def _centre(rng: np.random.Generator, shape: tuple[int, int], margin: float) -> tuple[float, float]:
+    h, w = shape
+    return (rng.uniform(margin, w - margin), rng.uniform(margin, h - margin))
+
+
+def _simple_once(rng: np.random.Generator, shape: tuple[int, int]) -> np.ndarray:
+    h, _ = shape
+    canvas = np.zeros(shape, np.uint8)
+    kind = rng.choice(["glyph", "glyph", "blob", "stroke"])
+    if kind == "glyph":
+        size = rng.uniform(0.3, 0.5) * h
+        _glyph(canvas, rng, size, _centre(rng, shape, 0.4 * size + 20))
+    elif kind == "blob":
+        rad = rng.uniform(0.08, 0.16) * h
+        _blob(canvas, rng, rad, _centre(rng, shape, 1.4 * rad + 20))
+    else:
+        length = rng.uniform(0.4, 0.8) * h
+        _stroke(canvas, rng, length, _centre(rng, shape, 0.5 * length + 20), int(rng.integers(14, 30)))
+    return canvas > 0
+
+
+def _complex_once(rng: np.random.Generator, shape: tuple[int, int]) -> np.ndarray:
+    h, _ = shape
+    canvas = np.zeros(shape, np.uint8)
+    kind = rng.choice(["digits", "splatter", "smears", "mixed"])
+    if kind in ("digits", "mixed"):
+        for _ in range(int(rng.integers(2, 5))):
+            size = rng.uniform(0.18, 0.32) * h
+            _glyph(canvas, rng, size, _centre(rng, shape, 0.4 * size + 20))
+    if kind in ("splatter", "mixed"):
+        c = _centre(rng, shape, 0.25 * h)
+        _blob(canvas, rng, rng.uniform(0.05, 0.1) * h, c)
+        for _ in range(int(rng.integers(6, 16))):
+            d = rng.uniform(0.12, 0.35) * h
+            a = rng.uniform(0, 2 * np.pi)
+            p = (float(np.clip(c[0] + d * np.cos(a), 20, shape[1] - 20)),
+                 float(np.clip(c[1] + d * np.sin(a), 20, shape[0] - 20)))
+            _blob(canvas, rng, rng.uniform(0.012, 0.035) * h, p)
+    if kind == "smears":
+        for _ in range(int(rng.integers(2, 5))):
+            length = rng.uniform(0.3, 0.6) * h
+            _stroke(canvas, rng, length, _centre(rng, shape, 0.5 * length + 20), int(rng.integers(12, 28)))
+    return canvas > 0
+
+
+def _solid_once(rng: np.random.Generator, shape: tuple[int, int], n: int, radius_px: float) -> np.ndarray:
+    import cv2
+
+    canvas = np.zeros(shape, np.uint8)
+    centres: list[tuple[float, float]] = []
+    for _ in range(_MAX_TRIES):
+        c = _centre(rng, shape, radius_px + 0.15 * shape[0])
+        if all(np.hypot(c[0] - q[0], c[1] - q[1]) > 3.0 * radius_px for q in centres):
+            centres.append(c)
+            if len(centres) == n:
+                break
+    for c in centres:
+        cv2.circle(canvas, (int(round(c[0])), int(round(c[1]))), int(round(radius_px)), 255, -1)
+    return canvas > 0
+
+
+def make_layout(
+    kind: str,
+    *,
+    seed: int | np.random.Generator | None = None,
+    shape: tuple[int, int] = (480, 640),
+    solid_disks: int = 5,
+    solid_radius_px: float = 15.0,
+) -> np.ndarray:
+    """A seeded stain mask (bool (H, W), True = stain) of the given kind.
+
+    Args:
+        kind: ``"simple"``, ``"complex"`` or ``"solid"``.
+        seed: int seed or a numpy Generator (the same seed gives the same mask).
+        shape: (H, W) [px].
+        solid_disks, solid_radius_px: the solid layout's disk count and radius [px].
+    """
+    if kind not in LAYOUT_KINDS:
+        raise UnknownNameError(f"unknown layout kind {kind!r}; known: {', '.join(LAYOUT_KINDS)}")
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    for _ in range(_MAX_TRIES):
+        if kind == "simple":
+            m = _simple_once(rng, shape)
+            if m.mean() >= 0.01 and m.mean() < SIMPLE_MAX_FRACTION and _components(m) == 1:
+                return m
+        elif kind == "complex":
+            m = _complex_once(rng, shape)
+            frac = m.mean()
+            if 0.02 <= frac <= 0.45 and (_components(m) >= 2 or frac >= SIMPLE_MAX_FRACTION):
+                return m
+        else:
+            m = _solid_once(rng, shape, solid_disks, solid_radius_px)
+            if _components(m) == solid_disks:
+                return m
+    raise RuntimeError(f"could not draw a {kind} layout in {_MAX_TRIES} tries")  # pragma: no cover
+
+
+def load_mask_png(path: str | Path, shape: tuple[int, int] = (480, 640)) -> np.ndarray:
+    """Read a binary PNG mask (non-zero = stain), resized to ``shape`` (nearest neighbour)."""
+    import cv2
+
+    p = Path(path)
+    if not p.is_file():
+        raise InvalidInputError(f"layout PNG {p} does not exist")
+    img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
+    if img is None:
+        raise InvalidInputError(f"layout {p} is not a readable image")
+    if img.shape != tuple(shape):
+        img = cv2.resize(img, (shape[1], shape[0]), interpolation=cv2.INTER_NEAREST)
+    return img > 127
+
+
+def resolve_layout(
+    layout: object, rng: np.random.Generator, shape: tuple[int, int], **kwargs: float
+) -> np.ndarray:
+    """A layout spec (kind name, bool mask, or PNG path) -> bool mask of ``shape``."""
+    if isinstance(layout, str) and layout in LAYOUT_KINDS:
+        return make_layout(layout, seed=rng, shape=shape, **kwargs)
+    if isinstance(layout, (str, Path)):
+        if isinstance(layout, str) and not layout.lower().endswith(".png") and not Path(layout).exists():
+            raise UnknownNameError(
+                f"unknown layout {layout!r}; give one of {', '.join(LAYOUT_KINDS)}, a bool mask "
+                "or a PNG path"
+            )
+        return load_mask_png(layout, shape)
+    if isinstance(layout, np.ndarray):
+        m = as_mask(layout, "layout", allow_empty=False)
+        if m.shape != tuple(shape):
+            raise InvalidInputError(f"layout mask must have shape {tuple(shape)}, got {m.shape}")
+        return m.copy()
+    raise InvalidTypeError(
+        f"layout must be a kind name, a bool mask or a PNG path, got {type(layout).__name__}"
+    )

@@ -1,0 +1,665 @@
+"""The physical world of the stain proxy: pymunk blobs, a kinematic sponge, a film grid.
+
+All coordinates are metres in the capture frame (x along image columns, y along rows).
+Volumes are m^3.  The rules (docs/sim.md, DESIGN.md "The stain proxy"):
+
+1. The kinematic sponge pushes dynamic blob bodies with its edges; velocities are reset
+   every step (``space.damping = 0``), so motion is quasi-static.
+2. A blob of volume V has footprint area ``coef * V^(2/3)``; ``coef`` is set so a fresh
+   blob covers exactly its layout patch (which it renders until it is touched).  Blobs
+   compressed together in front of the moving sponge coalesce (volume conserved).
+3. A blob dragged a distance ds deposits ``film_deposit_m * width * ds`` of film.
+4. The sponge absorbs film under its face up to its capacity and re-deposits part of its
+   load behind its trailing edge (smear).  Blobs whose centre gets under the face are
+   absorbed up to capacity, the rest is pressed into film.
+5. Bow-wave volume above what the leading edge holds spills under the face as film.
+6. Mass ledger: blobs + film + sponge load + removed = initial, exactly (float rounding).
+7. Blob centres are kept inside the work area by a soft positional wall (no static wall
+   shapes, so a sponge pressing material into the border cannot blow up).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from pushwiper.errors import ExecutionFault
+from pushwiper.sim import film as filmops
+from pushwiper.sim.config import SimConfig
+from pushwiper.sim.materials import Material
+
+_BLOB = 1
+_SPONGE = 2
+
+
+class World:
+    """Blobs + sponge + film for one episode (built by :meth:`from_mask`)."""
+
+    def __init__(self, config: SimConfig, material: Material, mask: np.ndarray) -> None:
+        import pymunk
+        import pymunk.batch
+
+        self._pymunk = pymunk
+        self._batch = pymunk.batch
+        self.config = config
+        self.material = material
+        self.frame = config.frame
+        x0, x1, y0, y1 = self.frame.bounds_m
+        self.bounds = (x0, x1, y0, y1)
+        h, w = config.image_shape
+        fc = config.film_cell_px
+        self.grid = filmops.FilmGrid(config.film_shape, x0, y0, self.frame.sx * fc, self.frame.sy * fc)
+        self.film = np.zeros(self.grid.shape)
+        self._xc, self._yc = self.grid.centres()
+        self.half_l = config.sponge.length_m / 2.0
+        self.half_w = config.sponge.width_m / 2.0
+        self.face_area = config.sponge.length_m * config.sponge.width_m
+        self.capacity = material.sponge_capacity_m * self.face_area
+        self.load = 0.0
+        self.removed = 0.0
+        self.counters = {"merges": 0, "squeezed_blobs": 0, "spilled_m3": 0.0, "smeared_m3": 0.0,
+                         "picked_m3": 0.0, "trail_m3": 0.0}
+
+        space = pymunk.Space()
+        space.damping = 0.0
+        space.iterations = config.solver_iterations
+        space.collision_slop = config.collision_slop_m
+        # resting blobs sleep (velocities are zeroed every step, so they idle at once)
+        space.sleep_time_threshold = config.sleep_time_s
+        space.idle_speed_threshold = 1e-4
+        self.space = space
+        from pymunk._chipmunk import lib
+
+        self._lib = lib
+        self._space_ptr = space._space
+        self.sponge = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+        self.sponge_shape = pymunk.Poly.create_box(
+            self.sponge, (config.sponge.length_m, config.sponge.width_m)
+        )
+        self.sponge_shape.friction = material.friction
+        self.sponge_shape.collision_type = _SPONGE
+        self.sponge_pressed = False
+        self.sponge_pose = np.array([0.0, 0.0, 0.0])
+        self._pose_t = (0.0, 0.0, 0.0)
+        self._tick_travel = 0.0
+        self._tick_time = 0.0
+        self._spread_time = 0.0
+        self._order_dirty = False
+        self._parked: list[int] = []
+        self._build_blobs(mask)
+        self._buf = pymunk.batch.Buffer()
+        self._fields = pymunk.batch.BodyFields.BODY_ID | pymunk.batch.BodyFields.POSITION
+        self._refresh_order()
+        self.initial = self.total_volume()
+
+    # ------------------------------------------------------------------ construction --
+    def _build_blobs(self, mask: np.ndarray) -> None:
+        import cv2
+
+        cfg, mat = self.config, self.material
+        px_area = self.frame.pixel_area_m2
+        rows, cols = np.nonzero(mask)
+        if mat.rigid:
+            _, labels = cv2.connectedComponents(mask.view(np.uint8), connectivity=8)
+            key = labels[rows, cols].astype(np.int64)
+        else:
+            c = cfg.blob_cell_px
+            key = (rows // c).astype(np.int64) * (mask.shape[1] // c + 1) + cols // c
+        uniq, pix_blob, counts = np.unique(key, return_inverse=True, return_counts=True)
+        n = uniq.size
+        self.n = n
+        self.pix_rows, self.pix_cols, self.pix_blob = rows, cols, pix_blob
+        cx = np.bincount(pix_blob, weights=cols, minlength=n) / counts
+        cy = np.bincount(pix_blob, weights=rows, minlength=n) / counts
+        pos = self.frame.pixels_to_metres(np.column_stack((cx, cy)))
+        area = counts * px_area
+        self.vol = area * mat.layer_thickness_m
+        self.coef = area / self.vol ** (2.0 / 3.0)
+        self.pos = pos.copy()
+        self.pos0 = pos.copy()
+        self.alive = np.ones(n, bool)
+        self.fresh = np.ones(n, bool)
+        r_fp = np.sqrt(area / np.pi)
+        self.r_fp = r_fp.copy()
+        self._col_factor = 1.0 if mat.rigid else cfg.collision_radius_factor
+        r_col = self._col_factor * r_fp
+        if n > 1:
+            from scipy.spatial import cKDTree
+
+            d, _ = cKDTree(pos).query(pos, k=2)
+            r_col = np.minimum(r_col, 0.49 * d[:, 1])
+        self.r_col = np.maximum(r_col, 1e-4)
+        self.bodies = []
+        self.shapes = []
+        pm = self._pymunk
+        for i in range(n):
+            b = pm.Body(mat.density_kg_m3 * self.vol[i], float("inf"))
+            b.position = (float(pos[i, 0]), float(pos[i, 1]))
+            s = pm.Circle(b, float(self.r_col[i]))
+            s.friction = mat.friction
+            s.elasticity = 0.0
+            s.collision_type = _BLOB
+            self.space.add(b, s)
+            self.bodies.append(b)
+            self.shapes.append(s)
+        ids = np.array([b.id for b in self.bodies], dtype=np.uintp)
+        order = np.argsort(ids, kind="stable")
+        self._sorted_ids = ids[order]
+        self._sorted_slots = order.astype(np.int64)
+
+    def _refresh_order(self) -> None:
+        """Map the native body order of the space to blob slots (after add/remove)."""
+        self._buf.clear()
+        self._batch.get_space_bodies(self.space, self._fields, self._buf)
+        ids = np.frombuffer(self._buf.int_buf(), dtype=np.uintp)
+        k = np.searchsorted(self._sorted_ids, ids)
+        k = np.minimum(k, self._sorted_ids.size - 1)
+        found = self._sorted_ids[k] == ids
+        self._order = np.where(found, self._sorted_slots[k], -1)
+        self._order_valid = self._order >= 0
+
+    # ----------------------------------------------------------------------- ledger --
+    def footprint_radius(self, idx: np.ndarray | slice = slice(None)) -> np.ndarray:
+        """Footprint radius [m] of blobs: area = coef * V^(2/3)."""
+        return np.sqrt(self.coef[idx] * np.maximum(self.vol[idx], 0.0) ** (2.0 / 3.0) / np.pi)
+
+    def total_volume(self) -> float:
+        return float(self.vol[self.alive].sum()) + float(self.film.sum()) + self.load + self.removed
+
+    def ledger(self) -> dict[str, float]:
+        """Volumes [m^3]: blobs + film + sponge_load + removed (== initial)."""
+        return {
+            "blobs": float(self.vol[self.alive].sum()),
+            "film": float(self.film.sum()),
+            "sponge_load": self.load,
+            "removed": self.removed,
+            "initial": self.initial,
+        }
+
+    # ---------------------------------------------------------------- body helpers --
+    def _read_positions(self) -> None:
+        """Batch-read all body positions; map them to slots by body id (sleeping bodies
+        change pymunk's native order, so the map is rebuilt on every read)."""
+        self._refresh_order()
+        f = np.frombuffer(self._buf.float_buf(), dtype=np.float64).reshape(-1, 2)
+        self.pos[self._order[self._order_valid]] = f[self._order_valid]
+
+    def _kill(self, slots: np.ndarray) -> None:
+        """Retire blobs (merged or dissolved): their shapes stop colliding and their bodies
+        are put to sleep.  They stay in the space because chipmunk's removal is a linear
+        search over all bodies (slow with thousands); a sleeping, non-colliding body costs
+        nothing in a step."""
+        pm = self._pymunk
+        none = pm.ShapeFilter(categories=0, mask=0)
+        for i in slots.tolist():
+            if self.alive[i]:
+                self.shapes[i].filter = none
+                self.alive[i] = False
+                self._parked.append(i)
+        self._order_dirty = True
+
+    def _park(self) -> None:
+        """Put retired bodies to sleep (outside ``space.step``)."""
+        for i in self._parked:
+            b = self.bodies[i]
+            b.velocity = (0.0, 0.0)
+            if not b.is_sleeping:
+                b.sleep()
+        self._parked.clear()
+
+    def _sync_radius(self, slots: np.ndarray) -> None:
+        """Resize pymunk circles and masses of changed blobs (only if off by > 2 %)."""
+        if slots.size == 0:
+            return
+        r_new = self._col_factor * self.r_fp[slots]
+        r_new = np.maximum(r_new, 1e-4)
+        big = np.abs(r_new - self.r_col[slots]) > 0.02 * self.r_col[slots]
+        for i, r in zip(slots[big].tolist(), r_new[big].tolist(), strict=True):
+            self.shapes[i].unsafe_set_radius(r)
+            self.bodies[i].mass = max(self.material.density_kg_m3 * float(self.vol[i]), 1e-9)
+            self.r_col[i] = r
+
+    # -------------------------------------------------------------------- sponge --
+    def place_sponge(self, x: float, y: float, yaw: float, *, flatten: bool = True) -> None:
+        """Press the sponge down at (x, y, yaw).
+
+        Blobs whose centre is under the face are absorbed up to capacity; the rest is
+        pressed into film (``flatten``) or stays a (smaller) blob (a dab).
+        """
+        if not self.sponge_pressed:
+            self.space.add(self.sponge, self.sponge_shape)
+            self.sponge_pressed = True
+            self._order_dirty = True
+        self.sponge.position = (x, y)
+        self.sponge.angle = yaw
+        self.sponge.velocity = (0.0, 0.0)
+        self.sponge.angular_velocity = 0.0
+        self.space.reindex_shapes_for_body(self.sponge)
+        self.sponge_pose = np.array([x, y, yaw], dtype=float)
+        self._pose_t = (float(x), float(y), float(yaw))
+        self._under_face(flatten=flatten)
+        self._tick_pos = self.pos.copy()
+        self._tick_pose = self.sponge_pose.copy()
+        self._tick_travel = 0.0
+        self._tick_time = 0.0
+
+    def lift_sponge(self) -> None:
+        """Finish the pending material update and lift the sponge off the surface."""
+        if self.sponge_pressed:
+            self.flush()
+            self.space.remove(self.sponge, self.sponge_shape)
+            self.sponge_pressed = False
+            self._order_dirty = True
+
+    def _local(self, pts: np.ndarray, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        dx, dy = pts[:, 0] - pose[0], pts[:, 1] - pose[1]
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        return dx * c + dy * s, -dx * s + dy * c
+
+    def _near(self, pose: np.ndarray, margin: float) -> np.ndarray:
+        """Alive blob slots within the sponge's circumradius + margin (+ own radius) of its centre."""
+        rad = math.hypot(self.half_l, self.half_w) + margin
+        d2 = (self.pos[:, 0] - pose[0]) ** 2 + (self.pos[:, 1] - pose[1]) ** 2
+        lim = rad + self.r_fp
+        return np.nonzero(self.alive & (d2 < lim * lim))[0]
+
+    # ------------------------------------------------------------------ one step --
+    def step(self, x: float, y: float, yaw: float, dt: float) -> None:
+        """Move the pressed sponge from its pose to (x [m], y [m], yaw [rad]) over ``dt`` [s].
+
+        The pymunk space advances every call; the material rules (film, pick-up, smear,
+        coalescence, spill) run once the sponge has travelled ``SimConfig.material_tick_m``
+        (distances, not steps, drive them, so the result hardly depends on the step).
+        """
+        x0, y0, a0 = self._pose_t
+        lib = self._lib
+        body = self.sponge._body
+        lib.cpBodySetVelocity(body, ((x - x0) / dt, (y - y0) / dt))
+        lib.cpBodySetAngularVelocity(body, (yaw - a0) / dt)
+        if self._order_dirty:  # bodies were added/retired: let pymunk do its bookkeeping
+            self._order_dirty = False
+            self._park()
+            self.space.step(dt)
+        else:  # hot path: the C step directly (pymunk's wrapper costs ~20 us per call)
+            lib.cpSpaceStep(self._space_ptr, dt)
+        self._pose_t = (x, y, yaw)
+        self._tick_travel += math.hypot(x - x0, y - y0) + abs(yaw - a0) * self.half_l
+        self._tick_time += dt
+        if self._tick_travel >= self.config.material_tick_m:
+            self.tick()
+
+    def flush(self) -> None:
+        """Run the pending material update (end of a path)."""
+        if self.sponge_pressed and (self._tick_travel > 0 or self._tick_time > 0):
+            self.tick()
+        self._spread(0.0, force=True)
+
+    def tick(self) -> None:
+        """Apply the material rules for the motion since the last tick."""
+        self.sponge_pose = np.array(self._pose_t, dtype=float)
+        self._read_positions()
+        if not np.all(np.isfinite(self.pos[self.alive])):
+            raise ExecutionFault("physics produced NaN positions", reason="nan_input")
+        self._soft_wall()
+        prev = self._tick_pos
+        disp = self.pos - prev
+        ds = np.hypot(disp[:, 0], disp[:, 1])
+        move = self.sponge_pose[:2] - self._tick_pose[:2]
+        norm = math.hypot(move[0], move[1])
+        direction = move / norm if norm > 1e-6 else None
+        ds_sponge = self._tick_travel
+        self._drag_film(prev, ds)
+        self._spread(self._tick_time)
+        self._under_face(flatten=True, direction=direction)
+        if direction is not None:
+            self._coalesce_and_spill(direction, ds_sponge)
+        self._face_film(direction, ds_sponge)
+        self._tick_pos = self.pos.copy()
+        self._tick_pose = self.sponge_pose.copy()
+        self._tick_travel = 0.0
+        self._tick_time = 0.0
+
+    def _soft_wall(self) -> None:
+        x0, x1, y0, y1 = self.bounds
+        m = self.config.wall_margin_m
+        r = np.minimum(self.r_fp, min(x1 - x0, y1 - y0) / 2 - m)
+        cx = np.minimum(np.maximum(self.pos[:, 0], x0 + m + r), x1 - m - r)
+        cy = np.minimum(np.maximum(self.pos[:, 1], y0 + m + r), y1 - m - r)
+        bad = np.nonzero(self.alive & ((cx != self.pos[:, 0]) | (cy != self.pos[:, 1])))[0]
+        for i in bad.tolist():
+            b = self.bodies[i]
+            b.position = (float(cx[i]), float(cy[i]))
+            b.velocity = (0.0, 0.0)
+        self.pos[bad, 0] = cx[bad]
+        self.pos[bad, 1] = cy[bad]
+
+    def _drag_film(self, prev: np.ndarray, ds: np.ndarray) -> None:
+        """Rule 3: dragged blobs leave a film trail of thickness film_deposit_m."""
+        mat = self.material
+        moving = np.nonzero(self.alive & (ds > 1e-5))[0]
+        if moving.size == 0:
+            return
+        if mat.rigid:
+            return
+        self.fresh[moving] = False
+        if mat.film_deposit_m <= 0:
+            return
+        r = self.r_fp[moving]
+        dv = np.minimum(mat.film_deposit_m * 2.0 * r * ds[moving], self.vol[moving])
+        self.vol[moving] -= dv
+        mid = 0.5 * (prev[moving] + self.pos[moving])
+        self.counters["trail_m3"] += filmops.deposit(self.film, self.grid, mid, dv, r)
+        self._changed(moving)
+
+    def _spread(self, dt: float, force: bool = False) -> None:
+        """Liquids creep: a fraction of each blob spreads into the film around it.
+
+        Applied every 0.5 s of pressed time (and at the end of a path)."""
+        rate = self.material.spread_rate_per_s
+        if rate <= 0:
+            return
+        self._spread_time += dt
+        if self._spread_time < 0.5 and not force:
+            return
+        dt, self._spread_time = self._spread_time, 0.0
+        if dt <= 0:
+            return
+        idx = np.nonzero(self.alive)[0]
+        if idx.size == 0:
+            return
+        dv = self.vol[idx] * (1.0 - math.exp(-rate * dt))
+        self.vol[idx] -= dv
+        self.fresh[idx] = False
+        filmops.deposit(self.film, self.grid, self.pos[idx], dv, 1.6 * self.r_fp[idx])
+        self._changed(idx)
+
+    def _changed(self, idx: np.ndarray) -> None:
+        """After volume changes: dissolve tiny blobs, update radii and pymunk shapes."""
+        small = idx[self.alive[idx] & (self.vol[idx] < self.config.min_blob_volume_m3)]
+        if small.size:
+            v = self.vol[small].copy()
+            self.vol[small] = 0.0
+            filmops.deposit(self.film, self.grid, self.pos[small], v, np.zeros(small.size))
+            self._kill(small)
+        live = idx[self.alive[idx]]
+        self.r_fp[live] = self.footprint_radius(live)
+        self._sync_radius(live)
+
+    def _under_face(self, *, flatten: bool, direction: np.ndarray | None = None) -> None:
+        """Rule 4: blobs whose centre is under the pressed face.
+
+        The sponge absorbs them up to its capacity; what it cannot hold is squeezed out
+        under the face: the blob reappears just behind the trailing edge (or past the
+        nearest edge when the sponge is not moving), leaving a film on the way.  With
+        ``flatten=False`` (a dab) the remainder stays where it is.
+        """
+        mat = self.material
+        if not self.sponge_pressed:
+            return
+        idx = self._near(self.sponge_pose, 0.0)
+        if idx.size == 0:
+            return
+        lx, ly = self._local(self.pos[idx], self.sponge_pose)
+        inside = (np.abs(lx) < self.half_l) & (np.abs(ly) < self.half_w)
+        under, lx, ly = idx[inside], lx[inside], ly[inside]
+        if under.size == 0:
+            return
+        if not mat.rigid and self.capacity > 0:
+            v = self.vol[under].copy()
+            total = float(v.sum())
+            room = max(self.capacity - self.load, 0.0)
+            frac = min(room, total) / total if total > 0 else 0.0
+            taken = v * frac
+            self.vol[under] = v - taken
+            self.load += float(taken.sum())
+            self.counters["picked_m3"] += float(taken.sum())
+            if not mat.rigid:
+                self.fresh[under] = False
+            self._changed(under)
+            keep = self.alive[under]
+            under, lx, ly = under[keep], lx[keep], ly[keep]
+        if not flatten or under.size == 0:
+            return
+        c, s = math.cos(self.sponge_pose[2]), math.sin(self.sponge_pose[2])
+        r = self.r_col[under] + 1e-3
+        if direction is not None:
+            # exit along -direction (local frame): the sponge rides over the blob
+            dx, dy = -(direction[0] * c + direction[1] * s), -(-direction[0] * s + direction[1] * c)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                tx = np.where(abs(dx) > 1e-12, (np.sign(dx) * (self.half_l + r) - lx) / dx, np.inf)
+                ty = np.where(abs(dy) > 1e-12, (np.sign(dy) * (self.half_w + r) - ly) / dy, np.inf)
+            t = np.minimum(tx, ty)
+            ex, ey = lx + t * dx, ly + t * dy
+        else:
+            gap_x = self.half_l - np.abs(lx)
+            gap_y = self.half_w - np.abs(ly)
+            along_x = gap_x < gap_y
+            ex = np.where(along_x, np.sign(lx + 1e-15) * (self.half_l + r), lx)
+            ey = np.where(along_x, ly, np.sign(ly + 1e-15) * (self.half_w + r))
+        new = np.column_stack((self.sponge_pose[0] + ex * c - ey * s, self.sponge_pose[1] + ex * s + ey * c))
+        old = self.pos[under].copy()
+        dist = np.hypot(*(new - old).T)
+        if mat.film_deposit_m > 0:
+            dv = np.minimum(mat.film_deposit_m * 2.0 * self.r_fp[under] * dist, self.vol[under])
+            self.vol[under] -= dv
+            self.counters["trail_m3"] += filmops.deposit(self.film, self.grid, 0.5 * (old + new), dv, self.r_fp[under])
+        self.pos[under] = new
+        for i, (px, py) in zip(under.tolist(), new.tolist(), strict=True):
+            self.bodies[i].position = (px, py)
+            self.bodies[i].velocity = (0.0, 0.0)
+        self.counters["squeezed_blobs"] += int(under.size)
+        self._soft_wall()
+        self._changed(under)
+
+    def _coalesce_and_spill(self, direction: np.ndarray, ds_sponge: float) -> None:
+        """Rules 2 and 5: merge touching blobs in the bow wave; spill what the edge cannot hold."""
+        mat = self.material
+        pose = self.sponge_pose
+        zone = self.config.bow_zone_m
+
+        def front() -> tuple[np.ndarray, np.ndarray]:
+            idx = self._near(pose, zone)
+            lx, ly = self._local(self.pos[idx], pose)
+            dist = np.hypot(np.maximum(np.abs(lx) - self.half_l, 0.0), np.maximum(np.abs(ly) - self.half_w, 0.0))
+            ahead = ((self.pos[idx] - pose[:2]) @ direction) > 0
+            return idx[ahead], dist[ahead]
+
+        idx, dist = front()
+        if idx.size == 0:
+            return
+        if mat.coalesce:
+            cand = idx[dist < zone + self.r_col[idx]]
+            if cand.size > 1 and self._merge(cand, direction):
+                idx, dist = front()
+        touching = idx[dist < self.r_col[idx] + 0.002]
+        if touching.size == 0 or mat.rigid:
+            return
+        v_bow = float(self.vol[touching].sum())
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        n0, n1 = -direction[1], direction[0]
+        width = 2 * self.half_l * abs(n0 * c + n1 * s) + 2 * self.half_w * abs(-n0 * s + n1 * c)
+        excess = v_bow - mat.edge_hold_m2 * width
+        if excess <= 0 or mat.spill_fraction <= 0:
+            return
+        f = 1.0 - (1.0 - mat.spill_fraction) ** (ds_sponge / (2 * self.half_w))
+        dv = self.vol[touching] * (excess * f / v_bow)
+        self.vol[touching] -= dv
+        self.fresh[touching] = False
+        # the spilled material flows under the sponge: film spread over the face
+        spilled = float(dv.sum())
+        fc = filmops.face_cells(self.grid, self._xc, self._yc, (pose[0], pose[1]), pose[2],
+                                self.half_l, self.half_w, None)
+        if fc.rows.size:
+            self.film[fc.rows, fc.cols] += spilled / fc.rows.size
+        else:  # the face lies off the grid (cannot happen inside the work area)
+            filmops.deposit(self.film, self.grid, pose[None, :2], np.array([spilled]), np.array([0.0]))
+        self.counters["spilled_m3"] += spilled
+        self._changed(touching)
+
+    def _merge(self, cand: np.ndarray, direction: np.ndarray) -> bool:
+        """Coalesce touching candidates (union-find); returns True if anything merged."""
+        from scipy.spatial import cKDTree
+
+        pts = self.pos[cand]
+        rc = self.r_col[cand]
+        pairs = cKDTree(pts).query_pairs(2.0 * float(rc.max()) * 1.05 + 1e-4, output_type="ndarray")
+        if pairs.size == 0:
+            return False
+        d = np.hypot(*(pts[pairs[:, 0]] - pts[pairs[:, 1]]).T)
+        pairs = pairs[d <= 1.05 * (rc[pairs[:, 0]] + rc[pairs[:, 1]]) + 1e-4]
+        if pairs.size == 0:
+            return False
+        parent = list(range(cand.size))
+
+        def find(a: int) -> int:
+            while parent[a] != a:
+                parent[a] = parent[parent[a]]
+                a = parent[a]
+            return a
+
+        for a, b in sorted(map(tuple, pairs.tolist())):
+            ra, rb = find(a), find(b)
+            if ra != rb:
+                parent[max(ra, rb)] = min(ra, rb)
+        roots = np.array([find(a) for a in range(cand.size)])
+        dead = []
+        for root in np.unique(roots).tolist():
+            members = cand[roots == root]
+            if members.size < 2:
+                continue
+            v = self.vol[members]
+            keep = int(members[int(np.argmax(v))])
+            vt = float(v.sum())
+            p = (self.pos[members] * v[:, None]).sum(axis=0) / vt
+            self.coef[keep] = float((self.coef[members] * v).sum() / vt)
+            self.vol[members] = 0.0
+            self.vol[keep] = vt
+            self.fresh[keep] = False
+            self.r_fp[keep] = self.footprint_radius(np.array([keep]))[0]
+            # keep the new pile clear of the sponge face
+            r_new = self._col_factor * float(self.r_fp[keep])
+            lx, ly = self._local(p[None, :], self.sponge_pose)
+            gap = math.hypot(max(abs(lx[0]) - self.half_l, 0.0), max(abs(ly[0]) - self.half_w, 0.0))
+            if gap < r_new:
+                p = p + direction * (r_new - gap)
+            self.pos[keep] = p
+            self.bodies[keep].position = (float(p[0]), float(p[1]))
+            others = members[members != keep]
+            dead.append(others)
+            self.counters["merges"] += int(others.size)
+            self._sync_radius(np.array([keep]))
+        if not dead:
+            return False
+        self._kill(np.concatenate(dead))
+        return True
+
+    def _face_film(self, direction: np.ndarray | None, ds_sponge: float) -> None:
+        """Rule 4: pick-up of film under the face and smear of the load behind it."""
+        mat = self.material
+        if mat.rigid or ds_sponge <= 0:
+            return
+        pose = self.sponge_pose
+        fc = filmops.face_cells(self.grid, self._xc, self._yc, (pose[0], pose[1]), pose[2],
+                                self.half_l, self.half_w, direction)
+        if fc.rows.size == 0:
+            return
+        width = 2 * self.half_w
+        f_pick = 1.0 - (1.0 - mat.pickup_fraction) ** (ds_sponge / width)
+        room = max(self.capacity - self.load, 0.0)
+        if f_pick > 0 and room > 0:
+            under = self.film[fc.rows, fc.cols]
+            want = under * f_pick
+            total = float(want.sum())
+            if total > 0:
+                if total > room:
+                    want *= room / total
+                self.film[fc.rows, fc.cols] = under - want
+                got = float(want.sum())
+                self.load += got
+                self.counters["picked_m3"] += got
+        if direction is None or self.load <= 0 or mat.smear_film_m <= 0 or self.capacity <= 0:
+            return
+        rear = fc.along < -fc.extent + 0.3 * 2 * fc.extent
+        n_rear = int(rear.sum())
+        if n_rear == 0:
+            return
+        # a loaded skin transfers smear_film_m x (load / capacity) over the swept area
+        swept = 2.0 * fc.extent_perp * ds_sponge
+        dep = min(self.load, mat.smear_film_m * min(1.0, self.load / self.capacity) * swept)
+        per = dep / n_rear
+        self.film[fc.rows[rear], fc.cols[rear]] += per  # face cells are distinct
+        self.load -= per * n_rear
+        self.counters["smeared_m3"] += per * n_rear
+
+    # --------------------------------------------------------------- primitives --
+    def dab(self, x: float, y: float, yaw: float) -> float:
+        """Press the sponge at (x, y, yaw) without moving: lift material under it up to capacity."""
+        before = self.load
+        self.place_sponge(x, y, yaw, flatten=False)
+        fc = filmops.face_cells(self.grid, self._xc, self._yc, (x, y), yaw, self.half_l, self.half_w, None)
+        room = max(self.capacity - self.load, 0.0)
+        under = self.film[fc.rows, fc.cols]
+        total = float(under.sum())
+        if total > 0 and room > 0:
+            want = under * min(1.0, room / total)
+            self.film[fc.rows, fc.cols] = under - want
+            self.load += float(want.sum())
+        self.lift_sponge()
+        return self.load - before
+
+    def unload(self, fraction: float) -> float:
+        """Move ``fraction`` of the sponge load to "removed" (scrape / rinse / squeeze)."""
+        amount = self.load * fraction
+        self.load -= amount
+        self.removed += amount
+        return amount
+
+    # -------------------------------------------------------------------- masks --
+    def blob_mask(self) -> np.ndarray:
+        """(H, W) bool: pixels covered by blobs (fresh: own patch shifted; else a disk)."""
+        h, w = self.config.image_shape
+        out = np.zeros((h, w), np.uint8)
+        fresh = self.alive & self.fresh
+        sel = fresh[self.pix_blob]
+        if sel.any():
+            b = self.pix_blob[sel]
+            du = np.round((self.pos[b, 0] - self.pos0[b, 0]) / self.frame.sx).astype(np.int64)
+            dv = np.round((self.pos[b, 1] - self.pos0[b, 1]) / self.frame.sy).astype(np.int64)
+            r = np.clip(self.pix_rows[sel] + dv, 0, h - 1)
+            c = np.clip(self.pix_cols[sel] + du, 0, w - 1)
+            out[r, c] = 1
+        disks = np.nonzero(self.alive & ~self.fresh)[0]
+        if disks.size:
+            uv = self.frame.metres_to_pixels(self.pos[disks])
+            rad = self.r_fp[disks]
+            rasterise_ellipses(out, uv, rad / self.frame.sx, rad / self.frame.sy)
+        return out.astype(bool)
+
+    def film_visible(self) -> np.ndarray:
+        """(rows, cols) bool: film cells thicker than the visibility threshold."""
+        return self.film > self.config.film_visible_m * self.grid.cell_area_m2
+
+    def mask(self) -> np.ndarray:
+        """(H, W) bool stain mask: blobs | visible film."""
+        fc = self.config.film_cell_px
+        fv = np.repeat(np.repeat(self.film_visible(), fc, axis=0), fc, axis=1)
+        return self.blob_mask() | fv
+
+
+def rasterise_ellipses(out: np.ndarray, uv: np.ndarray, ax: np.ndarray, ay: np.ndarray) -> None:
+    """Set the pixels of ``out`` whose centre lies inside axis-aligned ellipses.
+
+    ``uv`` (N, 2) centres (column, row) [px], ``ax``/``ay`` (N,) semi-axes [px].  Pixel-
+    centre sampling is unbiased: the covered count is pi * ax * ay on average.
+    """
+    h, w = out.shape
+    for (u, v), a, b in zip(uv.tolist(), ax.tolist(), ay.tolist(), strict=True):
+        c0, c1 = max(0, math.ceil(u - a)), min(w - 1, math.floor(u + a))
+        r0, r1 = max(0, math.ceil(v - b)), min(h - 1, math.floor(v + b))
+        if c0 > c1 or r0 > r1:
+            continue
+        cols = (np.arange(c0, c1 + 1) - u) / a
+        rows = (np.arange(r0, r1 + 1) - v) / b
+        inside = rows[:, None] ** 2 + cols[None, :] ** 2 <= 1.0
+        out[r0 : r1 + 1, c0 : c1 + 1] |= inside.view(np.uint8)

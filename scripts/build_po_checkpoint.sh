@@ -1,0 +1,32 @@
+#!/usr/bin/env bash
+# Build the PushAll-Onetime (PO) checkpoint shipped in pushwiper/checkpoints/po_dp/.
+#
+# 1. the Push-Wiper demonstration dataset (pushwiper collect; reused if present),
+# 2. the PO dataset: for every demo push, the global sweep synthesised for the *same*
+#    mask by the pygame synthesis tool (python -m pushwiper.baselines.po_dataset),
+# 3. the same diffusion policy and trainer as Push-Wiper (pushwiper train), with the
+#    same flags except the step count (PO_STEPS, default sized for <= 10 min on 2 CPUs),
+# 4. the EMA weights + config copied into the package.
+#
+# Deterministic for the seeds below on the same machine and library versions.
+# Usage: scripts/build_po_checkpoint.sh          (env: DEMO, WORK, PO_STEPS, SEED, THREADS)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+PY=${PY:-python}
+DEMO=${DEMO:-outputs/demos}
+WORK=${WORK:-outputs/po_build}
+PO_STEPS=${PO_STEPS:-1500}
+SEED=${SEED:-0}
+THREADS=${THREADS:-2}
+DEST=pushwiper/checkpoints/po_dp
+
+if [ ! -f "$DEMO/meta/info.json" ]; then
+  "$PY" -m pushwiper.cli collect --output_dir "$DEMO" --seed "$SEED" --no_progress
+fi
+"$PY" -m pushwiper.baselines.po_dataset "$DEMO" "$WORK/dataset" --no_progress
+"$PY" -m pushwiper.cli train --dataset.root "$WORK/dataset" --output_dir "$WORK/train" \
+  --steps "$PO_STEPS" --seed "$SEED" --policy.device cpu --num_threads "$THREADS" --no_progress
+mkdir -p "$DEST"
+cp "$WORK/train/last/pretrained_model/config.json" "$WORK/train/last/pretrained_model/model.safetensors" "$DEST/"
+ls -l "$DEST"

@@ -1,0 +1,323 @@
+"""ASPI (Algorithm 1) against analytic truth: straight strokes, trapezoid timing, limits."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
+
+from pushwiper import aspi
+from pushwiper.aspi import ASPIConfig, TrapezoidProfile, interpolate, poses_from_actions
+from pushwiper.errors import InvalidInputError, InvalidTypeError, SurfaceMissError
+from pushwiper.frames import default_capture_pose, transform_from
+from pushwiper.planar import PlanarPath
+from pushwiper.stroke import Stroke
+from pushwiper.surfaces import Cylinder, HeightField, Plane, Sphere, default_surface
+
+T_CAP = default_capture_pose()
+
+
+def _straight(n: int = 16, length: float = 0.3, angle: float = 0.4, yaw: float = 0.2) -> Stroke:
+    s = np.linspace(-length / 2, length / 2, n)
+    return Stroke(np.column_stack((s * math.cos(angle), s * math.sin(angle), np.full(n, yaw))))
+
+
+def _tilted_capture() -> np.ndarray:
+    R = Rotation.from_euler("xyz", [math.pi + 0.3, 0.2, 0.5]).as_matrix()
+    return transform_from(np.array([0.4, 0.1, 0.5]), R)
+
+
+# -- surface=None ------------------------------------------------------------------------
+def test_default_surface_is_table_plane_for_default_capture_pose():
+    plane = default_surface(T_CAP)
+    np.testing.assert_allclose(plane.normal, [0, 0, 1], atol=1e-15)
+    assert abs(plane.point[2]) < 1e-15
+    traj = interpolate(_straight(), T_CAP)
+    assert np.abs(traj.positions[:, 2]).max() < 1e-12
+    np.testing.assert_allclose(traj.tool_z(), np.tile([0.0, 0.0, -1.0], (len(traj), 1)), atol=1e-12)
+
+
+def test_default_surface_refuses_camera_looking_up():
+    T = transform_from(np.array([0.0, 0.0, 0.5]), np.eye(3))  # capture z = base +z
+    with pytest.raises(InvalidInputError, match="looks down"):
+        interpolate(_straight(), T)
+
+
+# -- straight stroke: straight path, exact trapezoid timing ------------------------------
+@pytest.mark.parametrize("T_cap", [T_CAP, _tilted_capture()], ids=["down", "tilted"])
+@pytest.mark.parametrize("length", [0.3, 0.05, 0.0144])  # cruise, triangular, boundary
+def test_straight_stroke_is_straight_with_trapezoid_timing(T_cap, length):
+    cfg = ASPIConfig()
+    stroke = _straight(length=length)
+    traj = interpolate(stroke, T_cap, Plane.facing(T_cap, 0.45), cfg)
+    v, a = cfg.v_max_mps, cfg.a_max_mps2
+    expected = length / v + v / a if length >= v * v / a else 2.0 * math.sqrt(length / a)
+    assert traj.duration == pytest.approx(expected, rel=1e-12, abs=1e-12)
+    # every sample on the segment between the first and last waypoint
+    p0, p1 = traj.positions[0], traj.positions[-1]
+    assert np.linalg.norm(p1 - p0) == pytest.approx(length, rel=1e-9)
+    e = (p1 - p0) / np.linalg.norm(p1 - p0)
+    d = traj.positions - p0
+    off_line = np.linalg.norm(d - np.outer(d @ e, e), axis=1)
+    assert off_line.max() < 1e-12
+    # position along the line equals the analytic trapezoid s(t)
+    s_true, v_true = TrapezoidProfile(length, v, a)(traj.times)
+    np.testing.assert_allclose(d @ e, s_true, atol=1e-9)
+    np.testing.assert_allclose(traj.velocities @ e, v_true, atol=1e-12)
+    # uniform sampling at rate_hz, last sample at the exact end
+    np.testing.assert_allclose(np.diff(traj.times)[:-1], 1.0 / cfg.rate_hz, atol=1e-12)
+    assert 0 < np.diff(traj.times)[-1] <= 1.0 / cfg.rate_hz + 1e-12
+
+
+def test_trapezoid_profile_analytic_values():
+    p = TrapezoidProfile(0.3, 0.06, 0.25)
+    assert p.duration == pytest.approx(0.3 / 0.06 + 0.06 / 0.25)
+    assert p.t_acc == pytest.approx(0.24)
+    s, v = p(np.array([0.0, 0.24, 2.0, p.duration]))
+    np.testing.assert_allclose(s, [0.0, 0.5 * 0.25 * 0.24**2, 0.0072 + 0.06 * (2.0 - 0.24), 0.3])
+    np.testing.assert_allclose(v, [0.0, 0.06, 0.06, 0.0], atol=1e-15)
+    tq = np.linspace(0, p.duration, 101)
+    np.testing.assert_allclose(p.time_at(p(tq)[0]), tq, atol=1e-12)
+    tri = TrapezoidProfile(0.004, 0.06, 0.25)
+    assert tri.v_peak < 0.06
+    assert tri.duration == pytest.approx(2 * math.sqrt(0.004 / 0.25))
+
+
+# -- limits on a curvy stroke: sampled and analytic ---------------------------------------
+def _curvy() -> Stroke:
+    th = np.linspace(0.0, 1.5 * math.pi, 16)
+    return Stroke(np.column_stack((0.12 * np.cos(th), 0.08 * np.sin(2 * th), 0.5 * th)))
+
+
+def test_velocity_and_acceleration_within_limits():
+    cfg = ASPIConfig(v_max_mps=0.08, a_max_mps2=0.3)
+    traj = interpolate(_curvy(), T_CAP, None, cfg)
+    speed = np.linalg.norm(traj.velocities, axis=1)
+    assert speed.max() <= cfg.v_max_mps * (1 + 1e-12)
+    assert speed.max() == pytest.approx(cfg.v_max_mps)  # it does cruise
+    # analytic tangential acceleration of the profile
+    dv = np.diff(speed) / np.diff(traj.times)
+    assert np.abs(dv).max() <= cfg.a_max_mps2 * (1 + 1e-9)
+    # sampled: finite-difference speed of the positions
+    fd = np.linalg.norm(np.diff(traj.positions, axis=0), axis=1) / np.diff(traj.times)
+    assert fd.max() <= cfg.v_max_mps * (1 + 1e-3)
+
+
+def test_orientation_continuous_and_follows_yaw():
+    traj = interpolate(_curvy(), T_CAP)
+    q = traj.quaternions
+    assert np.all(np.einsum("ij,ij->i", q[1:], q[:-1]) > 0)  # no sign flips
+    rots = traj.rotations()
+    step = (rots[1:] * rots[:-1].inv()).magnitude()
+    assert step.max() < 0.05  # rad per 10 ms sample
+    # at the start and end the sponge yaw equals the first / last action's dtheta
+    path = PlanarPath.from_pose_trajectory(traj, T_CAP)
+    acts = _curvy().actions
+    assert path.yaw[0] == pytest.approx(acts[0, 2], abs=1e-9)
+    assert aspi_wrap(path.yaw[-1] - acts[-1, 2]) == pytest.approx(0.0, abs=1e-9)
+    np.testing.assert_allclose(path.xy[[0, -1]], acts[[0, -1], :2], atol=1e-12)
+
+
+def aspi_wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def test_waypoints_are_interpolated():
+    """The spline passes through every action (s=0) at the Slerp key times."""
+    stroke = _curvy()
+    traj = interpolate(stroke, T_CAP, None, ASPIConfig(rate_hz=2000.0))
+    path = PlanarPath.from_pose_trajectory(traj, T_CAP)
+    d = np.linalg.norm(path.xy[:, None, :] - stroke.positions[None, :, :], axis=2)
+    assert d.min(axis=0).max() < 0.06 / 2000.0  # within one sample step
+
+
+# -- duplicates and too few points ---------------------------------------------------------
+def test_duplicates_and_few_points():
+    two = Stroke(np.array([[0.0, 0.0, 0.0], [0.1, 0.0, 0.0]]))
+    t2 = interpolate(two, T_CAP)
+    assert t2.duration == pytest.approx(0.1 / 0.06 + 0.06 / 0.25)
+    dup = Stroke(np.array([[0, 0, 0], [0, 0, 0], [0.05, 0.02, 0], [0.05, 0.02, 0], [0.1, 0, 0]]))
+    t3 = interpolate(dup, T_CAP)  # 3 distinct points -> quadratic spline
+    assert np.isfinite(t3.positions).all()
+    with pytest.raises(InvalidInputError, match="zero length"):
+        interpolate(Stroke(np.zeros((4, 3))), T_CAP)
+
+
+# -- approach and retract ------------------------------------------------------------------
+def test_approach_and_retract_segments():
+    cfg = ASPIConfig(include_approach=True, approach_height_m=0.03)
+    traj = interpolate(_straight(), T_CAP, None, cfg)
+    base = interpolate(_straight(), T_CAP)
+    assert traj.positions[0, 2] == pytest.approx(0.03)
+    assert traj.positions[-1, 2] == pytest.approx(0.03)
+    seg = TrapezoidProfile(0.03, cfg.approach_speed_mps, cfg.a_max_mps2).duration
+    assert traj.duration == pytest.approx(base.duration + 2 * seg, abs=1e-9)
+    assert np.all(np.diff(traj.times) > 0)
+    assert np.linalg.norm(traj.velocities, axis=1).max() <= cfg.v_max_mps * (1 + 1e-12)
+
+
+# -- poses_from_actions: GeneratePose --------------------------------------------------------
+def test_generate_pose_yaw_and_degenerate_case():
+    acts = np.array([[0.0, 0.0, 0.0], [0.05, 0.0, math.pi / 2]])
+    P = poses_from_actions(acts, T_CAP)
+    np.testing.assert_allclose(P[0, :3, 0], T_CAP[:3, 0], atol=1e-15)  # tool x = capture x
+    np.testing.assert_allclose(P[1, :3, 0], T_CAP[:3, 1], atol=1e-15)  # rotated by pi/2
+    for R in P[:, :3, :3]:
+        np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
+        assert np.linalg.det(R) == pytest.approx(1.0)
+    # a grazing plane: its normal is almost the capture x axis (seen nearly edge-on)
+    grazing = Plane(np.zeros(3), np.array([1.0, 0.0, 1e-7]))
+    with pytest.raises(InvalidInputError, match="parallel"):
+        poses_from_actions(np.array([[0.0, 0.0, 0.0]]), T_CAP, grazing)
+
+
+def test_input_validation():
+    with pytest.raises(InvalidInputError, match="v_max_mps"):
+        ASPIConfig(v_max_mps=0.0)
+    with pytest.raises(InvalidInputError, match="profile"):
+        ASPIConfig(profile="cubic")
+    with pytest.raises(InvalidTypeError, match="include_approach"):
+        ASPIConfig(include_approach=1)
+    with pytest.raises(InvalidInputError, match="shape"):
+        interpolate(np.zeros((5, 2)), T_CAP)
+    with pytest.raises(InvalidInputError, match="T_base_cap"):
+        interpolate(_straight(), np.eye(3))
+    with pytest.raises(InvalidTypeError, match="config"):
+        interpolate(_straight(), T_CAP, None, {"v_max_mps": 1.0})
+    with pytest.raises(SurfaceMissError, match="behind"):
+        interpolate(_straight(), T_CAP, Plane.table(1.0))
+
+
+@given(
+    st.floats(0.01, 0.4),
+    st.floats(0.005, 0.3),
+    st.floats(0.05, 2.0),
+    st.floats(-math.pi, math.pi),
+)
+def test_property_straight_duration(length, v_max, a_max, angle):
+    cfg = ASPIConfig(v_max_mps=v_max, a_max_mps2=a_max)
+    traj = interpolate(_straight(n=5, length=length, angle=angle), T_CAP, None, cfg)
+    expected = (
+        length / v_max + v_max / a_max
+        if length >= v_max * v_max / a_max
+        else 2.0 * math.sqrt(length / a_max)
+    )
+    assert traj.duration == pytest.approx(expected, rel=1e-9)
+    assert np.linalg.norm(traj.velocities, axis=1).max() <= v_max * (1 + 1e-12)
+
+
+def test_ruckig_profile_is_jerk_limited():
+    pytest.importorskip("ruckig")
+    cfg = ASPIConfig(profile="ruckig", max_jerk_mps3=2.0, rate_hz=500.0)
+    traj = interpolate(_straight(length=0.2), T_CAP, None, cfg)
+    trap = interpolate(_straight(length=0.2), T_CAP)
+    assert traj.duration > trap.duration  # jerk limit costs time
+    speed = np.linalg.norm(traj.velocities, axis=1)
+    assert speed.max() <= cfg.v_max_mps * (1 + 1e-9)
+    acc = np.diff(speed) / np.diff(traj.times)
+    assert np.abs(acc).max() <= cfg.a_max_mps2 * (1 + 1e-3)
+    jerk = np.diff(acc) / np.diff(traj.times)[1:]
+    assert np.abs(jerk[:-2]).max() <= cfg.max_jerk_mps3 * 1.05
+    assert np.linalg.norm(traj.positions[-1] - trap.positions[-1]) < 1e-9
+
+
+def test_module_exports():
+    assert set(aspi.__all__) >= {"ASPIConfig", "interpolate", "poses_from_actions"}
+
+
+# -- curved surfaces: samples on the surface with tool z = -n ---------------------------------
+CURVED = {
+    "cyl_convex": Cylinder(np.array([0.45, 0.0, -0.25]), np.array([1.0, 0.3, 0.0]), 0.3),
+    "cyl_concave": Cylinder(np.array([0.45, 0.0, 0.3]), np.array([0.0, 1.0, 0.0]), 0.3, False),
+    "sph_convex": Sphere(np.array([0.45, 0.0, -0.3]), 0.35),
+    "sph_concave": Sphere(np.array([0.45, 0.0, 0.35]), 0.4, convex=False),
+    "heightfield": HeightField.from_function(
+        lambda x, y: 0.03 * np.sin(8 * x) * np.cos(5 * y), (0.1, 0.8), (-0.3, 0.3), (81, 81)
+    ),
+}
+
+
+def _angle_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.arctan2(np.linalg.norm(np.cross(a, b), axis=1), np.einsum("ij,ij->i", a, b))
+
+
+@pytest.mark.parametrize("name", list(CURVED))
+@pytest.mark.parametrize("tilted", [False, True])
+def test_curved_samples_on_surface_with_tool_z_minus_n(name, tilted):
+    surf = CURVED[name]
+    T = T_CAP
+    if tilted:
+        R = Rotation.from_euler("xy", [0.15, -0.1]).as_matrix() @ T_CAP[:3, :3]
+        T = transform_from(T_CAP[:3, 3], R)
+    traj = interpolate(_curvy(), T, surf)
+    # independent truth: the analytic distance to the surface and the analytic normal
+    assert np.abs(surf.distance(traj.positions)).max() < 1e-9
+    ang = _angle_between(traj.tool_z(), -surf.normals(traj.positions))
+    assert ang.max() < 1e-9
+    if not isinstance(surf, HeightField):
+        if isinstance(surf, Sphere):
+            r = np.linalg.norm(traj.positions - surf.center, axis=1)
+            assert np.abs(r - surf.radius).max() < 1e-9
+    # limits hold on the surface, orientation stays continuous
+    assert np.linalg.norm(traj.velocities, axis=1).max() <= ASPIConfig().v_max_mps * (1 + 1e-12)
+    fd = np.linalg.norm(np.diff(traj.positions, axis=0), axis=1) / np.diff(traj.times)
+    assert fd.max() <= ASPIConfig().v_max_mps * (1 + 1e-3)
+    q = traj.quaternions
+    assert np.all(np.einsum("ij,ij->i", q[1:], q[:-1]) > 0)
+    rots = traj.rotations()
+    assert (rots[1:] * rots[:-1].inv()).magnitude().max() < 0.05
+
+
+@pytest.mark.parametrize("name", ["cyl_convex", "sph_concave"])
+def test_poses_from_actions_on_quadrics(name):
+    surf = CURVED[name]
+    acts = _curvy().actions
+    P = poses_from_actions(acts, T_CAP, surf)
+    assert np.abs(surf.distance(P[:, :3, 3])).max() < 1e-12
+    assert _angle_between(P[:, :3, 2], -surf.normals(P[:, :3, 3])).max() < 1e-12
+    # the capture-plane position is preserved: the hit lies on the capture ray
+    xy = (P[:, :3, 3] - T_CAP[:3, 3]) @ T_CAP[:3, :2]
+    np.testing.assert_allclose(xy, acts[:, :2], atol=1e-12)
+    # tool x is the yawed capture x projected into the tangent plane
+    x_ref = np.cos(acts[:, 2:3]) * T_CAP[:3, 0] + np.sin(acts[:, 2:3]) * T_CAP[:3, 1]
+    z = P[:, :3, 2]
+    proj = x_ref - np.einsum("ij,ij->i", x_ref, z)[:, None] * z
+    proj /= np.linalg.norm(proj, axis=1)[:, None]
+    np.testing.assert_allclose(P[:, :3, 0], proj, atol=1e-12)
+
+
+def test_approach_on_curved_surface_is_along_the_normal():
+    surf = CURVED["sph_convex"]
+    cfg = ASPIConfig(include_approach=True, approach_height_m=0.02)
+    traj = interpolate(_curvy(), T_CAP, surf, cfg)
+    main = interpolate(_curvy(), T_CAP, surf)
+    p0, pe = main.positions[0], main.positions[-1]
+    n0, ne = surf.normals(np.vstack((p0, pe)))
+    np.testing.assert_allclose(traj.positions[0], p0 + 0.02 * n0, atol=1e-12)
+    np.testing.assert_allclose(traj.positions[-1], pe + 0.02 * ne, atol=1e-12)
+    k = int(np.argmin(np.linalg.norm(traj.positions - p0, axis=1)))
+    seg = traj.positions[: k + 1] - p0
+    assert np.linalg.norm(np.cross(seg, n0), axis=1).max() < 1e-12  # straight along n
+    assert np.abs(surf.distance(traj.positions[k : k + len(main)])).max() < 1e-9
+
+
+# -- rotation helpers against scipy ------------------------------------------------------------
+def test_rotation_helpers_match_scipy():
+    from scipy.spatial.transform import Slerp
+
+    R = Rotation.random(500, random_state=3)
+    q = aspi.matrix_to_quat(R.as_matrix())
+    q_ref = R.as_quat()
+    q_ref[q_ref[:, 3] < 0] *= -1
+    np.testing.assert_allclose(q, q_ref, atol=1e-12)
+    np.testing.assert_allclose(aspi.quat_x_axis(q), R.as_matrix()[:, :, 0], atol=1e-12)
+    kt = np.array([0.0, 1.0, 2.5, 3.0])
+    kr = Rotation.random(4, random_state=4)
+    tt = np.linspace(0.0, 3.0, 97)
+    a = Slerp(kt, kr)(tt).as_quat()
+    b = aspi.slerp(kt, kr.as_quat(), tt)
+    np.testing.assert_allclose(np.abs(np.einsum("ij,ij->i", a, b)), 1.0, atol=1e-12)

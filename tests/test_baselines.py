@@ -1,0 +1,116 @@
+"""PO baseline planners (synthesis oracle and the trained PO checkpoint) and the PO dataset."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pushwiper.baselines.po import POPlanner, POSynthPlanner, po_checkpoint_dir
+from pushwiper.baselines.po_synthesis import SweepConfig, synthesise_sweep
+
+from pushwiper.errors import CheckpointError, InvalidTypeError, NothingToClean
+from pushwiper.executor import Observation
+from pushwiper.frames import CaptureFrame, default_capture_pose
+
+FRAME = CaptureFrame.orthographic()
+
+
+def _obs(mask: np.ndarray) -> Observation:
+    return Observation(mask, default_capture_pose(), FRAME, 0.0)
+
+
+def _masks(n: int = 6) -> list[np.ndarray]:
+    from pushwiper.sim import make_layout
+
+    return [make_layout(("simple", "complex")[i % 2], seed=100 + i) for i in range(n)]
+
+
+def test_po_synth_planner_is_the_synthesis_tool():
+    mask = np.zeros(FRAME.image_shape, bool)
+    mask[100:200, 150:400] = True
+    mask[300:350, 450:500] = True
+    cfg = SweepConfig(lane_spacing_m=0.07)
+    stroke = POSynthPlanner(cfg).plan(_obs(mask))
+    np.testing.assert_array_equal(stroke.actions, synthesise_sweep(mask, FRAME, cfg).actions)
+    assert stroke.meta["planner"] == "po_synth"
+    assert stroke.bounds_m == FRAME.bounds_m
+
+
+def test_planners_refuse_empty_and_bad_observations(tmp_path):
+    with pytest.raises(NothingToClean):
+        POSynthPlanner().plan(_obs(np.zeros(FRAME.image_shape, bool)))
+    with pytest.raises(InvalidTypeError, match="obs"):
+        POSynthPlanner().plan(np.zeros(FRAME.image_shape, bool))
+    with pytest.raises(InvalidTypeError, match="config"):
+        POSynthPlanner(config={"lane_spacing_m": 0.1})
+    with pytest.raises(CheckpointError, match="build_po_checkpoint"):
+        POPlanner(tmp_path)
+
+
+def test_po_checkpoint_lives_in_the_package():
+    import pushwiper
+
+    assert (
+        po_checkpoint_dir().parent.parent == __import__("pathlib").Path(pushwiper.__file__).parent
+    )
+
+
+# -- the PO dataset -------------------------------------------------------------------------
+def test_po_dataset_mirrors_the_demo_masks(tmp_path):
+    pytest.importorskip("pyarrow")
+    from pushwiper.baselines.po_dataset import build_po_dataset
+
+    from pushwiper.policy.dataset import DemoDataset, DemoWriter
+
+    masks = _masks(4)
+    demo = tmp_path / "demo"
+    with DemoWriter(demo, frame=FRAME) as w:
+        for e in range(2):
+            w.begin_episode(f"ep{e}", material="ketchup", layout="complex", seed=e)
+            for k in range(2):
+                # the demo actions do not matter here: PO relabels the masks
+                w.add(masks[2 * e + k], default_capture_pose(), np.zeros((16, 3)))
+            w.end_episode()
+    counts = build_po_dataset(demo, tmp_path / "po", progress=False)
+    assert counts == {"episodes": 2, "frames": 4, "skipped_empty": 0}
+    po = DemoDataset(tmp_path / "po")
+    arr = po.arrays()
+    assert len(arr) == 4 and po.frame == FRAME
+    for i, m in enumerate(masks):
+        want = synthesise_sweep(m, FRAME).actions
+        np.testing.assert_allclose(arr.actions[i], want, atol=1e-6)  # float32 storage
+    np.testing.assert_array_equal(arr.masks, DemoDataset(demo).arrays().masks)
+    # resuming writes nothing new
+    again = build_po_dataset(demo, tmp_path / "po", progress=False)
+    assert again["frames"] == 0 and len(DemoDataset(tmp_path / "po")) == 4
+
+
+# -- the shipped PO checkpoint --------------------------------------------------------------
+needs_po_checkpoint = pytest.mark.skipif(
+    not (po_checkpoint_dir() / "model.safetensors").is_file(),
+    reason="PO checkpoint not built (scripts/build_po_checkpoint.sh)",
+)
+
+
+@needs_po_checkpoint
+def test_po_checkpoint_plans_global_sweeps():
+    """The trained PO policy plans valid strokes that are *global*: much longer paths
+    than Push-Wiper's segmented pushes on the same masks, close to its teacher's length."""
+    pytest.importorskip("torch")
+    from pushwiper.policy.planner import Planner
+
+    po = POPlanner(seed=0, num_threads=1)
+    pw = Planner(seed=0, num_threads=1)
+    po_len, pw_len, synth_len = [], [], []
+    for m in _masks(6):
+        s = po.plan(_obs(m))
+        assert s.actions.shape == (16, 3) and np.all(np.isfinite(s.actions))
+        x0, x1, y0, y1 = FRAME.bounds_m
+        assert np.all((s.positions[:, 0] >= x0) & (s.positions[:, 0] <= x1))
+        assert np.all((s.positions[:, 1] >= y0) & (s.positions[:, 1] <= y1))
+        assert s.meta["planner"] == "po"
+        po_len.append(s.length_m)
+        pw_len.append(pw.plan(_obs(m)).length_m)
+        synth_len.append(synthesise_sweep(m, FRAME).length_m)
+    po_len, pw_len, synth_len = map(np.mean, (po_len, pw_len, synth_len))
+    assert po_len > 1.5 * pw_len, (po_len, pw_len)
+    assert 0.5 * synth_len < po_len < 1.5 * synth_len, (po_len, synth_len)

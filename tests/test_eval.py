@@ -1,0 +1,318 @@
+"""Evaluation harness: time-budget protocol, seeding, determinism across job counts, outputs."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+
+import numpy as np
+import pytest
+
+from pushwiper.errors import InvalidInputError, NothingToClean
+from pushwiper.evaluation import (
+    PAPER,
+    EvalConfig,
+    build_cases,
+    derive_seed,
+    evaluate,
+    markdown_tables,
+    run_cases,
+    run_episode,
+    summarise,
+)
+from pushwiper.executor import ExecutionReport, Observation
+from pushwiper.frames import CaptureFrame, default_capture_pose
+from pushwiper.stroke import Stroke
+
+
+class ScriptedExecutor:
+    """A stand-in executor whose stain pixel count and clock follow a script.
+
+    ``script`` is a list of (duration_s, stain_px) per executed trajectory (the scrape
+    that follows takes no time); masks are the first ``stain_px`` pixels in raster
+    order, so CS is known exactly.
+    """
+
+    name = "scripted"
+
+    def __init__(self, n0: int, script: list[tuple[float, int]]):
+        self.frame = CaptureFrame.orthographic((48, 64), (0.5, 0.4))
+        self.n, self.script = n0, list(script)
+        self.t = 0.0
+        self.primitives = []
+
+    @property
+    def elapsed_s(self) -> float:
+        return self.t
+
+    def observe(self):
+        m = np.zeros(self.frame.image_shape, bool)
+        m.flat[: self.n] = True
+        return Observation(m, default_capture_pose(), self.frame, self.t)
+
+    def execute(self, trajectory):
+        dt, self.n = self.script.pop(0)
+        self.t += dt
+        return ExecutionReport(duration_s=dt)
+
+    def run_primitive(self, primitive):
+        self.primitives.append(primitive.kind)
+        return ExecutionReport()
+
+    def close(self) -> None:
+        pass
+
+
+class CountingPlanner:
+    """Plans a short fixed stroke (its ASPI trajectory lasts well under a second)."""
+
+    def __init__(self, fail_after=None):
+        self.calls = 0
+        self.fail_after = fail_after
+
+    def plan(self, obs):
+        if self.fail_after is not None and self.calls >= self.fail_after:
+            raise NothingToClean("done")
+        self.calls += 1
+        return Stroke(np.array([[0.0, 0.0, 0.0], [0.01, 0.0, 0.0]]))
+
+
+def _ep(executor, planner, **kw):
+    kw = {"material": "ketchup", **kw}
+    return run_episode(executor, planner, **kw)[0]
+
+
+def test_push_wiper_mode_runs_until_below_q_th():
+    env = ScriptedExecutor(1000, [(10.0, 600), (12.0, 300), (11.0, 99), (10.0, 50)])
+    ep = _ep(env, CountingPlanner(), q_th_px=100)
+    assert ep.strokes == 3 and ep.completed
+    assert ep.time_s == pytest.approx(33.0)
+    assert ep.cs == pytest.approx(100 * (1 - 99 / 1000))
+    assert [c[2] for c in ep.curve] == [1000, 600, 300, 99]
+    assert env.primitives == ["scrape"] * 3  # a scrape after every trajectory
+
+
+def test_stroke_cap_and_nothing_to_clean_stop_the_loop():
+    env = ScriptedExecutor(1000, [(10.0, 900)] * 10)
+    ep = _ep(env, CountingPlanner(), max_strokes=4)
+    assert ep.strokes == 4 and not ep.completed
+    ep = _ep(ScriptedExecutor(1000, [(10.0, 900)] * 10), CountingPlanner(fail_after=2))
+    assert ep.strokes == 2
+
+
+def test_baseline_reports_best_cs_within_budget_and_drops_the_overrun():
+    # CS per stopping point: 40 (t=20), 70 (t=40), 20 (t=60: smear), 90 (t=80 > budget)
+    env = ScriptedExecutor(1000, [(20.0, 600), (20.0, 300), (20.0, 800), (20.0, 100), (20.0, 0)])
+    ep = _ep(env, CountingPlanner(), budget_s=70.0, max_strokes=50)
+    assert ep.strokes == 3  # the 4th trajectory ends at 80 s > 70 s: not a stopping point
+    assert ep.cs == pytest.approx(70.0)  # best, not last
+    assert ep.cs_final == pytest.approx(20.0)
+    assert ep.time_s == pytest.approx(60.0)
+    # exactly at the budget still counts
+    env = ScriptedExecutor(1000, [(35.0, 600), (35.0, 500), (35.0, 0)])
+    ep = _ep(env, CountingPlanner(), budget_s=70.0, max_strokes=50)
+    assert ep.strokes == 2 and ep.cs == pytest.approx(50.0)
+
+
+def test_negative_cs_is_kept():
+    env = ScriptedExecutor(100, [(10.0, 150), (10.0, 180), (10.0, 0)])
+    ep = _ep(env, CountingPlanner(), budget_s=25.0, max_strokes=50)
+    assert ep.cs == pytest.approx(-50.0)  # smearing: best stopping point still negative
+
+
+def test_first_trajectory_counts_even_if_it_overruns():
+    env = ScriptedExecutor(1000, [(90.0, 500), (10.0, 100)])
+    ep, info = run_episode(
+        env, CountingPlanner(), material="ketchup", budget_s=60.0, max_strokes=50
+    )
+    assert ep.strokes == 1 and info["overrun_first"]
+    assert ep.cs == pytest.approx(50.0)
+
+
+def test_solid_score_is_one_region_or_nothing():
+    env = ScriptedExecutor(1000, [(10.0, 600)])
+    ep = _ep(env, CountingPlanner(), material="solid", max_strokes=1)
+    assert ep.cs == 100.0  # the first 600 raster pixels are one region
+
+
+def test_derive_seed_is_a_stable_hash_of_the_keys():
+    want = (
+        int.from_bytes(
+            hashlib.sha256(repr((3, "main", "ketchup", "simple", "2")).encode()).digest()[:4],
+            "little",
+        )
+        & 0x7FFFFFFF
+    )
+    assert derive_seed(3, "main", "ketchup", "simple", 2) == want
+    seeds = {c.layout_seed for c in build_cases(EvalConfig(trials=10))}
+    assert len(seeds) == len(build_cases(EvalConfig(trials=10)))  # distinct layouts
+
+
+def test_cases_follow_the_paper_protocol():
+    cases = build_cases(EvalConfig(trials=10))
+    main = [c for c in cases if c.table == "main"]
+    assert len(main) == 40  # 2 materials x 2 layouts x 10
+    assert all(c.methods[0] == "push_wiper" for c in main)  # Push-Wiper sets the budget
+    unseen = [c for c in cases if c.table == "unseen"]
+    counts = {m: sum(c.material == m for c in unseen) for m in {c.material for c in unseen}}
+    assert counts == {"solid": 10, "liquid": 10, "pepper_sauce": 5, "oyster_sauce": 5}
+    assert all(c.layout == ("solid" if c.material == "solid" else "complex") for c in unseen)
+    post = [c for c in cases if c.table == "post"]
+    assert len(post) == 10 and all(c.post for c in post)  # 5 per material
+    # a trial's seed does not depend on how many trials run
+    few = {
+        (c.table, c.material, c.layout, c.trial): c.layout_seed
+        for c in build_cases(EvalConfig(trials=2))
+    }
+    many = {(c.table, c.material, c.layout, c.trial): c.layout_seed for c in cases}
+    assert all(many[k] == v for k, v in few.items() if k in many)
+
+
+def test_config_validation():
+    with pytest.raises(InvalidInputError, match="tables"):
+        EvalConfig(tables=("main", "nope"))
+    with pytest.raises(InvalidInputError, match="trials"):
+        EvalConfig(trials=0)
+    with pytest.raises(InvalidInputError, match="jobs"):
+        EvalConfig(jobs=0)
+    with pytest.raises(InvalidInputError, match="push_wiper"):
+        EvalConfig(push_wiper="oracle")
+    with pytest.raises(InvalidInputError, match="po"):
+        EvalConfig(po="fc")
+
+
+def _fake_result(method_cs: dict, material="ketchup", layout="simple", trial=0):
+    eps = {}
+    for m, cs in method_cs.items():
+        eps[m] = {
+            "method": m,
+            "cs": cs,
+            "cs_final": cs,
+            "time_s": 100.0,
+            "strokes": 5,
+            "completed": True,
+            "budget_s": None,
+            "curve": [(0.0, 0.0, 100), (100.0, cs, 10)],
+            "wall_s": 0.1,
+            "cs_post": None,
+            "time_post_s": None,
+        }
+    return {
+        "table": "main",
+        "material": material,
+        "layout": layout,
+        "trial": trial,
+        "episodes": eps,
+    }
+
+
+def test_summary_statistics_and_markdown_labels_paper_numbers():
+    res = [
+        _fake_result({"push_wiper": 90.0, "fc": 50.0, "po": 60.0}, trial=0),
+        _fake_result({"push_wiper": 80.0, "fc": 30.0, "po": 40.0}, trial=1),
+        _fake_result({"push_wiper": 70.0, "fc": 10.0, "po": 20.0}, layout="complex"),
+    ]
+    s = summarise(res)["main"]
+    assert s["push_wiper/ketchup/simple"]["cs"] == {"mean": 85.0, "std": 5.0, "n": 2}
+    assert s["push_wiper/ketchup/avg"]["cs"]["mean"] == pytest.approx(80.0)
+    assert s["fc/overall/avg"]["cs"]["n"] == 3
+    md = markdown_tables({"main": s}, EvalConfig())
+    assert "85.00 ± 5.00" in md
+    assert "(*paper, real robot*)" in md and "90.43 ± 4.79" in md
+    assert PAPER["main"][("fc", "peanut_butter", "avg")] == (11.28, 34.58)
+
+
+# -- end to end on the proxy ----------------------------------------------------------------
+def _tiny(jobs: int) -> EvalConfig:
+    return EvalConfig.quick(
+        tables=("main",),
+        trials=1,
+        jobs=jobs,
+        push_wiper="expert",
+        po="po_synth",
+        max_strokes=2,
+        max_baseline_trajectories=2,
+    )
+
+
+def _strip_wall(results):
+    out = []
+    for r in results:
+        r = json.loads(
+            json.dumps(
+                {
+                    **r,
+                    "episodes": {
+                        m: {k: v for k, v in e.items() if k not in ("wall_s", "masks_packed")}
+                        for m, e in r["episodes"].items()
+                    },
+                }
+            )
+        )
+        out.append(r)
+    return out
+
+
+def test_jobs_1_and_2_give_identical_results():
+    pytest.importorskip("pymunk")
+    pytest.importorskip("pushwiper.sim", reason="proxy not built").StainEnv  # noqa: B018
+    cases = build_cases(_tiny(1))[:2]
+    a = run_cases(cases, jobs=1, progress=False)
+    b = run_cases(cases, jobs=2, progress=False)
+    assert _strip_wall(a) == _strip_wall(b)
+    assert {m for r in a for m in r["episodes"]} == {"push_wiper", "fc", "po"}
+
+
+def test_evaluate_writes_all_outputs(tmp_path):
+    pytest.importorskip("pymunk")
+    pytest.importorskip("pushwiper.sim", reason="proxy not built").StainEnv  # noqa: B018
+    cfg = _tiny(1)
+    cfg = EvalConfig.quick(
+        tables=("main",),
+        trials=1,
+        push_wiper="expert",
+        po="po_synth",
+        max_strokes=2,
+        max_baseline_trajectories=2,
+        strip_case=("ketchup", "simple", 0),
+    )
+    rep = evaluate(cfg, tmp_path, progress=False)
+    for name in (
+        "results.json",
+        "tables.md",
+        "main.csv",
+        "trials.csv",
+        "cs_vs_time.png",
+        "mask_strip.png",
+    ):
+        assert (tmp_path / name).is_file(), name
+    data = json.loads((tmp_path / "results.json").read_text())
+    assert data["summary"]["main"]["push_wiper/ketchup/simple"]["cs"]["n"] == 1
+    # every baseline trajectory counted ended within Push-Wiper's completion time
+    for r in data["results"]:
+        budget = r["episodes"]["push_wiper"]["time_s"]
+        for m in ("fc", "po"):
+            e = r["episodes"][m]
+            assert e["budget_s"] == pytest.approx(budget)
+            assert e["overrun_first"] or e["time_s"] <= budget + 1e-9
+    assert "Table I" in rep["markdown"]
+
+
+def test_eval_command_quick(tmp_path, capsys):
+    pytest.importorskip("pymunk")
+    from pushwiper.cli import main
+
+    argv = ["eval", "--quick", "--table", "main", "--trials", "1", "--push_wiper", "expert"]
+    argv += [
+        "--po",
+        "po_synth",
+        "--max_strokes",
+        "1",
+        "--no_progress",
+        "--output_dir",
+        str(tmp_path),
+    ]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "Table I" in out and "PushAll-Onetime (PO) (proxy)" in out
+    assert (tmp_path / "results.json").is_file()

@@ -1,0 +1,138 @@
+"""Scripted expert: geometry of its pushes, the mask-space push model, J in the proxy."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from pushwiper.errors import InvalidInputError, NothingToClean
+from pushwiper.expert import (
+    ExpertConfig,
+    ExpertPlanner,
+    canonical_yaw,
+    predict_push,
+    rasterize_footprints,
+)
+from pushwiper.frames import CaptureFrame
+from pushwiper.objective import aggregation_cost
+from pushwiper.stroke import SPONGE
+
+FRAME = CaptureFrame.orthographic((480, 640))
+
+
+def two_blobs(offset: int = 0) -> np.ndarray:
+    img = np.zeros((480, 640), np.uint8)
+    cv2.circle(img, (200 + offset, 220), 45, 1, -1)
+    cv2.circle(img, (430 + offset, 280), 30, 1, -1)
+    return img > 0
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_pushes_are_broadside_inside_and_start_outside_the_stain(seed):
+    m = two_blobs(offset=10 * seed)
+    s = ExpertPlanner(seed=seed).plan_mask(m, FRAME)
+    a = s.actions
+    assert a.shape == (16, 3) and np.all(np.isfinite(a))
+    d = a[-1, :2] - a[0, :2]
+    # broadside: sponge long axis perpendicular to the direction of travel
+    axis = np.array([math.cos(a[0, 2]), math.sin(a[0, 2])])
+    assert abs(axis @ d) / np.linalg.norm(d) < 1e-6
+    assert np.allclose(a[:, 2], a[0, 2]) and -math.pi / 2 <= a[0, 2] < math.pi / 2
+    # every sponge corner inside the work area
+    x0, x1, y0, y1 = FRAME.bounds_m
+    for x, y, t in a:
+        c = np.array(
+            [
+                [
+                    x
+                    + sx * SPONGE.length_m / 2 * math.cos(t)
+                    - sy * SPONGE.width_m / 2 * math.sin(t),
+                    y
+                    + sx * SPONGE.length_m / 2 * math.sin(t)
+                    + sy * SPONGE.width_m / 2 * math.cos(t),
+                ]
+                for sx in (-1, 1)
+                for sy in (-1, 1)
+            ]
+        )
+        assert (
+            c[:, 0].min() >= x0
+            and c[:, 0].max() <= x1
+            and c[:, 1].min() >= y0
+            and c[:, 1].max() <= y1
+        )
+    # the first face lies (almost) entirely outside the stain: the push starts at its edge
+    first = rasterize_footprints(a[:1], FRAME, swept=False)
+    assert (first & m).sum() <= 0.05 * first.sum()
+    # ...and the push ends at a gathering point: on or next to the remaining stain
+    g = np.asarray(s.meta["gathering_point_m"])
+    lead = a[-1, :2] + d / np.linalg.norm(d) * SPONGE.width_m / 2
+    assert np.linalg.norm(lead - g) < 0.02
+
+
+def test_multimodal_across_seeds_and_deterministic_for_a_seed():
+    m = two_blobs()
+    plans = {
+        tuple(np.round(ExpertPlanner(seed=s).plan_mask(m, FRAME).actions[0], 4)) for s in range(12)
+    }
+    assert len(plans) >= 2
+    a1 = ExpertPlanner(seed=3).plan_mask(m, FRAME).actions
+    a2 = ExpertPlanner(seed=3).plan_mask(m, FRAME).actions
+    np.testing.assert_array_equal(a1, a2)
+
+
+def test_candidates_lower_predicted_J():
+    m = two_blobs()
+    j0 = aggregation_cost(m, frame=FRAME)
+    pf = FRAME.resized(ExpertConfig().planning_shape)
+    cands = ExpertPlanner().candidates(m, FRAME)
+    assert cands and min(c.meta["predicted_J"] for c in cands) < j0 - 0.05
+    assert pf.image_shape == (120, 160)
+
+
+def test_predict_push_conserves_area_and_empties_the_swept_band():
+    f = CaptureFrame.orthographic((96, 96))
+    m = np.zeros((96, 96), bool)
+    m[35:55, 15:35] = True
+    # push along +x through the square, sponge long axis along y (yaw = -pi/2)
+    a = np.column_stack((np.linspace(-0.2, 0.05, 16), np.zeros(16), np.full(16, -math.pi / 2)))
+    out = predict_push(m, a, f)
+    swept = rasterize_footprints(a, f)
+    front = (a[-1, 0] + SPONGE.width_m / 2) / f.sx + f.cx  # column of the final leading edge
+    assert abs(int(out.sum()) - int(m.sum())) <= 0.15 * m.sum()
+    cols = np.nonzero(out.any(axis=0))[0]
+    assert cols.min() >= front - 1.5  # all laid in front of the final face
+    assert np.nonzero((out & swept).any(axis=0))[0].min() >= front - 1.5  # band emptied
+
+
+def test_canonical_yaw_folds_half_turns():
+    for y in np.linspace(-7, 7, 57):
+        c = canonical_yaw(y)
+        assert -math.pi / 2 <= c < math.pi / 2
+        assert abs(math.sin(c - y)) < 1e-9  # same axis up to a half turn
+
+
+def test_errors():
+    with pytest.raises(NothingToClean):
+        ExpertPlanner().plan_mask(np.zeros((480, 640), bool), FRAME)
+    with pytest.raises(InvalidInputError, match="does not match"):
+        ExpertPlanner().plan_mask(two_blobs(), CaptureFrame.orthographic((96, 96)))
+    with pytest.raises(InvalidInputError, match="far_fraction"):
+        ExpertConfig(far_fraction=2.0)
+
+
+@pytest.mark.parametrize(
+    ("material", "layout", "seed"), [("ketchup", "complex", 11), ("ketchup", "simple", 12)]
+)
+def test_one_proxy_push_lowers_J(material, layout, seed):
+    pytest.importorskip("pymunk")
+    from pushwiper.sim import StainEnv
+
+    env = StainEnv()
+    obs, _ = env.reset(seed=seed, options={"layout": layout, "material": material})
+    j0 = aggregation_cost(obs["mask"], frame=env.frame, min_area=40)  # K without film specks
+    obs, *_ = env.step(ExpertPlanner(seed=seed).plan(env.observation()))
+    assert aggregation_cost(obs["mask"], frame=env.frame, min_area=40) < j0

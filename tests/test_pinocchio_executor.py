@@ -1,0 +1,210 @@
+"""Pinocchio UR7e executor: tracking and force under the hybrid controller, refusals before
+motion, curved surfaces, and the chart mapping that drives the stain proxy."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pinocchio")
+
+from pushwiper.executors.pinocchio import PinocchioExecutor, trapezoid_joint_move
+from pushwiper.executors.surface_view import SurfaceView, is_identity_view
+
+from pushwiper import aspi
+from pushwiper.errors import TrajectoryRefused
+from pushwiper.frames import CaptureFrame, default_capture_pose
+from pushwiper.stroke import Stroke
+from pushwiper.surfaces import Cylinder, Plane
+from pushwiper.trajectory import PoseTrajectory
+
+T_CAP = default_capture_pose()
+
+
+def _stroke(kind="straight"):
+    s = np.linspace(0.0, 1.0, 16)
+    if kind == "straight":
+        return Stroke(np.column_stack((np.zeros(16), -0.1 + 0.2 * s, np.zeros(16))))
+    # a curved, turning stroke (yaw sweeps 0.8 rad)
+    return Stroke(np.column_stack((-0.1 + 0.2 * s, 0.05 * np.sin(np.pi * s), 0.8 * s - 0.4)))
+
+
+def _cylinder(convex, R=0.5):
+    return Cylinder(np.array([0.45, 0.0, -R if convex else R]), T_CAP[:3, 1], R, convex=convex)
+
+
+def _settled(rep):
+    m = np.asarray(rep.extra["settled"])
+    assert m.sum() > 150, "too few settled samples to judge"
+    return m
+
+
+@pytest.fixture(scope="module")
+def planar_runs():
+    out = {}
+    for kind in ("straight", "curved"):
+        ex = PinocchioExecutor(stain=False, seed=1)
+        traj = aspi.interpolate(_stroke(kind), T_CAP)
+        out[kind] = (ex, traj, ex.execute(traj))
+    return out
+
+
+@pytest.mark.parametrize("kind", ["straight", "curved"])
+def test_planar_stroke_tracks_aspi_within_1mm_and_holds_20n(planar_runs, kind):
+    ex, traj, rep = planar_runs[kind]
+    assert rep.ok, rep.message
+    m = _settled(rep)
+    # tangential (tool x-y) tracking of the reference the controller played
+    assert rep.tracking_error_m[m].max() < 1e-3
+    true_f = np.asarray(rep.extra["true_force_n"])[m]
+    assert np.abs(true_f - 20.0).max() <= 2.0
+    assert np.abs(rep.force_z_n[m] - 20.0).max() <= 2.0  # the noisy, lagged sensor too
+    # the sponge pressed along the whole planned path: the reference reached its end
+    d = np.asarray(rep.extra["desired_positions"])
+    np.testing.assert_allclose(d[m][-1], traj.positions[-1], atol=2e-3)
+    # joints and poses agree: FK of the logged joints is the logged TCP
+    q = np.asarray(rep.extra["q"])
+    np.testing.assert_allclose(
+        ex.model.fk_many(q[::50])[:, :3, 3], rep.achieved_positions[::50], atol=1e-9
+    )
+    # joint speeds stayed within the limit
+    assert (np.abs(np.diff(q, axis=0)) / ex.dt).max() < math.pi
+
+
+def test_penetration_matches_force_over_stiffness(planar_runs):
+    _, _, rep = planar_runs["straight"]
+    m = _settled(rep)
+    depth = -rep.achieved_positions[m, 2]  # the table is z = 0, tool z points down
+    np.testing.assert_allclose(np.asarray(rep.extra["true_force_n"])[m], 4000.0 * depth, atol=0.35)
+
+
+@pytest.mark.parametrize("convex", [True, False])
+def test_curved_stroke_keeps_normal_alignment_and_force(convex):
+    surf = _cylinder(convex)
+    ex = PinocchioExecutor(stain=False, surface=surf, seed=2)
+    traj = aspi.interpolate(_stroke("curved"), T_CAP, surf)
+    rep = ex.execute(traj)
+    assert rep.ok, rep.message
+    m = _settled(rep)
+    # tool z follows -n up to the servo's lag: the normal turns at v / R rad/s and the arm
+    # is (servo_tau + one cycle) behind the command
+    lag_s = ex.config.servo_tau_s + ex.dt
+    bound = aspi.ASPIConfig().v_max_mps / surf.radius * lag_s
+    assert np.asarray(rep.extra["normal_alignment_rad"])[m].max() < bound
+    assert np.abs(np.asarray(rep.extra["true_force_n"])[m] - 20.0).max() <= 2.0
+    assert rep.tracking_error_m[m].max() < 1e-3
+    # the contact points lie on the cylinder: radius of (TCP + depth * n) equals R
+    p = rep.achieved_positions[m]
+    rad = p - surf.axis_point
+    rad -= (rad @ surf.axis)[:, None] * surf.axis
+    depth = np.asarray(rep.extra["true_force_n"])[m] / 4000.0
+    r = np.linalg.norm(rad, axis=1)
+    np.testing.assert_allclose(r + (depth if convex else -depth), surf.radius, atol=2e-4)
+
+
+def _unchanged_after(ex, traj, reason):
+    q0, t0, m0 = ex.q.copy(), ex.elapsed_s, ex.observe().mask.copy()
+    with pytest.raises(TrajectoryRefused) as exc:
+        ex.execute(traj)
+    assert getattr(exc.value, "reason", None) == reason
+    np.testing.assert_array_equal(ex.q, q0)  # the arm did not move
+    assert ex.elapsed_s == t0
+    np.testing.assert_array_equal(ex.observe().mask, m0)  # nor did the stain
+    return exc.value
+
+
+def test_unreachable_and_too_fast_trajectories_are_refused_before_motion():
+    ex = PinocchioExecutor(seed=0, layout="simple", material="ketchup")
+    traj = aspi.interpolate(_stroke(), T_CAP)
+    far = PoseTrajectory(traj.times, traj.positions + np.array([0.6, 0.0, 0.0]), traj.quaternions)
+    err = _unchanged_after(ex, far, "unreachable")
+    assert err.index is not None and f"sample {err.index}" in str(err)
+    # the same path in 1/50 of the time: 3 m/s of sponge speed -> joint speed limit
+    fast = PoseTrajectory(traj.times / 50.0, traj.positions, traj.quaternions)
+    _unchanged_after(ex, fast, "joint_speed")
+    # a path inside the arm's reach but outside the stain proxy's work area
+    off = PoseTrajectory(traj.times, traj.positions + np.array([0.0, 0.3, 0.0]), traj.quaternions)
+    with pytest.raises(TrajectoryRefused, match="work area"):
+        ex.execute(off)
+
+
+def test_no_contact_is_a_reported_fault_not_an_exception():
+    ex = PinocchioExecutor(stain=False, seed=0)
+    traj = aspi.interpolate(_stroke(), T_CAP)
+    high = PoseTrajectory(traj.times, traj.positions + np.array([0.0, 0.0, 0.04]), traj.quaternions)
+    rep = ex.execute(high)
+    assert rep.fault == "no_contact" and not rep.ok
+    assert rep.extra["contact_samples"] == 0
+
+
+def test_executing_a_stroke_drives_the_stain_along_the_pressed_path():
+    ex = PinocchioExecutor(seed=3, layout="simple", material="ketchup")
+    before = ex.observe()
+    ys, xs = np.nonzero(before.mask)
+    c = before.frame.pixels_to_metres(np.array([[xs.mean(), ys.mean()]]))[0]
+    s = np.linspace(-0.08, 0.08, 16)
+    stroke = Stroke(
+        np.column_stack((np.full(16, c[0]), np.clip(c[1] + s, -0.15, 0.15), np.zeros(16)))
+    )
+    rep = ex.execute(aspi.interpolate(stroke, before.T_base_cap))
+    assert rep.ok and rep.extra["proxy_pressed"]
+    after = ex.observe()
+    assert not np.array_equal(after.mask, before.mask)
+    assert after.time_s == pytest.approx(
+        before.time_s + rep.extra["transfer_s"] + rep.duration_s + 2.0
+    )
+
+
+def test_surface_view_is_the_identity_on_the_facing_plane_and_arcsine_on_a_cylinder():
+    cam = CaptureFrame.orthographic()
+    assert is_identity_view(None, T_CAP) and is_identity_view(Plane.facing(T_CAP, 0.45), T_CAP)
+    R = 0.5
+    cyl = _cylinder(True, R)
+    assert not is_identity_view(cyl, T_CAP)
+    view = SurfaceView(cyl, T_CAP, cam)
+    xy = view.camera_env_xy()
+    # a camera pixel at capture x sees the arc length R asin(x / R) across the axis, and
+    # the axial coordinate equals capture y
+    cx = cam.pixels_to_metres(np.column_stack((np.arange(640.0), np.full(640, 239.5))))[:, 0]
+    np.testing.assert_allclose(xy[240, :, 0], R * np.arcsin(cx / R), atol=1e-9)
+    cy = cam.pixels_to_metres(np.column_stack((np.full(480, 100.0), np.arange(480.0))))[:, 1]
+    np.testing.assert_allclose(xy[:, 100, 1], cy, atol=1e-9)
+    # a stain line at arc length s appears at the camera column of x = R sin(s / R)
+    env_frame = CaptureFrame.orthographic((480, 704), (0.55, 0.40))
+    env_mask = np.zeros((480, 704), dtype=bool)
+    s_arc = 0.2
+    col = round(float(env_frame.metres_to_pixels(np.array([[s_arc, 0.0]]))[0, 0]))
+    env_mask[:, col] = True
+    seen = view.camera_mask(env_mask, env_frame)
+    cols = np.nonzero(seen[240])[0]
+    x_expected = R * math.sin(env_frame.pixels_to_metres(np.array([[col, 0.0]]))[0, 0] / R)
+    u_expected = cam.metres_to_pixels(np.array([[x_expected, 0.0]]))[0, 0]
+    assert cols.size >= 1 and abs(cols.mean() - u_expected) <= 1.0
+
+
+def test_chart_path_of_an_aspi_trajectory_on_a_cylinder():
+    R = 0.5
+    cyl = _cylinder(False, R)
+    view = SurfaceView(cyl, T_CAP, CaptureFrame.orthographic())
+    xs = np.linspace(-0.2, 0.2, 16)
+    stroke = Stroke(np.column_stack((xs, np.full(16, 0.05), np.zeros(16))))
+    traj = aspi.interpolate(stroke, T_CAP, cyl)
+    path = view.env_path(traj.times, traj.positions, traj.rotation_matrices()[:, :, 0])
+    # a capture-x line maps to arc lengths R asin(x / R) at fixed axial coordinate 0.05
+    np.testing.assert_allclose(path.xy[[0, -1], 0], R * np.arcsin(xs[[0, -1]] / R), atol=1e-6)
+    np.testing.assert_allclose(path.xy[:, 1], 0.05, atol=1e-6)
+    np.testing.assert_allclose(path.yaw, 0.0, atol=1e-6)  # the sponge stays along the arc
+
+
+def test_transfer_move_is_a_synchronised_trapezoid():
+    q0 = np.zeros(6)
+    q1 = np.array([1.0, -0.5, 0.25, 0.0, 0.0, 2.0])
+    t, q = trapezoid_joint_move(q0, q1, 1.0, 2.0, 0.01)
+    np.testing.assert_allclose(q[-1], q1)
+    v = np.abs(np.diff(q, axis=0)) / np.diff(t)[:, None]
+    assert v.max() <= 1.0 + 1e-9
+    # all joints move in proportion (straight line in joint space)
+    np.testing.assert_allclose(q[:, 0] / q1[0], q[:, 5] / q1[5], atol=1e-12)
+    assert t[-1] == pytest.approx(2.0 / 1.0 + 1.0 / 2.0)  # L / v + v / a

@@ -1,0 +1,125 @@
+"""pushwiper.planar.PlanarPath: validation and projection of base-frame trajectories."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
+
+from pushwiper.errors import InvalidInputError, InvalidTypeError
+from pushwiper.frames import default_capture_pose, transform_from
+from pushwiper.planar import PlanarPath
+from pushwiper.stroke import Stroke
+from pushwiper.trajectory import PoseTrajectory
+
+
+def tool_poses_in_capture(xy: np.ndarray, yaw: np.ndarray, depth_m: float) -> np.ndarray:
+    """(N, 4, 4) T_cap_tool: tool at (x, y, depth) in the capture frame, tool z = capture z
+    (into the surface), tool x at ``yaw`` about capture z."""
+    T = np.tile(np.eye(4), (len(yaw), 1, 1))
+    c, s = np.cos(yaw), np.sin(yaw)
+    T[:, 0, 0], T[:, 0, 1], T[:, 1, 0], T[:, 1, 1] = c, -s, s, c
+    T[:, :2, 3] = xy
+    T[:, 2, 3] = depth_m
+    return T
+
+
+def test_from_pose_trajectory_known_case() -> None:
+    T_base_cap = default_capture_pose(0.45)
+    n = 9
+    t = np.linspace(1.0, 2.0, n)  # starts at 1 s: the path starts at 0
+    xy = np.column_stack((np.linspace(-0.1, 0.1, n), np.linspace(0.05, -0.05, n)))
+    yaw = np.linspace(-0.4, 0.8, n)
+    T_base_tool = T_base_cap @ tool_poses_in_capture(xy, yaw, 0.45)
+    # with the default capture pose, capture (x, y) = base (x - 0.45, -y) on the table
+    np.testing.assert_allclose(T_base_tool[:, 0, 3], xy[:, 0] + 0.45)
+    np.testing.assert_allclose(T_base_tool[:, 1, 3], -xy[:, 1])
+    np.testing.assert_allclose(T_base_tool[:, 2, 3], 0.0, atol=1e-15)
+    traj = PoseTrajectory.from_matrices(t, T_base_tool)
+    path = PlanarPath.from_pose_trajectory(traj, T_base_cap)
+    np.testing.assert_allclose(path.times, t - 1.0)
+    np.testing.assert_allclose(path.xy, xy, atol=1e-12)
+    np.testing.assert_allclose(path.yaw, yaw, atol=1e-12)
+    assert path.duration == pytest.approx(1.0) and len(path) == n
+
+
+@given(
+    st.integers(0, 2**32 - 1),
+    st.floats(-math.pi, math.pi),
+    st.floats(0.1, 1.0),
+)
+def test_from_pose_trajectory_any_capture_pose(seed: int, yaw0: float, depth: float) -> None:
+    rng = np.random.default_rng(seed)
+    T_base_cap = transform_from(
+        rng.uniform(-0.5, 0.5, 3), Rotation.random(random_state=seed).as_matrix()
+    )
+    n = 6
+    xy = rng.uniform(-0.2, 0.2, (n, 2))
+    yaw = yaw0 + np.cumsum(rng.uniform(-0.5, 0.5, n))
+    T_base_tool = T_base_cap @ tool_poses_in_capture(xy, yaw, depth)
+    path = PlanarPath.from_pose_trajectory(
+        PoseTrajectory.from_matrices(np.arange(n) * 0.01, T_base_tool), T_base_cap
+    )
+    np.testing.assert_allclose(path.xy, xy, atol=1e-9)
+    # yaw is unwrapped: equal to the input up to one constant multiple of 2 pi
+    k = (path.yaw - yaw) / (2 * math.pi)
+    np.testing.assert_allclose(k, np.round(k[0]), atol=1e-9)
+
+
+def test_yaw_is_unwrapped_through_pi() -> None:
+    yaw = np.linspace(2.8, 3.6, 9)  # passes pi
+    path = PlanarPath(np.arange(9.0), np.zeros((9, 2)), (yaw + math.pi) % (2 * math.pi) - math.pi)
+    assert np.all(np.diff(path.yaw) > 0)
+    np.testing.assert_allclose(np.diff(path.yaw), 0.1, atol=1e-12)
+
+
+def test_arrays_are_read_only() -> None:
+    path = PlanarPath(np.arange(3.0), np.zeros((3, 2)), np.zeros(3))
+    for arr in (path.times, path.xy, path.yaw):
+        assert not arr.flags.writeable
+
+
+@pytest.mark.parametrize(
+    ("args", "error", "match"),
+    [
+        ((np.zeros(0), np.zeros((0, 2)), np.zeros(0)), InvalidInputError, "times.*at least one"),
+        ((np.array([0.0, 0.0]), np.zeros((2, 2)), np.zeros(2)), InvalidInputError, "increasing"),
+        ((np.arange(3.0), np.zeros((3, 3)), np.zeros(3)), InvalidInputError, "xy"),
+        ((np.arange(3.0), np.zeros((2, 2)), np.zeros(3)), InvalidInputError, "xy"),
+        ((np.arange(3.0), np.zeros((3, 2)), np.zeros(2)), InvalidInputError, "yaw"),
+        (
+            (np.arange(3.0), np.full((3, 2), np.nan), np.zeros(3)),
+            InvalidInputError,
+            "xy must be finite",
+        ),
+        ((np.array([0, np.inf, 2]), np.zeros((3, 2)), np.zeros(3)), InvalidInputError, "times"),
+        ((np.arange(3.0), np.zeros((3, 2), bool), np.zeros(3)), InvalidTypeError, "xy"),
+    ],
+)
+def test_validation(args, error, match) -> None:
+    with pytest.raises(error, match=match):
+        PlanarPath(*args)
+
+
+def test_from_pose_trajectory_rejects_bad_capture_pose() -> None:
+    traj = PoseTrajectory([0.0], np.zeros((1, 3)), [[0, 0, 0, 1.0]])
+    with pytest.raises(InvalidInputError, match="T_base_cap"):
+        PlanarPath.from_pose_trajectory(traj, np.eye(3))
+    with pytest.raises(InvalidInputError, match="T_base_cap must be finite"):
+        PlanarPath.from_pose_trajectory(traj, np.full((4, 4), np.nan))
+
+
+def test_from_stroke_follows_the_actions() -> None:
+    pytest.importorskip("pushwiper.aspi")
+    a = np.column_stack((np.linspace(-0.1, 0.1, 16), np.zeros(16), np.zeros(16)))
+    path = PlanarPath.from_stroke(Stroke(a))
+    assert np.all(np.diff(path.times) > 0)
+    # the pressed part of the path runs from the first to the last action
+    on_line = np.abs(path.xy[:, 1]) < 1e-6
+    assert path.xy[on_line, 0].min() == pytest.approx(-0.1, abs=1e-3)
+    assert path.xy[on_line, 0].max() == pytest.approx(0.1, abs=1e-3)
+    np.testing.assert_allclose(np.sin(path.yaw), 0.0, atol=1e-6)

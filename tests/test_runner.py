@@ -1,0 +1,250 @@
+"""The cleaning runner: stopping rules, refusals, faults, run folders and the report."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from pushwiper.errors import ExecutionFault, InvalidInputError, NothingToClean, TrajectoryRefused
+from pushwiper.executor import ExecutionReport, Observation
+from pushwiper.frames import CaptureFrame, default_capture_pose
+from pushwiper.planar import PlanarPath
+from pushwiper.run_report import cs_series, load_run, summary_text, write_pictures
+from pushwiper.runner import clean
+from pushwiper.stroke import Stroke
+
+
+class WipeFake:
+    """Stain = a bool grid; the sponge face (as a square) erases what it passes over.
+
+    Time: trajectory duration per stroke, 1 s per primitive.
+    """
+
+    name = "wipe-fake"
+
+    def __init__(self, mask, *, fault_at=None, raise_at=None, half_px=6):
+        self.frame = CaptureFrame.orthographic(mask.shape, (0.5, 0.4))
+        self.T_base_cap = default_capture_pose()
+        self.mask = mask.copy()
+        self.clock = 0.0
+        self.executed = 0
+        self.primitives = []
+        self.fault_at, self.raise_at, self.half = fault_at, raise_at, half_px
+
+    @property
+    def elapsed_s(self):
+        return self.clock
+
+    def observe(self):
+        return Observation(self.mask.copy(), self.T_base_cap.copy(), self.frame, self.clock)
+
+    def execute(self, trajectory):
+        path = PlanarPath.from_pose_trajectory(trajectory, self.T_base_cap)
+        if not self.frame.contains(path.xy).all():
+            raise TrajectoryRefused(
+                "leaves the view", index=int(np.argmin(self.frame.contains(path.xy)))
+            )
+        self.executed += 1
+        if self.raise_at == self.executed:
+            raise ExecutionFault("connection lost", reason="connection_lost")
+        h = self.half
+        for u, v in np.round(self.frame.metres_to_pixels(path.xy)).astype(int):
+            self.mask[max(v - h, 0) : v + h + 1, max(u - h, 0) : u + h + 1] = False
+        self.clock += trajectory.duration
+        n = len(trajectory)
+        return ExecutionReport(
+            times=trajectory.times - trajectory.times[0],
+            achieved_positions=np.array(trajectory.positions),
+            commanded_positions=np.array(trajectory.positions),
+            force_z_n=np.full(n, 20.0),
+            tracking_error_m=np.zeros(n),
+            force_error_n=np.zeros(n),
+            duration_s=trajectory.duration,
+            fault="over_force" if self.fault_at == self.executed else None,
+            extra={"q": np.zeros((n, 6)), "label": "fake"},
+        )
+
+    def run_primitive(self, primitive):
+        self.primitives.append(primitive.kind)
+        self.clock += 1.0
+        return ExecutionReport(duration_s=1.0)
+
+    def close(self):
+        pass
+
+
+class ColumnPlanner:
+    """Sweeps the leftmost stained column band from top to bottom (deterministic)."""
+
+    name = "columns"
+
+    def __init__(self, offset_m=0.0):
+        self.offset_m = offset_m
+        self.calls = 0
+
+    def plan(self, obs):
+        self.calls += 1
+        cols = np.nonzero(obs.mask.any(axis=0))[0]
+        if cols.size == 0:
+            raise NothingToClean("empty")
+        rows = np.nonzero(obs.mask[:, cols[0]])[0]
+        f = obs.frame
+        x = (cols[0] + 3 - f.cx) * f.sx + self.offset_m
+        y0, y1 = (rows.min() - f.cy) * f.sy, (rows.max() - f.cy) * f.sy + 1e-3
+        ys = np.linspace(y0, y1, 16)
+        return Stroke(np.column_stack((np.full(16, x), ys, np.zeros(16))))
+
+
+def _square_mask(shape=(48, 64)):
+    m = np.zeros(shape, dtype=bool)
+    m[10:30, 20:44] = True
+    return m
+
+
+def test_runner_stops_below_q_th_and_logs_every_step(tmp_path):
+    ex = WipeFake(_square_mask())
+    res = clean(
+        ex,
+        ColumnPlanner(),
+        q_th_px=1,
+        post_process=False,
+        scrape_after_stroke=False,
+        run_dir=tmp_path / "run",
+    )
+    assert res.stop_reason == "q_th"
+    assert res.stain_pixels[0] == 480 and res.stain_pixels[-1] == 0
+    assert res.cs_before_post == 100.0 and res.cs_after_post is None
+    assert res.n_strokes == len(res.strokes) == len(res.reports) == ex.executed
+    assert res.stain_pixels == sorted(res.stain_pixels, reverse=True)
+    assert res.sim_time_s == pytest.approx(sum(r.duration_s for r in res.reports))
+    run = load_run(tmp_path / "run")
+    assert run.meta["status"] == "done" and run.meta["executor"] == "wipe-fake"
+    assert run.stain_pixels == res.stain_pixels
+    assert len(run.masks) == res.n_strokes + 1
+    np.testing.assert_array_equal(run.masks[0], _square_mask())
+    np.testing.assert_array_equal(run.masks[-1], ex.mask)
+    step1 = run.steps[1]
+    stroke = Stroke.from_dict(json.loads((run.path / step1["stroke"]).read_text()))
+    np.testing.assert_allclose(stroke.actions, res.strokes[0].actions)
+    arrays = np.load(run.path / (step1["report"] + ".npz"))
+    np.testing.assert_allclose(arrays["force_z_n"], 20.0)
+    assert arrays["extra_q"].shape == (len(res.reports[0].times), 6)
+    scalars = json.loads((run.path / (step1["report"] + ".json")).read_text())
+    assert scalars["extra"] == {"label": "fake"} and scalars["fault"] is None
+    assert cs_series(run.stain_pixels)[-1] == 100.0
+    text = summary_text(run)
+    assert "CS gathering 100.00" in text and f"strokes      {res.n_strokes}" in text
+    pics = write_pictures(run)
+    assert [p.name for p in pics] == ["mask_strip.png", "cs_over_time.png"]
+    assert all(p.stat().st_size > 500 for p in pics)
+
+
+def test_runner_honours_the_stroke_cap_and_the_time_budget():
+    res = clean(
+        WipeFake(_square_mask(), half_px=2),
+        ColumnPlanner(),
+        max_strokes=2,
+        post_process=False,
+        scrape_after_stroke=False,
+    )
+    assert res.stop_reason == "max_strokes" and res.n_strokes == 2
+    one = clean(
+        WipeFake(_square_mask(), half_px=2),
+        ColumnPlanner(),
+        max_strokes=1,
+        post_process=False,
+        scrape_after_stroke=False,
+    )
+    d = one.reports[0].duration_s
+    # a budget for 2.5 strokes runs exactly 2 (the third would end past it)
+    res = clean(
+        WipeFake(_square_mask(), half_px=2),
+        ColumnPlanner(),
+        time_budget_s=2.5 * d,
+        post_process=False,
+        scrape_after_stroke=False,
+    )
+    assert res.stop_reason == "time_budget" and res.n_strokes == 2
+    assert res.sim_time_s <= 2.5 * d
+
+
+def test_refused_strokes_are_replanned_then_the_run_stops(tmp_path):
+    ex = WipeFake(_square_mask())
+    planner = ColumnPlanner(offset_m=1.0)  # every stroke lies 1 m outside the view
+    res = clean(
+        ex,
+        planner,
+        max_refusals=2,
+        post_process=False,
+        scrape_after_stroke=False,
+        run_dir=tmp_path / "r",
+    )
+    assert res.stop_reason == "refused" and res.n_strokes == 0
+    assert ex.executed == 0 and planner.calls == 3 and len(res.refusals) == 3
+    assert res.cs_before_post == 0.0
+    events = load_run(tmp_path / "r").meta["events"]
+    assert [e["kind"] for e in events] == ["refused"] * 3
+
+
+def test_a_faulted_stroke_ends_the_gathering_phase():
+    res = clean(
+        WipeFake(_square_mask(), fault_at=1),
+        ColumnPlanner(),
+        post_process=False,
+        scrape_after_stroke=False,
+    )
+    assert (
+        res.stop_reason == "fault" and res.n_strokes == 1 and res.reports[0].fault == "over_force"
+    )
+
+
+def test_an_execution_fault_is_raised_and_the_run_folder_closed(tmp_path):
+    with pytest.raises(ExecutionFault):
+        clean(
+            WipeFake(_square_mask(), raise_at=2),
+            ColumnPlanner(),
+            post_process=False,
+            scrape_after_stroke=False,
+            run_dir=tmp_path / "f",
+        )
+    meta = json.loads((tmp_path / "f" / "run.json").read_text())
+    assert meta["status"] == "fault" and meta["events"][-1]["reason"] == "connection_lost"
+
+
+def test_bad_arguments_and_empty_stains_are_refused(tmp_path):
+    with pytest.raises(NothingToClean):
+        clean(WipeFake(np.zeros((48, 64), bool)), ColumnPlanner(), post_process=False)
+    with pytest.raises(InvalidInputError, match="q_th_px"):
+        clean(WipeFake(_square_mask()), ColumnPlanner(), q_th_px=-1)
+    with pytest.raises(InvalidInputError, match="max_strokes"):
+        clean(WipeFake(_square_mask()), ColumnPlanner(), max_strokes=1.5)
+    clean(
+        WipeFake(_square_mask()),
+        ColumnPlanner(),
+        max_strokes=1,
+        post_process=False,
+        scrape_after_stroke=False,
+        run_dir=tmp_path / "x",
+    )
+    with pytest.raises(InvalidInputError, match="already holds a run"):
+        clean(WipeFake(_square_mask()), ColumnPlanner(), post_process=False, run_dir=tmp_path / "x")
+
+
+def test_report_command_prints_the_summary_and_writes_pictures(tmp_path, capsys):
+    from pushwiper.cli import main
+
+    clean(
+        WipeFake(_square_mask()),
+        ColumnPlanner(),
+        q_th_px=1,
+        post_process=False,
+        scrape_after_stroke=False,
+        run_dir=tmp_path / "run",
+    )
+    assert main(["report", str(tmp_path / "run")]) == 0
+    out = capsys.readouterr().out
+    assert "CS gathering 100.00" in out and "mask_strip.png" in out
+    assert (tmp_path / "run" / "report" / "cs_over_time.png").is_file()
+    assert main(["report", str(tmp_path / "nothing")]) == 2
