@@ -16,6 +16,7 @@ and its face reaches the border of the work area.
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -30,7 +31,10 @@ SWEEPS = ("boustrophedon", "arched")
 
 
 def _rows(
-    bounds_m: tuple[float, float, float, float], sponge: SpongeSize, overlap_m: float, inset_m: float
+    bounds_m: tuple[float, float, float, float],
+    sponge: SpongeSize,
+    overlap_m: float,
+    inset_m: float,
 ) -> tuple[float, float, np.ndarray]:
     """(x_start, x_end, row y's) of rows along x that cover the area with the sponge broadside."""
     x0, x1, y0, y1 = bounds_m
@@ -41,7 +45,9 @@ def _rows(
         raise InvalidInputError(f"work area {bounds_m} is too small for the sponge {sponge}")
     pitch = sponge.length_m - positive(overlap_m, "overlap_m", allow_zero=True)
     if pitch <= 0:
-        raise InvalidInputError(f"overlap_m must be < sponge length {sponge.length_m}, got {overlap_m}")
+        raise InvalidInputError(
+            f"overlap_m must be < sponge length {sponge.length_m}, got {overlap_m}"
+        )
     n = max(1, math.ceil((yb - ya) / pitch - 1e-9)) + 1
     return xa, xb, np.linspace(ya, yb, n) if yb > ya else np.array([ya])
 
@@ -49,7 +55,7 @@ def _rows(
 def _polyline(points: list[np.ndarray], spacing_m: float) -> np.ndarray:
     """Densify a polyline to about ``spacing_m`` between waypoints (corners kept)."""
     out = [points[0]]
-    for a, b in zip(points[:-1], points[1:], strict=True):
+    for a, b in itertools.pairwise(points):
         n = max(1, math.ceil(float(np.linalg.norm(b - a)) / spacing_m))
         t = np.linspace(0.0, 1.0, n + 1)[1:, None]
         out.extend(list(a + (b - a) * t))
@@ -81,7 +87,11 @@ def boustrophedon(
         pts.extend(row if i % 2 == 0 else row[::-1])
     xy = _polyline(pts, positive(spacing_m, "spacing_m"))
     yaw = np.full(len(xy), math.pi / 2.0)
-    return Stroke(np.column_stack((xy, yaw)), frame.bounds_m, {"planner": "full_cover", "sweep": "boustrophedon"})
+    return Stroke(
+        np.column_stack((xy, yaw)),
+        frame.bounds_m,
+        {"planner": "full_cover", "sweep": "boustrophedon"},
+    )
 
 
 def arched(
@@ -108,7 +118,9 @@ def arched(
         if i == len(ys) - 1:
             b = xb if i % 2 == 0 else xa
         n = max(1, math.ceil(abs(b - a) / step))
-        pts.extend(np.column_stack((np.linspace(a, b, n + 1), np.full(n + 1, y)))[(1 if pts else 0):])
+        pts.extend(
+            np.column_stack((np.linspace(a, b, n + 1), np.full(n + 1, y)))[(1 if pts else 0) :]
+        )
         if i < len(ys) - 1:
             cx, cy = b, y + r
             side = 1.0 if i % 2 == 0 else -1.0  # turn outwards at the row end
@@ -117,7 +129,9 @@ def arched(
             pts.extend(np.column_stack((cx + side * r * np.cos(th), cy + r * np.sin(th))))
     xy = np.array(pts)
     yaw = np.full(len(xy), math.pi / 2.0)
-    return Stroke(np.column_stack((xy, yaw)), frame.bounds_m, {"planner": "full_cover", "sweep": "arched"})
+    return Stroke(
+        np.column_stack((xy, yaw)), frame.bounds_m, {"planner": "full_cover", "sweep": "arched"}
+    )
 
 
 class FullCoverPlanner:
@@ -141,7 +155,7 @@ class FullCoverPlanner:
         if not mask.any():
             raise NothingToClean("the observed mask holds no stain pixel")
         frame = obs.frame
-        key = tuple(frame.to_dict()["image_shape"]) + (frame.sx, frame.sy, frame.cx, frame.cy)
+        key = (*tuple(frame.to_dict()["image_shape"]), frame.sx, frame.sy, frame.cx, frame.cy)
         if key not in self._cache:
             fn = boustrophedon if self.sweep == "boustrophedon" else arched
             self._cache[key] = fn(frame, **self.kwargs)

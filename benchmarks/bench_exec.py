@@ -22,15 +22,24 @@ from pushwiper.trajectory import PoseTrajectory
 
 
 def median_time(fn, *, repeat: int = 7, number: int = 20) -> float:
-    """Median over ``repeat`` runs of the mean time [s] of ``number`` calls."""
+    """Median over ``repeat`` runs of the mean CPU time [s] of ``number`` calls.
+
+    CPU time of this process (``time.process_time``), so that time spent waiting for a
+    core on a shared machine does not count; wall-clock medians are in ``LAST_WALL``.
+    """
     fn()  # warm up (imports, caches)
-    runs = []
+    runs, walls = [], []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        w0, t0 = time.perf_counter(), time.process_time()
         for _ in range(number):
             fn()
-        runs.append((time.perf_counter() - t0) / number)
+        runs.append((time.process_time() - t0) / number)
+        walls.append((time.perf_counter() - w0) / number)
+    LAST_WALL[0] = statistics.median(walls)
     return statistics.median(runs)
+
+
+LAST_WALL = [0.0]
 
 
 def stroke_16() -> Stroke:
@@ -64,7 +73,8 @@ def bench_aspi() -> None:
         f"ASPI, 16-action stroke ({stroke.length_m:.3f} m, {n} samples at 100 Hz); target <= 2 ms"
     )
     for name, fn in cases:
-        print(f"  {name:45s} {median_time(fn) * 1e3:8.3f} ms")
+        cpu = median_time(fn) * 1e3
+        print(f"  {name:45s} {cpu:8.3f} ms CPU  ({LAST_WALL[0] * 1e3:8.3f} ms wall)")
 
 
 def bench_controller() -> None:
@@ -90,7 +100,8 @@ def bench_controller() -> None:
         assert ctrl.phase is Phase.TRACK, ctrl.phase
         us = median_time(one, number=5000) * 1e6
         assert ctrl.phase is Phase.TRACK, ctrl.phase
-        print(f"  {rate:5.0f} Hz config                                 {us:8.2f} us")
+        wall = LAST_WALL[0] * 1e6
+        print(f"  {rate:5.0f} Hz config{'':34s} {us:8.2f} us CPU  ({wall:8.2f} us wall)")
 
 
 def bench_primitives() -> None:
@@ -108,12 +119,16 @@ def bench_primitives() -> None:
         )),
     ]  # fmt: skip
     for name, fn in cases:
-        print(f"  {name:45s} {median_time(fn, repeat=5, number=3) * 1e3:8.2f} ms")
+        cpu = median_time(fn, repeat=5, number=3) * 1e3
+        print(f"  {name:45s} {cpu:8.2f} ms CPU  ({LAST_WALL[0] * 1e3:8.2f} ms wall)")
 
 
 def calibration() -> None:
     us = median_time(lambda: sum(range(1000)), number=2000) * 1e6
-    print(f"machine calibration: sum(range(1000)) {us:.2f} us (loaded machines read higher)")
+    print(
+        f"machine calibration: sum(range(1000)) {us:.2f} us CPU, {LAST_WALL[0] * 1e6:.2f} us "
+        "wall (a loaded machine reads higher wall times)"
+    )
 
 
 if __name__ == "__main__":

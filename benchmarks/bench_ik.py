@@ -65,18 +65,23 @@ def bench_rtf(repeats: int) -> None:
     from pushwiper.executors.pinocchio import PinocchioExecutor
 
     traj, _ = stroke_trajectory(400)
-    factors = []
+    wall_f, cpu_f = [], []
     for k in range(repeats):
         ex = PinocchioExecutor(stain=False, seed=k)
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         rep = ex.execute(traj)
-        wall = time.perf_counter() - t
-        factors.append(rep.duration_s / wall)
+        wall, cpu = time.perf_counter() - t, time.process_time() - c
+        wall_f.append(rep.duration_s / wall)
+        cpu_f.append(rep.duration_s / cpu)
     print(
-        f"Pinocchio executor: {rep.duration_s:.2f} s of closed-loop control per stroke, fault={rep.fault}"
+        f"Pinocchio executor: {rep.duration_s:.2f} s of closed-loop control per stroke "
+        f"({ex.config.substeps} physics steps per {1e3 * ex.dt:.0f} ms cycle), fault={rep.fault}"
     )
     print(
-        f"  real-time factor     median {statistics.median(factors):7.1f} x  (target >= 20x; execute() incl. checks)"
+        f"  real-time factor     median {statistics.median(wall_f):7.1f} x wall  (target >= 20x; execute() incl. checks)"
+    )
+    print(
+        f"  real-time factor     median {statistics.median(cpu_f):7.1f} x CPU   (per second of this process's CPU time)"
     )
 
 

@@ -82,6 +82,9 @@ def plot_tool_path(executor, result, initial_chart_mask: np.ndarray, path: Path)
             ax0.quiver(
                 q0[:, 0], q0[:, 2], -z[:, 0], -z[:, 2], scale=12, width=0.003, color="tab:red"
             )
+    allp = np.vstack([rep.achieved_positions for rep in result.reports])
+    ax0.set_xlim(allp[:, 0].min() - 0.05, allp[:, 0].max() + 0.05)
+    ax0.set_ylim(allp[:, 2].min() - 0.03, allp[:, 2].max() + 0.06)
     ax0.set_aspect("equal")
     ax0.set_xlabel("base x [m]")
     ax0.set_ylabel("base z [m]")

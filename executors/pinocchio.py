@@ -583,53 +583,71 @@ class PinocchioExecutor:
         return report
 
     def run_primitive(self, primitive) -> ExecutionReport:
-        """Run a post-processing primitive.
+        """Run a :class:`pushwiper.postprocess.Primitive`.
 
-        ``dab`` and ``final_wipe`` run under the hybrid controller on the surface (a final
-        wipe starts with a scraped sponge); ``scrape``, ``rinse`` and ``squeeze`` happen at
-        their stations: the arm follows the primitive's trajectory under position control
-        (same pre-motion checks) and the proxy's sponge action is applied.
+        ``dab`` and ``final_wipe`` touch the work surface and run under the hybrid
+        controller: every contact piece of a dab (``primitive.contact``, one hold per
+        press) is pressed in turn and the proxy dabs where the sponge pressed hardest; a
+        final wipe starts with a scraped sponge and drives the proxy like a stroke.
+        ``scrape``, ``rinse`` and ``squeeze`` happen at their stations: the arm follows
+        the primitive's position-level motion (``primitive.motion``) under position
+        control and the proxy's sponge action is applied.  All pieces pass the pre-motion
+        checks before the first one moves.
         """
         kind = getattr(primitive, "kind", None)
-        if kind not in SURFACE_PRIMITIVES + STATION_PRIMITIVES:
-            raise UnknownNameError(
-                f"unknown primitive kind {kind!r}; known: {', '.join(SURFACE_PRIMITIVES + STATION_PRIMITIVES)}"
-            )
-        traj = primitive.trajectory
+        known = SURFACE_PRIMITIVES + STATION_PRIMITIVES
+        if kind not in known:
+            raise UnknownNameError(f"unknown primitive kind {kind!r}; known: {', '.join(known)}")
         env = self.env
         if kind == "final_wipe":
             if env is not None:
-                env.scrape()
-            report = self.execute(traj)
+                env.scrape()  # the wipe starts with a clean sponge
+            report = self.execute(primitive.trajectory)
             self._clock -= self.config.capture_plan_time_s
             report.extra["kind"] = kind
             return report
-        q_plan = self.plan_joints(traj) if kind == "dab" else self._plan_station(traj)
-        t_transfer = self._transfer(self._start_joints(traj, q_plan[0], lift=(kind == "dab")))
-        tr, k, fault, message = self._servo_loop(traj, force_control=(kind == "dab"))
-        report = self._report(traj, tr, k, fault, message)
-        report.extra.update(kind=kind, transfer_s=t_transfer)
-        if env is not None and fault is None:
-            if kind == "scrape":
-                report.extra["removed_m3"] = env.scrape()
-            elif kind == "rinse":
-                report.extra["removed_m3"] = env.rinse()
-            elif kind == "squeeze":
-                report.extra["removed_m3"] = env.squeeze()
-            else:
+        if kind == "dab":
+            pieces = tuple(primitive.contact) or (primitive.trajectory,)
+            for piece in pieces:  # refuse before the first press moves
+                self.plan_joints(piece)
+            reports = []
+            for piece in pieces:
+                q_plan = self.plan_joints(piece)
+                t_transfer = self._transfer(self._start_joints(piece, q_plan[0], lift=True))
+                tr, k, fault, message = self._servo_loop(piece, force_control=True)
+                rep = self._report(piece, tr, k, fault, message)
+                rep.extra["transfer_s"] = t_transfer
                 pressed = np.nonzero(tr.f_true[:k] > self.config.contact_threshold_n)[0]
-                if pressed.size:
+                if env is not None and fault is None and pressed.size:
                     j = int(pressed[np.argmax(tr.f_true[:k][pressed])])
                     path = self._env_path(
                         tr.t[j : j + 1], tr.p_meas[j : j + 1], tr.x_tool[j : j + 1]
                     )
-                    report.extra["lifted_m3"] = env.dab(
+                    rep.extra["lifted_m3"] = env.dab(
                         float(path.xy[0, 0]), float(path.xy[0, 1]), float(path.yaw[0])
                     )
-        dur = max(
-            report.duration_s, self.config.station_time_s if kind in STATION_PRIMITIVES else 0.0
+                self._clock += t_transfer + rep.duration_s
+                reports.append(rep)
+                if fault is not None:
+                    break
+            report = concatenate_reports(reports)
+            report.extra["kind"] = kind
+            report.extra["presses"] = len(reports)
+            return report
+        motion = (
+            primitive.motion
+            if getattr(primitive, "motion", None) is not None
+            else primitive.trajectory
         )
-        self._clock += t_transfer + dur
+        q_plan = self._plan_station(motion)
+        t_transfer = self._transfer(q_plan[0])
+        tr, k, fault, message = self._servo_loop(motion, force_control=False)
+        report = self._report(motion, tr, k, fault, message)
+        report.extra.update(kind=kind, transfer_s=t_transfer)
+        if env is not None and fault is None:
+            action = {"scrape": env.scrape, "rinse": env.rinse, "squeeze": env.squeeze}[kind]
+            report.extra["removed_m3"] = action()
+        self._clock += t_transfer + max(report.duration_s, self.config.station_time_s)
         return report
 
     def _plan_station(self, traj: PoseTrajectory) -> np.ndarray:
@@ -652,10 +670,43 @@ class PinocchioExecutor:
         )
 
 
+def concatenate_reports(reports: list[ExecutionReport]) -> ExecutionReport:
+    """One report from consecutive ones: times run on, per-sample arrays are joined,
+    the first fault wins; scalar extras are taken from the last report."""
+    if len(reports) == 1:
+        return reports[0]
+    offsets, t0 = [], 0.0
+    for r in reports:
+        offsets.append(t0)
+        t0 += r.duration_s
+    n = [len(r.times) for r in reports]
+    extra: dict = {}
+    for key, value in reports[-1].extra.items():
+        if isinstance(value, np.ndarray) and value.shape[:1] == (n[-1],):
+            extra[key] = np.concatenate([np.asarray(r.extra[key]) for r in reports])
+        elif isinstance(value, list) and len(value) == n[-1]:
+            extra[key] = [v for r in reports for v in r.extra[key]]
+        else:
+            extra[key] = value
+    fault = next((r for r in reports if r.fault is not None), None)
+    return ExecutionReport(
+        times=np.concatenate([r.times + o for r, o in zip(reports, offsets, strict=True)]),
+        achieved_positions=np.vstack([r.achieved_positions for r in reports]),
+        commanded_positions=np.vstack([r.commanded_positions for r in reports]),
+        force_z_n=np.concatenate([r.force_z_n for r in reports]),
+        tracking_error_m=np.concatenate([r.tracking_error_m for r in reports]),
+        force_error_n=np.concatenate([r.force_error_n for r in reports]),
+        duration_s=t0,
+        fault=None if fault is None else fault.fault,
+        message="" if fault is None else fault.message,
+        extra=extra,
+    )
+
+
 def _refuse_start(message: str) -> None:
     err = TrajectoryRefused(f"trajectory refused (unreachable): {message}", index=0)
     err.reason = "unreachable"  # type: ignore[attr-defined]
     raise err
 
 
-__all__ = ["PinocchioConfig", "PinocchioExecutor", "trapezoid_joint_move"]
+__all__ = ["PinocchioConfig", "PinocchioExecutor", "concatenate_reports", "trapezoid_joint_move"]

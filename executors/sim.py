@@ -220,9 +220,10 @@ class SimExecutor:
             extra["removed_m3"] = env.rinse()
         elif kind == "squeeze":
             extra["removed_m3"] = env.squeeze()
-        else:  # dab
+        else:  # dab: one proxy dab per press of the primitive
             x, y, yaw = self._dab_pose(primitive)
-            extra["lifted_m3"] = env.dab(x, y, yaw)
+            presses = max(1, len(getattr(primitive, "contact", ())))
+            extra["lifted_m3"] = [env.dab(x, y, yaw) for _ in range(presses)]
         n = len(traj)
         return ExecutionReport(
             times=traj.times - traj.times[0],

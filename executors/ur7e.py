@@ -419,6 +419,7 @@ class UR7eExecutor:
 
     Args:
         config: a :class:`UR7eConfig`, or just the host string.
+        host: the host, as a keyword (``make_executor("ur7e", host="192.168.1.10")``).
         controller_config: :class:`pushwiper.control.ControllerConfig` (its ``rate_hz``
             must equal ``config.frequency_hz``; default: the controller defaults at that rate).
         camera: a :class:`pushwiper.camera.Camera` (``read() -> (image_bgr, t)``); needed
@@ -437,8 +438,9 @@ class UR7eExecutor:
 
     def __init__(
         self,
-        config: UR7eConfig | str,
+        config: UR7eConfig | str | None = None,
         *,
+        host: str | None = None,
         controller_config: object | None = None,
         camera: object | None = None,
         frame: CaptureFrame | None = None,
@@ -450,6 +452,10 @@ class UR7eExecutor:
         sleep: Callable[[float], None] = time.sleep,
         log: Callable[[str], None] | None = None,
     ) -> None:
+        if config is None and host is not None:
+            config = host
+        elif config is not None and host is not None:
+            raise InvalidInputError("give either config or host, not both")
         if isinstance(config, str):
             config = UR7eConfig(host=config)
         if not isinstance(config, UR7eConfig):
@@ -461,6 +467,12 @@ class UR7eExecutor:
             raise InvalidInputError("ft_source='external' needs an ft_sensor object")
         if config.ft_source == "rtde" and ft_sensor is not None:
             raise InvalidInputError("an ft_sensor was given but config.ft_source is 'rtde'")
+        rate = getattr(controller_config, "rate_hz", config.frequency_hz)
+        if not math.isclose(float(rate), config.frequency_hz):
+            raise InvalidInputError(
+                f"controller_config.rate_hz ({rate}) must equal config.frequency_hz "
+                f"({config.frequency_hz})"
+            )
         if frame is not None and not isinstance(frame, CaptureFrame):
             raise InvalidTypeError(f"frame must be a CaptureFrame, got {type(frame).__name__}")
         self.camera = camera
@@ -543,6 +555,12 @@ class UR7eExecutor:
         return self._clock() - self._t_created
 
     @property
+    def stations(self):
+        """The cell's :class:`~pushwiper.postprocess.StationConfig` (``config.stations``),
+        for a runner building post-processing primitives for this arm (None = defaults)."""
+        return self.config.stations
+
+    @property
     def capture_transform(self) -> np.ndarray:
         """Planned ``T_base_cap``: the configured capture pose times the camera mounting."""
         return ur_pose_to_transform(np.array(self.config.capture_pose)) @ ur_pose_to_transform(
@@ -570,6 +588,7 @@ class UR7eExecutor:
         dry run the arm is not moved: the picture is taken wherever it is and the
         configured capture pose is used for ``T_base_cap``.
         """
+        self._check_latch()
         if self.camera is None or self.frame is None:
             raise InvalidInputError("observe() needs a camera and its calibrated CaptureFrame")
         T_cap_tcp = ur_pose_to_transform(np.array(self.config.capture_pose))
@@ -603,6 +622,7 @@ class UR7eExecutor:
 
     def execute(self, trajectory: PoseTrajectory) -> ExecutionReport:
         """Run a pushing trajectory under the hybrid controller (refused before motion if unsafe)."""
+        self._check_latch()
         plan = self.plan(trajectory)
         if self.config.dry_run:
             self._log("[dry run] planned motion (nothing is sent):\n" + plan.describe())
@@ -623,6 +643,7 @@ class UR7eExecutor:
         traj = getattr(primitive, "trajectory", None)
         if not isinstance(traj, PoseTrajectory):
             raise InvalidTypeError("primitive must have a PoseTrajectory 'trajectory' attribute")
+        self._check_latch()
         kind = getattr(primitive, "kind", "primitive")
         pieces = tuple(getattr(primitive, "contact", ()) or ())
         check_trajectory_limits(traj, self.config)
@@ -791,12 +812,15 @@ class UR7eExecutor:
         plan.ik_checked = True
 
     # -- motion internals ----------------------------------------------------------------
-    def _begin_motion(self) -> None:
+    def _check_latch(self) -> None:
         if self._latched is not None:
             raise ExecutionFault(
                 f"the executor stopped after a fault ({self._latched}); call recover() first",
                 self._latched,
             )
+
+    def _begin_motion(self) -> None:
+        self._check_latch()
         if self.rtde_c is None:
             raise ExecutionFault("no control interface (dry run)", "dry_run")
         if not self.rtde_c.isProgramRunning():
@@ -941,87 +965,106 @@ class UR7eExecutor:
         return self._report(traj, rec, fault, message)
 
     def _servo_loop(self, ctrl, traj: PoseTrajectory, rec: dict[str, list]) -> None:
+        """The real-time loop: one servoL per period, every check before each command.
+
+        Per cycle: ``initPeriod``; pose + timestamp (receive); wrench + timestamp (F/T
+        source); stale (timestamps not advancing for ``stale_after_s``), NaN, over-force
+        and over-torque checks; ``controller.step``; command checks (finite, inside the
+        workspace box, within ``max_command_step_m`` of the measured TCP); ``servoL``;
+        ``kickWatchdog``; ``waitPeriod``.  Any failed check raises ExecutionFault before
+        the command is sent.  Scalar maths on Python floats keeps a cycle well under 1 ms.
+        """
         from pushwiper.executors.ft_sensor import wrench_to_tool
 
         from pushwiper.control import ControlStatus
 
         cfg = self.config
         c, r, ft = self.rtde_c, self.rtde_r, self.ft
-        dt = cfg.period_s
-        lo, hi = np.array(cfg.workspace_min_m), np.array(cfg.workspace_max_m)
+        dt, lookahead, gain = cfg.period_s, cfg.servo_lookahead_s, cfg.servo_gain
+        (x0, y0, z0), (x1, y1, z1) = cfg.workspace_min_m, cfg.workspace_max_m
+        max_f2, max_t2 = cfg.max_force_n**2, cfg.max_torque_nm**2
+        max_step2 = cfg.max_command_step_m**2
+        stale_s, ft_frame = cfg.stale_after_s, ft.frame
         t_end = traj.duration + cfg.loop_timeout_margin_s
+        t_ref0 = float(traj.times[0])
+        finished, fault_status = ControlStatus.FINISHED, ControlStatus.FAULT
+        rt, rtau, rp, rcmd, rfz, rph = (rec[k] for k in ("t", "tau", "p", "cmd", "fz", "phase"))
         t0 = self._clock()
-        last = {"pose": (None, t0), "ft": (None, t0)}
+        ts_pose_prev = ts_ft_prev = None
+        t_pose_change = t_ft_change = t0
         while True:
             t_cycle = c.initPeriod()
             now = self._clock()
             t = now - t0
-            pose = np.asarray(r.getActualTCPPose(), dtype=float)
-            ts_pose = float(r.getTimestamp())
+            pose = r.getActualTCPPose()
+            ts_pose = r.getTimestamp()
             wrench, ts_ft = ft.read()
+            if ts_pose != ts_pose_prev:
+                ts_pose_prev, t_pose_change = ts_pose, now
+            if ts_ft != ts_ft_prev:
+                ts_ft_prev, t_ft_change = ts_ft, now
+            age = now - min(t_pose_change, t_ft_change)
+            if age > stale_s:
+                which = "pose" if t_pose_change <= t_ft_change else "force"
+                raise ExecutionFault(
+                    f"{which} timestamp has not advanced for {age:.3f} s (limit {stale_s} s)",
+                    "stale_measurement",
+                )
+            pose = np.asarray(pose, dtype=float)
             wrench = np.asarray(wrench, dtype=float)
-            for key, ts in (("pose", ts_pose), ("ft", ts_ft)):
-                prev, since = last[key]
-                if ts != prev:
-                    last[key] = (ts, now)
-                elif now - since > cfg.stale_after_s:
-                    raise ExecutionFault(
-                        f"{key} timestamp has not advanced for {now - since:.3f} s "
-                        f"(limit {cfg.stale_after_s} s)",
-                        "stale_measurement",
-                    )
-            if not (np.all(np.isfinite(pose)) and np.all(np.isfinite(wrench))):
+            if not math.isfinite(float(pose.sum() + wrench.sum())):
                 raise ExecutionFault("non-finite pose or wrench from the robot", "nan_input")
             T = pose_to_matrix(pose)
             self._last_T = T
-            w_tool = wrench_to_tool(wrench, ft.frame, T[:3, :3])
-            f_mag = float(np.linalg.norm(w_tool[:3]))
-            if f_mag > cfg.max_force_n:
+            w_tool = wrench_to_tool(wrench, ft_frame, T[:3, :3])
+            fx, fy, fz, tx, ty, tz = w_tool.tolist()
+            if fx * fx + fy * fy + fz * fz > max_f2:
                 raise ExecutionFault(
-                    f"contact force {f_mag:.1f} N exceeds max_force_n {cfg.max_force_n} N",
+                    f"contact force {math.sqrt(fx * fx + fy * fy + fz * fz):.1f} N exceeds "
+                    f"max_force_n {cfg.max_force_n} N",
                     "over_force",
                 )
-            if float(np.linalg.norm(w_tool[3:])) > cfg.max_torque_nm:
+            if tx * tx + ty * ty + tz * tz > max_t2:
                 raise ExecutionFault(
-                    f"torque {np.linalg.norm(w_tool[3:]):.2f} N m exceeds max_torque_nm "
-                    f"{cfg.max_torque_nm} N m",
+                    f"torque {math.sqrt(tx * tx + ty * ty + tz * tz):.2f} N m exceeds "
+                    f"max_torque_nm {cfg.max_torque_nm} N m",
                     "over_force",
                 )
-            status = ctrl.step(T, w_tool, traj.times[0] + t)
-            if status == ControlStatus.FAULT:
+            status = ctrl.step(T, w_tool, t_ref0 + t)
+            if status == fault_status:
                 reason = getattr(ctrl, "fault_reason", None) or "controller_fault"
                 raise ExecutionFault(f"controller fault: {reason}", str(reason))
             cmd_T = np.array(ctrl.command, dtype=float)
-            cmd_p = cmd_T[:3, 3]
-            if not np.all(np.isfinite(cmd_T)):
+            if not math.isfinite(float(cmd_T.sum())):
                 raise ExecutionFault("the controller produced a non-finite command", "nan_input")
-            if np.any(cmd_p < lo) or np.any(cmd_p > hi):
+            cx, cy, cz = cmd_T[0, 3], cmd_T[1, 3], cmd_T[2, 3]
+            if not (x0 <= cx <= x1 and y0 <= cy <= y1 and z0 <= cz <= z1):
                 raise ExecutionFault(
-                    f"servo command {np.round(cmd_p, 4).tolist()} m outside the workspace box; not sent",
+                    f"servo command ({cx:.4f}, {cy:.4f}, {cz:.4f}) m is outside the workspace "
+                    "box; not sent",
                     "outside_workspace",
                 )
-            step = float(np.linalg.norm(cmd_p - T[:3, 3]))
-            if step > cfg.max_command_step_m:
+            px, py, pz = pose[0], pose[1], pose[2]
+            step2 = (cx - px) ** 2 + (cy - py) ** 2 + (cz - pz) ** 2
+            if step2 > max_step2:
                 raise ExecutionFault(
-                    f"servo command {step * 1e3:.1f} mm away from the measured TCP "
+                    f"servo command {math.sqrt(step2) * 1e3:.1f} mm away from the measured TCP "
                     f"(limit {cfg.max_command_step_m * 1e3:.1f} mm); not sent",
                     "command_jump",
                 )
-            cmd = matrix_to_pose(cmd_T)
-            if not c.servoL(cmd.tolist(), 0.0, 0.0, dt, cfg.servo_lookahead_s, cfg.servo_gain):
+            if not c.servoL(matrix_to_pose(cmd_T).tolist(), 0.0, 0.0, dt, lookahead, gain):
                 raise ExecutionFault(
                     "servoL was rejected (control script not running?)", "command_rejected"
                 )
             c.kickWatchdog()
-            rec["t"].append(t)
-            rec["tau"].append(float(getattr(ctrl, "trajectory_time_s", t)))
-            rec["p"].append(T[:3, 3].copy())
-            rec["cmd"].append(cmd_p.copy())
-            rec["fz"].append(-w_tool[2])
-            rec["phase"].append(
-                getattr(getattr(ctrl, "phase", None), "name", str(getattr(ctrl, "phase", "")))
-            )
-            if status == ControlStatus.FINISHED:
+            rt.append(t)
+            rtau.append(getattr(ctrl, "trajectory_time_s", t))
+            rp.append((px, py, pz))
+            rcmd.append((cx, cy, cz))
+            rfz.append(-fz)
+            phase = getattr(ctrl, "phase", None)
+            rph.append(getattr(phase, "name", str(phase)))
+            if status == finished:
                 return
             if t > t_end:
                 raise ExecutionFault(

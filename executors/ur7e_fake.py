@@ -81,7 +81,8 @@ class InjectedFault:
         if self.kind not in FAULT_KINDS:
             raise InvalidInputError(f"kind must be one of {FAULT_KINDS}, got {self.kind!r}")
         positive(self.at_s, "at_s", allow_zero=True)
-        positive(self.duration_s, "duration_s")
+        if not self.duration_s > 0:  # inf allowed: the fault lasts
+            raise InvalidInputError(f"duration_s must be > 0, got {self.duration_s}")
         if self.interface not in ("receive", "control", "both"):
             raise InvalidInputError(
                 f"interface must be 'receive', 'control' or 'both', got {self.interface!r}"
@@ -113,7 +114,9 @@ class FakeUR7e:
         faults: injected faults.
         operator: in teach mode the TCP follows ``operator(t_since_teach_start)`` (a UR pose).
         seed: RNG seed of the noise.
-        substep_s: physics integration step [s].
+        substep_s: longest integration step [s].  The servo lag and the linear moves are
+            integrated exactly over a step (the target is constant between commands), so
+            the step only sets the time resolution of friction and of the watchdog.
     """
 
     def __init__(
@@ -130,7 +133,7 @@ class FakeUR7e:
         faults: tuple[InjectedFault, ...] | list[InjectedFault] = (),
         operator: Callable[[float], np.ndarray] | None = None,
         seed: int = 0,
-        substep_s: float = 0.002,
+        substep_s: float = 0.01,
     ) -> None:
         pose = as_array(initial_pose, "initial_pose", shape=(6,))
         self.p = pose[:3].copy()
@@ -226,7 +229,9 @@ class FakeUR7e:
             a = 1.0 - math.exp(-h / self.lag_s)
             p_t, R_t = self.servo_target
             self.p = self.p + a * (p_t - self.p)
-            self.R = self.R @ _rot(a * _rotvec(self.R.T @ R_t))
+            dR = self.R.T @ R_t
+            if abs(dR[0, 0] + dR[1, 1] + dR[2, 2] - 3.0) > 1e-15:  # orientation error left
+                self.R = self.R @ _rot(a * _rotvec(dR))
         elif self.mode == "move" and self._move is not None:
             m = self._move
             s = min(1.0, (self.t + h - m["t0"]) / m["duration"])
@@ -354,7 +359,6 @@ MOTION_METHODS = frozenset(
         "endTeachMode",
         "forceMode",
         "forceModeStop",
-        "zeroFtSensor",
         "triggerProtectiveStop",
     }
 )

@@ -131,7 +131,7 @@ class TrapezoidProfile:
     def __call__(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Arc length s(t) [m] and speed ds/dt [m/s] at times ``t`` (clamped to [0, T])."""
         a, ta, vp, T = self.a_max, self.t_acc, self.v_peak, self.duration
-        t = np.clip(np.asarray(t, dtype=float), 0.0, T)
+        t = _clip(np.asarray(t, dtype=float), 0.0, T)
         td = T - t
         s_acc = 0.5 * a * t * t
         s_cru = 0.5 * a * ta * ta + vp * (t - ta)
@@ -143,7 +143,7 @@ class TrapezoidProfile:
     def time_at(self, s: np.ndarray) -> np.ndarray:
         """Inverse of s(t): the time [s] at which arc length ``s`` is reached."""
         a, ta, vp, T, L = self.a_max, self.t_acc, self.v_peak, self.duration, self.length_m
-        s = np.clip(np.asarray(s, dtype=float), 0.0, L)
+        s = _clip(np.asarray(s, dtype=float), 0.0, L)
         s_a = 0.5 * a * ta * ta
         t_acc = np.sqrt(2.0 * s / a)
         t_cru = ta + (s - s_a) / vp
@@ -172,13 +172,13 @@ class _RuckigProfile:
         self.duration = float(self._traj.duration)
 
     def __call__(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        t = np.clip(np.asarray(t, dtype=float), 0.0, self.duration)
+        t = _clip(np.asarray(t, dtype=float), 0.0, self.duration)
         s = np.empty_like(t)
         v = np.empty_like(t)
         for i, ti in enumerate(t.ravel()):
             p, dp, _ = self._traj.at_time(float(ti))
             s.flat[i], v.flat[i] = p[0], dp[0]
-        return np.clip(s, 0.0, self.length_m), np.maximum(v, 0.0)
+        return _clip(s, 0.0, self.length_m), np.maximum(v, 0.0)
 
     def time_at(self, s: np.ndarray) -> np.ndarray:
         out = np.empty(np.shape(s))
@@ -190,6 +190,16 @@ class _RuckigProfile:
             else:
                 out.flat[i] = self._traj.get_first_time_at_position(0, float(si))
         return out
+
+
+def _clip(a: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """``np.clip`` without its wrapper overhead (hot path of ASPI)."""
+    return np.minimum(np.maximum(a, lo), hi)
+
+
+def _rownorm(a: np.ndarray) -> np.ndarray:
+    """Euclidean norm of each row of an (N, k) array."""
+    return np.sqrt(np.einsum("ij,ij->i", a, a))
 
 
 def _profile(length_m: float, v_max: float, a_max: float, cfg: ASPIConfig):
@@ -242,7 +252,7 @@ def matrix_to_quat(R: np.ndarray) -> np.ndarray:
         )
     )  # (4, N, 4)
     q = allq[k, np.arange(R.shape[0])]
-    q /= np.linalg.norm(q, axis=1)[:, None]
+    q /= _rownorm(q)[:, None]
     q[q[:, 3] < 0] *= -1.0
     return q
 
@@ -251,6 +261,53 @@ def quat_x_axis(q: np.ndarray) -> np.ndarray:
     """(N, 4) quaternions (x, y, z, w) -> (N, 3) first column of their rotation matrices."""
     x, y, z, w = q.T
     return np.column_stack((1 - 2 * (y * y + z * z), 2 * (x * y + z * w), 2 * (x * z - y * w)))
+
+
+def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """(N, 4) unit quaternions (x, y, z, w) -> (N, 3, 3) rotation matrices."""
+    x, y, z, w = q.T
+    return np.stack(
+        (
+            np.column_stack((1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w))),
+            np.column_stack((2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w))),
+            np.column_stack((2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y))),
+        ),
+        axis=1,
+    )
+
+
+def align_z(q: np.ndarray, z_target: np.ndarray) -> np.ndarray:
+    """Rotate each (N, 4) quaternion (x, y, z, w) by the smallest rotation that takes its
+    z axis onto the unit ``z_target`` (N, 3); the x axis moves as little as possible.
+
+    Used for the interpolated samples: Slerp gives the yaw, the surface gives tool z.
+    """
+    x, y, z, w = q.T
+    zs = np.column_stack((2 * (x * z + y * w), 2 * (y * z - x * w), 1 - 2 * (x * x + y * y)))
+    zt = z_target
+    c = np.column_stack(
+        (
+            zs[:, 1] * zt[:, 2] - zs[:, 2] * zt[:, 1],
+            zs[:, 2] * zt[:, 0] - zs[:, 0] * zt[:, 2],
+            zs[:, 0] * zt[:, 1] - zs[:, 1] * zt[:, 0],
+        )
+    )
+    w_c = 1.0 + np.einsum("ij,ij->i", zs, zt)
+    if np.any(w_c < 1e-9):
+        i = int(np.nonzero(w_c < 1e-9)[0][0])
+        raise InvalidInputError(f"sample {i}: the interpolated tool z is opposite to -n")
+    qc = np.column_stack((c, w_c))
+    qc /= _rownorm(qc)[:, None]
+    ax, ay, az, aw = qc.T
+    out = np.column_stack(
+        (
+            aw * x + ax * w + ay * z - az * y,
+            aw * y - ax * z + ay * w + az * x,
+            aw * z + ax * y - ay * x + az * w,
+            aw * w - ax * x - ay * y - az * z,
+        )
+    )
+    return out / _rownorm(out)[:, None]
 
 
 def slerp(t_key: np.ndarray, q_key: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -262,18 +319,18 @@ def slerp(t_key: np.ndarray, q_key: np.ndarray, t: np.ndarray) -> np.ndarray:
     for i in range(1, q.shape[0]):
         if np.dot(q[i], q[i - 1]) < 0:
             q[i] = -q[i]
-    t = np.clip(t, t_key[0], t_key[-1])
-    i = np.clip(np.searchsorted(t_key, t, side="right") - 1, 0, t_key.size - 2)
+    t = _clip(t, t_key[0], t_key[-1])
+    i = _clip(np.searchsorted(t_key, t, side="right") - 1, 0, t_key.size - 2)
     h = (t - t_key[i]) / (t_key[i + 1] - t_key[i])
     q0, q1 = q[i], q[i + 1]
-    c = np.clip(np.einsum("ij,ij->i", q0, q1), -1.0, 1.0)
+    c = _clip(np.einsum("ij,ij->i", q0, q1), -1.0, 1.0)
     om = np.arccos(c)
     so = np.sin(om)
     small = so < 1e-9
     w0 = np.where(small, 1.0 - h, np.sin((1.0 - h) * om) / np.where(small, 1.0, so))
     w1 = np.where(small, h, np.sin(h * om) / np.where(small, 1.0, so))
     out = w0[:, None] * q0 + w1[:, None] * q1
-    return out / np.linalg.norm(out, axis=1)[:, None]
+    return out / _rownorm(out)[:, None]
 
 
 # ---------------------------------------------------------------------------------------
@@ -371,7 +428,7 @@ def _curve(
 
 def _hermite(x: np.ndarray, xk: np.ndarray, yk: np.ndarray, dyk: np.ndarray) -> np.ndarray:
     """Cubic Hermite interpolation of y(x) from knots ``xk`` (increasing), values, slopes."""
-    i = np.clip(np.searchsorted(xk, x, side="right") - 1, 0, xk.size - 2)
+    i = _clip(np.searchsorted(xk, x, side="right") - 1, 0, xk.size - 2)
     h = xk[i + 1] - xk[i]
     tt = (x - xk[i]) / h
     t2, t3 = tt * tt, tt * tt * tt
@@ -499,7 +556,7 @@ def interpolate(
 
     # -- deduplicate consecutive waypoints ------------------------------------------
     P = poses[:, :3, 3]
-    step = np.linalg.norm(np.diff(P, axis=0), axis=1)
+    step = _rownorm(np.diff(P, axis=0))
     keep = np.concatenate(([True], step > DUPLICATE_TOL_M))
     P, R_key = P[keep], poses[keep, :3, :3]
     m = P.shape[0]
@@ -514,12 +571,12 @@ def interpolate(
     planar = bool(getattr(surf, "is_planar", False))
     per_span = cfg.dense_per_span
     if not planar:
-        longest = float(np.max(np.linalg.norm(np.diff(P, axis=0), axis=1)))
+        longest = float(np.max(_rownorm(np.diff(P, axis=0))))
         per_span = max(per_span, math.ceil(longest / cfg.dense_spacing_m))
     ud, knot_idx = _dense_params(u_knots, per_span)
     Qd, dQd = _curve(spl, dspl, ud, T, surf, planar)  # (Nd, 3) points and dQ/du
-    sd = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(Qd, axis=0), axis=1))))
-    speed_d = np.linalg.norm(dQd, axis=1)
+    sd = np.concatenate(([0.0], np.cumsum(_rownorm(np.diff(Qd, axis=0)))))
+    speed_d = _rownorm(dQd)
     L = float(sd[-1])
     if not (np.all(np.diff(sd) > 0) and np.all(speed_d > 0)):
         raise InvalidInputError("the fitted path has a zero-length piece; check the stroke")
@@ -534,33 +591,35 @@ def interpolate(
     du_ds = 1.0 / speed_d if planar else np.gradient(ud, sd)
     u = _hermite(s, sd, ud, du_ds)
     pos, tan, nrm = _curve(spl, dspl, u, T, surf, planar, with_normals=True)
-    tan /= np.linalg.norm(tan, axis=1)[:, None]
+    tan /= _rownorm(tan)[:, None]
     vel = tan * sdot[:, None]
 
     # -- orientations: Slerp on the same time base --------------------------------------
     t_key = prof.time_at(sd[knot_idx])
     t_key[0], t_key[-1] = 0.0, prof.duration
-    x_slerp = quat_x_axis(slerp(t_key, matrix_to_quat(R_key), t))
-    R = frames_from_normals(nrm, x_slerp, name="samples")
-    main = PoseTrajectory(t, pos, matrix_to_quat(R), vel)
+    quat = align_z(slerp(t_key, matrix_to_quat(R_key), t), -nrm)
+    main = PoseTrajectory(t, pos, quat, vel)
     if not cfg.include_approach:
         return main
 
     h = cfg.approach_height_m
-    approach = straight_segment(pos[0] + h * nrm[0], pos[0], R[0], config=cfg)
-    retract = straight_segment(pos[-1], pos[-1] + h * nrm[-1], R[-1], config=cfg)
+    R0, R1 = quat_to_matrix(quat[[0, -1]])
+    approach = straight_segment(pos[0] + h * nrm[0], pos[0], R0, config=cfg)
+    retract = straight_segment(pos[-1], pos[-1] + h * nrm[-1], R1, config=cfg)
     return concatenate([approach, main, retract])
 
 
 __all__ = [
     "ASPIConfig",
     "TrapezoidProfile",
+    "align_z",
     "concatenate",
     "frames_from_normals",
     "hold",
     "interpolate",
     "matrix_to_quat",
     "poses_from_actions",
+    "quat_to_matrix",
     "quat_x_axis",
     "sample_times",
     "slerp",

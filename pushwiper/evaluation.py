@@ -843,7 +843,7 @@ def plot_mask_strip(results: Sequence[dict], path: str | Path, max_steps: int = 
         return None
     rows = []
     tile_hw = (120, 160)
-    for method in MAIN_METHODS:
+    for method in reversed(MAIN_METHODS):  # Push-Wiper first
         e = case["episodes"].get(method)
         if not e or "masks_packed" not in e:
             continue

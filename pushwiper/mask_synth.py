@@ -114,18 +114,19 @@ def render_scene(
     rng = np.random.default_rng(seed)
     light_rng = np.random.default_rng(seed if light_seed is None else light_seed)
     ss = _SUPERSAMPLE
-    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    u = (np.arange(w, dtype=np.float32) / w - 0.5)[None, :]  # (1, W)
+    v = (np.arange(h, dtype=np.float32) / h - 0.5)[:, None]  # (H, 1)
 
     # illumination: linear gradient in a random direction plus a mild vignette
     ang = light_rng.uniform(0, 2 * np.pi)
-    ramp = (np.cos(ang) * (xx / w - 0.5) + np.sin(ang) * (yy / h - 0.5)) + 0.5
-    vignette = ((xx / w - 0.5) ** 2 + (yy / h - 0.5) ** 2) * 0.2
-    light = 1.0 - light_gradient * np.clip(ramp, 0, 1) - vignette * light_gradient
+    ramp = np.float32(np.cos(ang)) * u + np.float32(np.sin(ang)) * v + np.float32(0.5)
+    vignette = (u * u + v * v) * np.float32(0.2)
+    light = 1.0 - np.float32(light_gradient) * (np.clip(ramp, 0, 1) + vignette)
     table = (
         np.asarray(table_bgr, np.float32)
         * (1.0 + 0.02 * _smooth_noise(light_rng, (h, w), 8))[..., None]
     )
-    img = table.copy()
+    img = table
     truth = np.zeros((h, w), bool)
     mat_idx = np.full((h, w), -1, np.int8)
 
@@ -176,8 +177,9 @@ def render_scene(
             new = alpha >= 0.5
             truth[roi] |= new
             mat_idx[roi][new] = mi
-    img = img * light[..., None] + rng.normal(0.0, noise_sigma, (h, w, 3)).astype(np.float32)
-    image = np.clip(np.round(img), 0, 255).astype(np.uint8)
+    img *= light[..., None]
+    img += rng.standard_normal((h, w, 3), dtype=np.float32) * np.float32(noise_sigma)
+    image = np.clip(np.rint(img), 0, 255).astype(np.uint8)
     return Scene(image, truth, mat_idx, tuple(materials))
 
 

@@ -12,12 +12,18 @@ fixed set of motion primitives with the same hybrid force-position controller:
 
 Each generator returns a :class:`Primitive` holding
 
-* ``trajectory``: the whole position-level motion in the base frame (it starts and ends
-  ``transit_height_m`` above the primitive's site, so a position-controlled executor can
-  play it as is);
-* ``contact``: the pieces that run under :class:`~pushwiper.control.HybridController`
-  (contact trajectories that lie on the contact surface; the controller adds its own
-  approach and retract) - empty for the rinse;
+* ``trajectory``: what an executor runs.  For the surface primitives (``dab``,
+  ``final_wipe``) it is a *contact* trajectory on the work surface, run under
+  :class:`~pushwiper.control.HybridController` exactly like a pushing stroke (the
+  controller adds approach and retract): one dab is a pose held ``dab_dwell_s`` on the
+  pile.  For the station primitives (``scrape``, ``rinse``, ``squeeze``) it is the whole
+  position-level motion, from and back to ``transit_height_m`` above the station;
+* ``contact``: every piece that runs under the hybrid controller (all ``dab_count`` dab
+  holds, the drags across the scraper edge, the squeeze holds, the wipe) - empty for the
+  rinse;
+* ``motion``: the whole position-level motion, for every kind (for the surface
+  primitives it adds the approach, the repeated presses and the retract), for plots and
+  for executors without force control;
 * ``params``: what a simplified executor (the 2D proxy) needs: site, counts, depths.
 
 Where a primitive touches the work surface (dab, final wipe) its poses come from ASPI,
@@ -53,6 +59,7 @@ class Primitive:
     trajectory: PoseTrajectory
     params: dict = field(default_factory=dict)
     contact: tuple[PoseTrajectory, ...] = ()
+    motion: PoseTrajectory | None = None
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -68,10 +75,17 @@ class Primitive:
             if not isinstance(c, PoseTrajectory):
                 raise InvalidTypeError(f"contact[{i}] must be a PoseTrajectory")
         object.__setattr__(self, "contact", contact)
+        if self.motion is None:
+            object.__setattr__(self, "motion", self.trajectory)
+        elif not isinstance(self.motion, PoseTrajectory):
+            raise InvalidTypeError(
+                f"motion must be a PoseTrajectory or None, got {type(self.motion).__name__}"
+            )
 
     @property
     def duration_s(self) -> float:
-        return self.trajectory.duration
+        """Duration of the whole position-level motion [s]."""
+        return self.motion.duration
 
 
 def _vec3(v: object, name: str) -> np.ndarray:
@@ -186,6 +200,12 @@ def _cfgs(stations: StationConfig | None, aspi_config: aspi.ASPIConfig | None):
     return st, cfg
 
 
+def _unused_site(T_base_cap: np.ndarray | None) -> None:
+    """Station primitives ignore the capture pose, but still refuse a malformed one."""
+    if T_base_cap is not None:
+        as_transform(T_base_cap, "T_base_cap")
+
+
 def _down(yaw_rad: float, x_axis: np.ndarray | None = None) -> np.ndarray:
     """Tool pointing down (z = base -z) with its x axis at ``yaw_rad`` from base x."""
     if x_axis is None:
@@ -247,7 +267,8 @@ def dab(
 
     The site pose comes from ASPI's PointInSurface / GetSurfaceNormal / GeneratePose
     (``aspi.poses_from_actions``), so on a curved surface the dabs run along the normal.
-    ``contact`` holds one stationary contact trajectory (``dab_dwell_s``) per dab.
+    ``trajectory`` is one dab (the site pose held ``dab_dwell_s``), ``contact`` holds all
+    ``dab_count`` of them and ``motion`` the position-level press cycle.
     """
     st, cfg = _cfgs(stations, aspi_config)
     xy = as_array(pile_xy_m, "pile_xy_m", shape=(2,))
@@ -255,10 +276,11 @@ def dab(
     T = as_transform(T_base_cap, "T_base_cap")
     P = aspi.poses_from_actions(np.array([[xy[0], xy[1], yaw]]), T, surface)[0]
     site, R = P[:3, 3], P[:3, :3]
-    traj = _press_cycle(
+    motion = _press_cycle(
         site, R, st.dab_count, st.dab_depth_m, st.dab_dwell_s, st.dab_lift_m, st, cfg
     )
-    contact = tuple(aspi.hold(site, R, st.dab_dwell_s, cfg.rate_hz) for _ in range(st.dab_count))
+    one = aspi.hold(site, R, st.dab_dwell_s, cfg.rate_hz)
+    contact = (one,) * st.dab_count
     params = {
         "pile_xy_m": (float(xy[0]), float(xy[1])),
         "yaw_rad": yaw,
@@ -267,10 +289,12 @@ def dab(
         "depth_m": st.dab_depth_m,
         "dwell_s": st.dab_dwell_s,
     }
-    return Primitive("dab", traj, params, contact)
+    return Primitive("dab", one, params, contact, motion)
 
 
 def scrape(
+    T_base_cap: np.ndarray | None = None,
+    surface: Surface | None = None,
     *,
     stations: StationConfig | None = None,
     aspi_config: aspi.ASPIConfig | None = None,
@@ -281,9 +305,11 @@ def scrape(
     The sponge's long axis lies along the edge; every drag crosses the edge
     perpendicularly from ``width/2 + overtravel`` on one side to as far on the other,
     with the face ``scrape_press_m`` below the edge top (position level).  The contact
-    trajectories are the drags on the edge-top plane.
+    trajectories are the drags on the edge-top plane.  ``T_base_cap`` and ``surface`` are
+    accepted for a uniform primitive signature and not used (the edge is a fixed station).
     """
     st, cfg = _cfgs(stations, aspi_config)
+    _unused_site(T_base_cap)
     e = st.scraper_edge_dir
     R = _down(0.0, x_axis=e)
     across = np.cross(np.array([0.0, 0.0, 1.0]), e)  # horizontal, perpendicular to the edge
@@ -310,6 +336,8 @@ def scrape(
 
 
 def rinse(
+    T_base_cap: np.ndarray | None = None,
+    surface: Surface | None = None,
     *,
     stations: StationConfig | None = None,
     aspi_config: aspi.ASPIConfig | None = None,
@@ -317,8 +345,10 @@ def rinse(
     """Dip the sponge ``rinse_depth_m`` under the rinse water and swirl ``rinse_circles``.
 
     No contact with a solid: position control only (``contact`` is empty).
+    ``T_base_cap`` and ``surface`` are accepted for a uniform signature and not used.
     """
     st, cfg = _cfgs(stations, aspi_config)
+    _unused_site(T_base_cap)
     R = _down(0.0)
     c = st.rinse_water_surface_m
     low = c - np.array([0.0, 0.0, st.rinse_depth_m])
@@ -348,6 +378,8 @@ def rinse(
 
 
 def squeeze(
+    T_base_cap: np.ndarray | None = None,
+    surface: Surface | None = None,
     *,
     stations: StationConfig | None = None,
     aspi_config: aspi.ASPIConfig | None = None,
@@ -355,8 +387,10 @@ def squeeze(
     """Press the sponge onto the squeeze plate ``squeeze_count`` times (wring it out).
 
     ``params["force_n"]`` is the set-point for the contact holds (higher than wiping).
+    ``T_base_cap`` and ``surface`` are accepted for a uniform signature and not used.
     """
     st, cfg = _cfgs(stations, aspi_config)
+    _unused_site(T_base_cap)
     R = _down(0.0)
     plate = st.squeeze_plate_m
     traj = _press_cycle(
@@ -446,9 +480,9 @@ def final_wipe(
 ) -> Primitive:
     """Full-coverage wipe of the work area ``frame.bounds_m`` (the paper's yellow path).
 
-    The boustrophedon (:func:`boustrophedon`) goes through ASPI on ``surface``; the
-    contact trajectory is that ASPI output, the full trajectory adds the approach and
-    retract along the normal (``transit_height_m``).
+    The boustrophedon (:func:`boustrophedon`) goes through ASPI on ``surface``;
+    ``trajectory`` is that ASPI output (a contact trajectory), ``motion`` adds the approach
+    and retract along the normal (``transit_height_m``).
     """
     st, cfg = _cfgs(stations, aspi_config)
     if not isinstance(frame, CaptureFrame):
@@ -468,7 +502,7 @@ def final_wipe(
     h = st.transit_height_m
     approach = aspi.straight_segment(p0 - h * R0[:, 2], p0, R0, config=cfg)
     retract = aspi.straight_segment(p1, p1 - h * R1[:, 2], R1, config=cfg)
-    traj = aspi.concatenate([approach, contact, retract])
+    motion = aspi.concatenate([approach, contact, retract])
     params = {
         "bounds_m": tuple(float(b) for b in frame.bounds_m),
         "yaw_rad": st.wipe_yaw_rad,
@@ -476,7 +510,7 @@ def final_wipe(
         "path_length_m": stroke.length_m,
         "overlap": st.wipe_overlap,
     }
-    return Primitive("final_wipe", traj, params, (contact,))
+    return Primitive("final_wipe", contact, params, (contact,), motion)
 
 
 def post_processing_sequence(
@@ -492,9 +526,9 @@ def post_processing_sequence(
     kw = {"stations": stations, "aspi_config": aspi_config}
     return [
         dab(pile_xy_m, T_base_cap, surface, **kw),
-        scrape(**kw),
-        rinse(**kw),
-        squeeze(**kw),
+        scrape(T_base_cap, surface, **kw),
+        rinse(T_base_cap, surface, **kw),
+        squeeze(T_base_cap, surface, **kw),
         final_wipe(T_base_cap, frame, surface, **kw),
     ]
 

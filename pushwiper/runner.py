@@ -220,6 +220,20 @@ def _name_of(obj: object) -> str:
     return n if isinstance(n, str) else type(obj).__name__
 
 
+def pile_xy(obs: Observation) -> tuple[float, float] | None:
+    """Capture-plane centroid [m] of the largest stain region (the gathered pile), or
+    None when the mask is clean."""
+    import cv2
+
+    m = obs.mask.astype(np.uint8)
+    n, _, stats, centroids = cv2.connectedComponentsWithStats(m, connectivity=8)
+    if n <= 1:
+        return None
+    k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    xy = obs.frame.pixels_to_metres(centroids[k : k + 1])[0]
+    return float(xy[0]), float(xy[1])
+
+
 def _scrape(obs: Observation, surface) -> object:
     from pushwiper import postprocess
 
@@ -419,9 +433,12 @@ def clean(
     if post_process:
         from pushwiper import postprocess
 
+        pile = pile_xy(obs)
         prims = postprocess.post_processing_sequence(
-            obs.mask, obs.frame, obs.T_base_cap, surface=surf
+            (0.0, 0.0) if pile is None else pile, obs.T_base_cap, obs.frame, surf
         )
+        if pile is None:  # nothing left to dab on
+            prims = [p for p in prims if p.kind != "dab"]
         done = []
         for prim in prims:
             try:
@@ -439,4 +456,4 @@ def clean(
     return result
 
 
-__all__ = ["STOP_REASONS", "CleaningResult", "clean", "default_score"]
+__all__ = ["STOP_REASONS", "CleaningResult", "clean", "default_score", "pile_xy"]

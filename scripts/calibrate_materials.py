@@ -1,11 +1,11 @@
 """Calibrate the stain proxy's ketchup and peanut-butter parameters (DESIGN.md rule 9).
 
 Starting from the physically argued values (:func:`pushwiper.sim.materials.physical_defaults`),
-fit ONE parameter per training material, the adhesion scale ``a`` that multiplies the two
-adhesive-film thicknesses (``film_deposit_m``: the film a dragged blob leaves;
-``smear_film_m``: the film a loaded sponge skin leaves; one physical quantity, the
-residual layer of the material on the table), so that the Full-Cover baseline
-reproduces the paper's mean cleaning score:
+fit ONE parameter per training material, the adhesion scale ``a`` that multiplies the
+three parameters by which material is left behind on the table (``film_deposit_m``: the
+film a dragged blob leaves; ``smear_film_m``: the film a loaded sponge skin leaves;
+``spill_fraction``: how fast a bow wave too big for the edge flows under it), so that
+the Full-Cover baseline reproduces the paper's mean cleaning score:
 
     FC = boustrophedon sweep over the whole work area, repeated within a fixed 130 s
     budget with a sponge scrape after every pass; score = best CS over the stopping
@@ -13,7 +13,7 @@ reproduces the paper's mean cleaning score:
     Targets: ketchup 53.99, peanut butter 11.28 (paper, Table I).
 
 Nothing else is fitted and no other planner is ever run here.  The fit is a bisection on
-log10(a) in [-2.5, 0.5] (CS falls monotonically as the film thickens).  Liquids, solids and
+log10(a) in [-2, 0.5] (CS falls monotonically as the film thickens).  Liquids, solids and
 the unseen sauces keep their physical values.  The result is written atomically to
 pushwiper/sim/materials.json with the residual and the rationale of every parameter.
 
@@ -27,7 +27,6 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import time
 from dataclasses import replace
@@ -40,9 +39,12 @@ BUDGET_S = 130.0
 DEFAULT_CASES = tuple([("simple", s) for s in range(3)] + [("complex", s) for s in range(3)])
 
 
-def fc_best_cs(material, layout: str, seed: int, budget_s: float = BUDGET_S, config=None) -> tuple[float, list[float]]:
+def fc_best_cs(
+    material, layout: str, seed: int, budget_s: float = BUDGET_S, config=None
+) -> tuple[float, list[float]]:
     """Best CS of repeated boustrophedon FC passes within ``budget_s`` (scrape after each)."""
     from pushwiper.baselines.full_cover import FullCoverPlanner
+
     from pushwiper.planar import PlanarPath
     from pushwiper.sim import SimConfig, StainEnv
 
@@ -67,14 +69,19 @@ def mean_fc(material, cases=DEFAULT_CASES) -> tuple[float, list[float]]:
 
 
 def scaled(base, a: float):
-    """``base`` with both adhesive-film thicknesses multiplied by ``a``."""
-    return replace(base, film_deposit_m=base.film_deposit_m * a, smear_film_m=base.smear_film_m * a)
+    """``base`` with film_deposit_m, smear_film_m and spill_fraction (capped at 1) times ``a``."""
+    return replace(
+        base,
+        film_deposit_m=base.film_deposit_m * a,
+        smear_film_m=base.smear_film_m * a,
+        spill_fraction=min(1.0, base.spill_fraction * a),
+    )
 
 
 def fit(name: str, base, cases, iters: int, log) -> tuple[object, dict]:
     """Bisection on log10(a) so that the mean FC CS hits the target."""
     target = TARGETS[name]
-    lo, hi = -2.5, 0.5
+    lo, hi = -2.0, 0.5
     history = []
 
     def score(loga: float) -> float:
@@ -100,10 +107,11 @@ def fit(name: str, base, cases, iters: int, log) -> tuple[object, dict]:
     best = min(history, key=lambda h: abs(h["mean_cs"] - target))
     fitted = scaled(base, best["adhesion_scale"])
     return fitted, {
-        "parameter": "adhesion_scale a (film_deposit_m and smear_film_m multiplied by a)",
+        "parameter": "adhesion_scale a (film_deposit_m, smear_film_m, spill_fraction times a)",
         "fitted_value": best["adhesion_scale"],
         "film_deposit_m": [base.film_deposit_m, fitted.film_deposit_m],
         "smear_film_m": [base.smear_film_m, fitted.smear_film_m],
+        "spill_fraction": [base.spill_fraction, fitted.spill_fraction],
         "target_mean_cs": target,
         "fitted_mean_cs": best["mean_cs"],
         "residual_cs": best["mean_cs"] - target,
@@ -123,7 +131,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cases", type=int, default=3, help="seeds per layout kind (simple, complex)")
     ap.add_argument("--out", default=str(MATERIALS_JSON))
     args = ap.parse_args(argv)
-    cases = tuple([("simple", s) for s in range(args.cases)] + [("complex", s) for s in range(args.cases)])
+    cases = tuple(
+        [("simple", s) for s in range(args.cases)] + [("complex", s) for s in range(args.cases)]
+    )
 
     def log(msg: str) -> None:
         print(msg, flush=True)
@@ -133,11 +143,16 @@ def main(argv: list[str] | None = None) -> int:
 
         for name in TARGETS:
             cs, per = mean_fc(get_material(name), cases)
-            log(f"{name}: mean FC CS {cs:.2f} (paper {TARGETS[name]}), per case {np.round(per, 1).tolist()}")
+            log(
+                f"{name}: mean FC CS {cs:.2f} (paper {TARGETS[name]}), per case {np.round(per, 1).tolist()}"
+            )
         return 0
     mats = physical_defaults()
-    calibration: dict = {"method": __doc__.split("Usage::")[0].strip(), "budget_s": BUDGET_S,
-                         "cases": [list(c) for c in cases]}
+    calibration: dict = {
+        "method": __doc__.split("Usage::")[0].strip(),
+        "budget_s": BUDGET_S,
+        "cases": [list(c) for c in cases],
+    }
     if not args.physical:
         t0 = time.perf_counter()
         for name in TARGETS:
@@ -151,11 +166,14 @@ def main(argv: list[str] | None = None) -> int:
             )
             why["film_deposit_m"] = note + why["film_deposit_m"]
             why["smear_film_m"] = note + why["smear_film_m"]
+            why["spill_fraction"] = note + why["spill_fraction"]
             mats[name] = (fitted, why)
             calibration[name] = rep
         calibration["wall_time_s"] = time.perf_counter() - t0
         calibration["status"] = "calibrated"
-    atomic_write_json(args.out, materials_document(mats, calibration if not args.physical else None))
+    atomic_write_json(
+        args.out, materials_document(mats, calibration if not args.physical else None)
+    )
     _load.cache_clear()
     log(f"wrote {args.out}")
     return 0

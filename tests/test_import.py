@@ -50,3 +50,17 @@ def test_import_pushwiper_is_light_and_fast() -> None:
 def test_mask_space_core_imports_no_heavy_dependency() -> None:
     for module in ("pushwiper.mask", "pushwiper.objective", "pushwiper.cli", "pushwiper.planar"):
         assert probe(module)["heavy"] == [], module
+
+
+def test_cli_parser_imports_no_heavy_dependency() -> None:
+    """``pushwiper --help`` builds every subcommand's parser: none may import torch & co."""
+    code = (
+        "import json, sys\n"
+        "from pushwiper.cli import build_parser\n"
+        "build_parser()\n"
+        f"print(json.dumps([m for m in {HEAVY!r} if m in sys.modules]))\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True
+    ).stdout
+    assert json.loads(out.strip().splitlines()[-1]) == []

@@ -34,7 +34,7 @@ def _limits_ok(traj: PoseTrajectory, v_max: float) -> None:
 def test_dab_presses_along_the_normal_on_a_sphere():
     sphere = Sphere(np.array([0.45, 0.0, -0.3]), 0.35)
     prim = pp.dab((0.05, -0.04), T_CAP, sphere, yaw_rad=0.3)
-    traj = prim.trajectory
+    traj = prim.motion
     site = np.array(prim.params["site_m"])
     n = sphere.normals(site[None])[0]
     assert abs(sphere.distance(site[None])[0]) < 1e-12
@@ -54,8 +54,9 @@ def test_dab_presses_along_the_normal_on_a_sphere():
     assert len(starts) == ST.dab_count
     for a, b in zip(starts, ends, strict=True):
         assert traj.times[b - 1] - traj.times[a] == pytest.approx(ST.dab_dwell_s, abs=1e-9)
-    # contact holds lie on the surface at the site
+    # contact holds lie on the surface at the site; the trajectory is one of them
     assert len(prim.contact) == ST.dab_count
+    np.testing.assert_array_equal(prim.trajectory.positions, prim.contact[0].positions)
     for c in prim.contact:
         np.testing.assert_allclose(c.positions, np.tile(site, (len(c), 1)), atol=1e-15)
         assert c.duration == pytest.approx(ST.dab_dwell_s)
@@ -149,6 +150,7 @@ def _coverage(path: PlanarPath, bounds, n=(40, 50)) -> tuple[float, np.ndarray]:
 def test_final_wipe_covers_the_work_area_and_stays_inside():
     prim = pp.final_wipe(T_CAP, FRAME)
     (contact,) = prim.contact
+    assert prim.trajectory is contact  # run under the controller like a stroke
     path = PlanarPath.from_pose_trajectory(contact, T_CAP)
     cov, missed = _coverage(path, FRAME.bounds_m)
     assert cov >= 0.99
@@ -163,8 +165,9 @@ def test_final_wipe_covers_the_work_area_and_stays_inside():
     assert path.xy[:, 0].min() - hx >= x0 - 1e-3 and path.xy[:, 0].max() + hx <= x1 + 1e-3
     assert path.xy[:, 1].min() - hy >= y0 - 1e-3 and path.xy[:, 1].max() + hy <= y1 + 1e-3
     assert np.abs(contact.positions[:, 2]).max() < 1e-12  # on the table plane
-    _limits_ok(prim.trajectory, CFG.v_max_mps)
-    assert prim.trajectory.positions[0, 2] == pytest.approx(ST.transit_height_m)
+    _limits_ok(prim.motion, CFG.v_max_mps)
+    assert prim.motion.positions[0, 2] == pytest.approx(ST.transit_height_m)
+    assert prim.motion.positions[-1, 2] == pytest.approx(ST.transit_height_m)
 
 
 def test_final_wipe_on_a_concave_cylinder_follows_the_surface():
@@ -202,9 +205,14 @@ def test_sequence_is_the_papers_order():
         == ("dab", "scrape", "rinse", "squeeze", "final_wipe")
     )
     for p in seq:
-        assert p.trajectory.frame == "base"
-        # every primitive starts and ends at rest at its transit height
-        assert np.linalg.norm(p.trajectory.velocities[[0, -1]], axis=1).max() < 1e-12
+        assert p.trajectory.frame == "base" and p.motion.frame == "base"
+        # every motion starts and ends at rest at its transit height
+        assert np.linalg.norm(p.motion.velocities[[0, -1]], axis=1).max() < 1e-12
+        assert p.motion.positions[0, 2] >= ST.transit_height_m - 1e-12
+    # uniform signature: station primitives accept (T_base_cap, surface) and ignore them
+    np.testing.assert_array_equal(
+        pp.scrape(T_CAP, None).trajectory.positions, pp.scrape().trajectory.positions
+    )
 
 
 def test_validation():
@@ -226,3 +234,5 @@ def test_validation():
         pp.scrape(stations={})
     with pytest.raises(InvalidTypeError, match="frame"):
         pp.final_wipe(T_CAP, (480, 640))
+    with pytest.raises(InvalidInputError, match="T_base_cap"):
+        pp.rinse(np.eye(3))

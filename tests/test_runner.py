@@ -248,3 +248,40 @@ def test_report_command_prints_the_summary_and_writes_pictures(tmp_path, capsys)
     assert "CS gathering 100.00" in out and "mask_strip.png" in out
     assert (tmp_path / "run" / "report" / "cs_over_time.png").is_file()
     assert main(["report", str(tmp_path / "nothing")]) == 2
+
+
+# ---------------------------------------------------------------------------------------
+# the real proxy behind the sim executor
+# ---------------------------------------------------------------------------------------
+def _sim_episode(run_dir=None, seed=4):
+    pytest.importorskip("pymunk")
+    from pushwiper.executors.sim import SimExecutor
+
+    from pushwiper.expert import ExpertPlanner
+
+    ex = SimExecutor(seed=seed, layout="simple", material="ketchup")
+    res = clean(ex, ExpertPlanner(seed=seed), max_strokes=3, run_dir=run_dir)
+    return ex, res
+
+
+def test_seeded_sim_episode_is_deterministic_and_fully_logged(tmp_path):
+    ex_a, a = _sim_episode(tmp_path / "a")
+    _, b = _sim_episode(tmp_path / "b")
+    assert a.stain_pixels == b.stain_pixels and a.times_s == b.times_s
+    assert a.post_pixels == b.post_pixels and a.cs == b.cs
+    for sa, sb in zip(a.strokes, b.strokes, strict=True):
+        np.testing.assert_array_equal(sa.actions, sb.actions)
+    np.testing.assert_array_equal(a.post_mask, b.post_mask)
+    assert a.n_strokes == 3 and a.stop_reason == "max_strokes"
+    # post-processing ran the paper's sequence after the gathering phase
+    run = load_run(tmp_path / "a")
+    kinds = [p["kind"] for p in run.meta["post"]["primitives"]]
+    assert kinds == ["dab", "scrape", "rinse", "squeeze", "final_wipe"]
+    np.testing.assert_array_equal(run.post_mask, a.post_mask)
+    assert a.cs_after_post == pytest.approx((1 - a.post_pixels / a.stain_pixels[0]) * 100)
+    # the proxy's clock: every stroke, scrape and primitive is accounted
+    assert a.sim_time_s == pytest.approx(ex_a.env.sim_time_s)
+    assert a.gathering_time_s < a.sim_time_s
+    # a different seed gives a different episode
+    _, c = _sim_episode(seed=5)
+    assert c.stain_pixels != a.stain_pixels

@@ -17,12 +17,18 @@ import math
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--layout", default="complex", help="simple, complex, solid or a PNG mask path")
-    parser.add_argument("--material", default="ketchup", help="ketchup, peanut_butter, liquid, solid, ...")
+    parser.add_argument(
+        "--layout", default="complex", help="simple, complex, solid or a PNG mask path"
+    )
+    parser.add_argument(
+        "--material", default="ketchup", help="ketchup, peanut_butter, liquid, solid, ..."
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--strokes", type=int, default=12, help="maximum number of pushes")
     parser.add_argument("--budget_s", type=float, default=130.0, help="simulated time budget [s]")
-    parser.add_argument("--planner", choices=("auto", "expert", "inward", "full_cover"), default="auto")
+    parser.add_argument(
+        "--planner", choices=("auto", "expert", "inward", "full_cover"), default="auto"
+    )
     parser.add_argument("--record", default=None, help="write the episode to this .mp4 or .gif")
     parser.add_argument("--fps", type=float, default=8.0, help="frames per simulated second")
 
@@ -73,7 +79,9 @@ def run(args: argparse.Namespace) -> int:
         writer.add(env.render())
         env.start_recording(writer.add, fps=args.fps)
     name = type(planner).__name__ if planner else "inward pushes"
-    print(f"sim: {args.layout} {args.material} seed {args.seed}: {info['stain_pixels']} px, planner {name}")
+    print(
+        f"sim: {args.layout} {args.material} seed {args.seed}: {info['stain_pixels']} px, planner {name}"
+    )
     for k in range(args.strokes):
         obs = env.observation()
         try:

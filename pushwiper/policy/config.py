@@ -60,7 +60,7 @@ class PolicyConfig:
     action_dim: int = 3
     state_dim: int = 7
     image_shape: tuple[int, int] = (96, 96)
-    down_dims: tuple[int, ...] = (64, 128)
+    down_dims: tuple[int, ...] = (32, 64)
     kernel_size: int = 5
     n_groups: int = 8
     diffusion_step_embed_dim: int = 64

@@ -61,7 +61,7 @@ class SimConfig:
     sponge: SpongeSize = field(default_factory=lambda: SPONGE)
 
     physics_dt_s: float = 0.02
-    solver_iterations: int = 8
+    solver_iterations: int = 6
     collision_slop_m: float = 1e-4
     sleep_time_s: float = 0.1
     blob_cell_px: int = 8
@@ -70,7 +70,7 @@ class SimConfig:
     collision_radius_factor: float = 0.85
     min_blob_volume_m3: float = 2e-9
     wall_margin_m: float = 0.002
-    material_tick_m: float = 0.005
+    material_tick_m: float = 0.008
     bow_zone_m: float = 0.02
 
     q_th_px: int = 100
@@ -91,9 +91,13 @@ class SimConfig:
             raise InvalidInputError(
                 f"image_shape must be two integers >= 8 (H, W), got {self.image_shape}"
             )
-        object.__setattr__(self, "image_shape", (int(self.image_shape[0]), int(self.image_shape[1])))
+        object.__setattr__(
+            self, "image_shape", (int(self.image_shape[0]), int(self.image_shape[1]))
+        )
         if len(self.work_area_m) != 2:
-            raise InvalidInputError(f"work_area_m must be (width, height) [m], got {self.work_area_m}")
+            raise InvalidInputError(
+                f"work_area_m must be (width, height) [m], got {self.work_area_m}"
+            )
         positive(self.work_area_m[0], "work_area_m[0]")
         positive(self.work_area_m[1], "work_area_m[1]")
         object.__setattr__(
@@ -101,7 +105,10 @@ class SimConfig:
         )
         if not isinstance(self.sponge, SpongeSize):
             raise InvalidTypeError(f"sponge must be a SpongeSize, got {type(self.sponge).__name__}")
-        if self.sponge.length_m >= self.work_area_m[0] or self.sponge.width_m >= self.work_area_m[1]:
+        if (
+            self.sponge.length_m >= self.work_area_m[0]
+            or self.sponge.width_m >= self.work_area_m[1]
+        ):
             raise InvalidInputError(
                 f"sponge {self.sponge} must be smaller than work_area_m {self.work_area_m}"
             )
@@ -131,7 +138,9 @@ class SimConfig:
         positive(self.min_blob_volume_m3, "min_blob_volume_m3")
         positive(self.wall_margin_m, "wall_margin_m", allow_zero=True)
         if not 0 < positive(self.material_tick_m, "material_tick_m") <= 0.02:
-            raise InvalidInputError(f"material_tick_m must be in (0, 0.02] m, got {self.material_tick_m}")
+            raise InvalidInputError(
+                f"material_tick_m must be in (0, 0.02] m, got {self.material_tick_m}"
+            )
         if positive(self.bow_zone_m, "bow_zone_m") > 0.1:
             raise InvalidInputError(f"bow_zone_m must be in (0, 0.1] m, got {self.bow_zone_m}")
         if self.time_budget_s is not None:

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -49,7 +49,7 @@ def downsample_mask(mask: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
 class StainEnv:
     """The 2D stain proxy: blobs, film and a pressed sponge in the capture plane."""
 
-    metadata = {"render_modes": ["rgb_array"]}
+    metadata: ClassVar[dict] = {"render_modes": ["rgb_array"]}
 
     def __init__(self, config: SimConfig | None = None) -> None:
         if config is None:
@@ -92,7 +92,9 @@ class StainEnv:
         options = dict(options or {})
         unknown = set(options) - {"layout", "material"}
         if unknown:
-            raise InvalidInputError(f"unknown reset option(s) {sorted(unknown)}; known: layout, material")
+            raise InvalidInputError(
+                f"unknown reset option(s) {sorted(unknown)}; known: layout, material"
+            )
         material = get_material(options.get("material", "ketchup"))
         layout = options.get("layout", "simple")
         if material.rigid and isinstance(layout, str) and layout in ("simple", "complex"):
@@ -229,7 +231,10 @@ class StainEnv:
             samples = np.column_stack([np.interp(tk, t, poses[:, k]) for k in range(3)])
             w.place_sponge(*samples[0])
             self._maybe_record(force=True)
-            travel = np.hypot(*np.diff(samples[:, :2], axis=0).T) + np.abs(np.diff(samples[:, 2])) * w.half_l
+            travel = (
+                np.hypot(*np.diff(samples[:, :2], axis=0).T)
+                + np.abs(np.diff(samples[:, 2])) * w.half_l
+            )
             nsub = np.maximum(1, np.ceil(travel / MAX_SUBSTEP_M)).astype(np.int64)
             # substep targets: interval k split into nsub[k] equal parts
             k_of = np.repeat(np.arange(nsub.size), nsub)
@@ -240,7 +245,9 @@ class StainEnv:
             is_last = np.zeros(k_of.size, bool)
             is_last[last_of_interval] = True
             record = self._recorder is not None
-            for (x, y, a), h, k, end in zip(targets.tolist(), hs.tolist(), k_of.tolist(), is_last.tolist(), strict=True):
+            for (x, y, a), h, k, end in zip(
+                targets.tolist(), hs.tolist(), k_of.tolist(), is_last.tolist(), strict=True
+            ):
                 w.step(x, y, a, h)
                 steps += 1
                 if record and end:
@@ -286,7 +293,11 @@ class StainEnv:
         absorbed up to capacity (pile material first).  Returns the volume lifted [m^3]."""
         self._require()
         for name, v in (("x", x), ("y", y), ("yaw", yaw)):
-            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not math.isfinite(v):
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, (int, float, np.floating))
+                or not math.isfinite(v)
+            ):
                 raise InvalidInputError(f"{name} must be a finite number, got {v!r}")
         self.check_path(PlanarPath(np.zeros(1), np.array([[x, y]]), np.array([yaw])))
         self.add_time(self.config.dab_time_s, "dab")

@@ -74,7 +74,9 @@ def deposit(
         inside = (rr >= 0) & (rr < rows_n) & (cc >= 0) & (cc < cols_n)
         n_in = inside.sum(axis=1)
         w = np.where(inside, (volume[sel] / n_in)[:, None], 0.0)
-        flat = np.minimum(np.maximum(rr, 0), rows_n - 1) * cols_n + np.minimum(np.maximum(cc, 0), cols_n - 1)
+        flat = np.minimum(np.maximum(rr, 0), rows_n - 1) * cols_n + np.minimum(
+            np.maximum(cc, 0), cols_n - 1
+        )
         flat_all.append(flat.ravel())
         w_all.append(w.ravel())
     flat = flat_all[0] if len(flat_all) == 1 else np.concatenate(flat_all)

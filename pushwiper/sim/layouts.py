@@ -49,7 +49,7 @@ def _glyph(canvas: np.ndarray, rng: np.random.Generator, height_px: float, centr
     ch = str(rng.choice(list(CONNECTED_GLYPHS)))
     font = cv2.FONT_HERSHEY_SIMPLEX
     scale = height_px / 22.0  # Hershey simplex cap height is ~22 px at scale 1
-    thick = max(3, int(round(height_px * rng.uniform(0.12, 0.2))))
+    thick = max(3, round(height_px * rng.uniform(0.12, 0.2)))
     (w, h), _ = cv2.getTextSize(ch, font, scale, thick)
     org = (int(centre[0] - w / 2), int(centre[1] + h / 2))
     glyph = np.zeros_like(canvas)
@@ -68,11 +68,15 @@ def _blob(canvas: np.ndarray, rng: np.random.Generator, radius_px: float, centre
     r = np.ones_like(t)
     for k in range(2, 5):
         r += rng.uniform(-0.25, 0.25) / k * np.cos(k * t + rng.uniform(0, 2 * np.pi))
-    pts = np.column_stack((centre[0] + radius_px * r * np.cos(t), centre[1] + radius_px * r * np.sin(t)))
+    pts = np.column_stack(
+        (centre[0] + radius_px * r * np.cos(t), centre[1] + radius_px * r * np.sin(t))
+    )
     cv2.fillPoly(canvas, [np.round(pts).astype(np.int32)], 255)
 
 
-def _stroke(canvas: np.ndarray, rng: np.random.Generator, length_px: float, centre: tuple, thick: int) -> None:
+def _stroke(
+    canvas: np.ndarray, rng: np.random.Generator, length_px: float, centre: tuple, thick: int
+) -> None:
     """A thick smooth curve (a squeezed line of sauce)."""
     import cv2
 
@@ -104,7 +108,9 @@ def _simple_once(rng: np.random.Generator, shape: tuple[int, int]) -> np.ndarray
         _blob(canvas, rng, rad, _centre(rng, shape, 1.4 * rad + 20))
     else:
         length = rng.uniform(0.4, 0.8) * h
-        _stroke(canvas, rng, length, _centre(rng, shape, 0.5 * length + 20), int(rng.integers(14, 30)))
+        _stroke(
+            canvas, rng, length, _centre(rng, shape, 0.5 * length + 20), int(rng.integers(14, 30))
+        )
     return canvas > 0
 
 
@@ -122,17 +128,27 @@ def _complex_once(rng: np.random.Generator, shape: tuple[int, int]) -> np.ndarra
         for _ in range(int(rng.integers(6, 16))):
             d = rng.uniform(0.12, 0.35) * h
             a = rng.uniform(0, 2 * np.pi)
-            p = (float(np.clip(c[0] + d * np.cos(a), 20, shape[1] - 20)),
-                 float(np.clip(c[1] + d * np.sin(a), 20, shape[0] - 20)))
+            p = (
+                float(np.clip(c[0] + d * np.cos(a), 20, shape[1] - 20)),
+                float(np.clip(c[1] + d * np.sin(a), 20, shape[0] - 20)),
+            )
             _blob(canvas, rng, rng.uniform(0.012, 0.035) * h, p)
     if kind == "smears":
         for _ in range(int(rng.integers(2, 5))):
             length = rng.uniform(0.3, 0.6) * h
-            _stroke(canvas, rng, length, _centre(rng, shape, 0.5 * length + 20), int(rng.integers(12, 28)))
+            _stroke(
+                canvas,
+                rng,
+                length,
+                _centre(rng, shape, 0.5 * length + 20),
+                int(rng.integers(12, 28)),
+            )
     return canvas > 0
 
 
-def _solid_once(rng: np.random.Generator, shape: tuple[int, int], n: int, radius_px: float) -> np.ndarray:
+def _solid_once(
+    rng: np.random.Generator, shape: tuple[int, int], n: int, radius_px: float
+) -> np.ndarray:
     import cv2
 
     canvas = np.zeros(shape, np.uint8)
@@ -144,7 +160,7 @@ def _solid_once(rng: np.random.Generator, shape: tuple[int, int], n: int, radius
             if len(centres) == n:
                 break
     for c in centres:
-        cv2.circle(canvas, (int(round(c[0])), int(round(c[1]))), int(round(radius_px)), 255, -1)
+        cv2.circle(canvas, (round(c[0]), round(c[1])), round(radius_px), 255, -1)
     return canvas > 0
 
 
@@ -206,7 +222,11 @@ def resolve_layout(
     if isinstance(layout, str) and layout in LAYOUT_KINDS:
         return make_layout(layout, seed=rng, shape=shape, **kwargs)
     if isinstance(layout, (str, Path)):
-        if isinstance(layout, str) and not layout.lower().endswith(".png") and not Path(layout).exists():
+        if (
+            isinstance(layout, str)
+            and not layout.lower().endswith(".png")
+            and not Path(layout).exists()
+        ):
             raise UnknownNameError(
                 f"unknown layout {layout!r}; give one of {', '.join(LAYOUT_KINDS)}, a bool mask "
                 "or a PNG path"

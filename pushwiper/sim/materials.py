@@ -91,7 +91,9 @@ class Material:
             v = getattr(self, f.name)
             if f.type in ("float",):
                 if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                    raise InvalidInputError(f"{self.name}.{f.name} must be a finite number, got {v!r}")
+                    raise InvalidInputError(
+                        f"{self.name}.{f.name} must be a finite number, got {v!r}"
+                    )
                 if v < 0:
                     raise InvalidInputError(f"{self.name}.{f.name} must be >= 0, got {v}")
                 object.__setattr__(self, f.name, float(v))
@@ -99,7 +101,9 @@ class Material:
                 raise InvalidTypeError(f"{self.name}.{f.name} must be a bool, got {v!r}")
         for name in ("layer_thickness_m", "density_kg_m3", "viscosity_pa_s"):
             if getattr(self, name) <= 0:
-                raise InvalidInputError(f"{self.name}.{name} must be > 0, got {getattr(self, name)}")
+                raise InvalidInputError(
+                    f"{self.name}.{name} must be > 0, got {getattr(self, name)}"
+                )
         for name in (
             "pickup_fraction",
             "spill_fraction",
@@ -193,66 +197,123 @@ def physical_defaults() -> dict[str, tuple[Material, dict[str, str]]]:
     out: dict[str, tuple[Material, dict[str, str]]] = {}
     out["ketchup"] = (
         viscous_material(
-            "ketchup", ETA_KETCHUP, layer_thickness_m=2e-3, density_kg_m3=1100.0,
+            "ketchup",
+            ETA_KETCHUP,
+            layer_thickness_m=2e-3,
+            density_kg_m3=1100.0,
             color_rgb=(178, 24, 18),
         ),
-        {"viscosity_pa_s": "1.0-1.5 Pa s at 10 1/s (Kumbar 2019)",
-         "layer_thickness_m": "2 mm: a squeezed ketchup line", **VISCOUS_LAWS},
+        {
+            "viscosity_pa_s": "1.0-1.5 Pa s at 10 1/s (Kumbar 2019)",
+            "layer_thickness_m": "2 mm: a squeezed ketchup line",
+            **VISCOUS_LAWS,
+        },
     )
     out["peanut_butter"] = (
         viscous_material(
-            "peanut_butter", ETA_PEANUT_BUTTER, layer_thickness_m=3e-3, density_kg_m3=1100.0,
-            color_rgb=(196, 140, 70), scrape_efficiency=0.9,
+            "peanut_butter",
+            ETA_PEANUT_BUTTER,
+            layer_thickness_m=3e-3,
+            density_kg_m3=1100.0,
+            color_rgb=(196, 140, 70),
+            scrape_efficiency=0.9,
         ),
-        {"viscosity_pa_s": "29.45 Pa s at 10 1/s (Citerne 2001)",
-         "layer_thickness_m": "3 mm: a spread paste layer", **VISCOUS_LAWS,
-         "scrape_efficiency": "0.9: peanut butter clings to the sponge skin"},
+        {
+            "viscosity_pa_s": "29.45 Pa s at 10 1/s (Citerne 2001)",
+            "layer_thickness_m": "3 mm: a spread paste layer",
+            **VISCOUS_LAWS,
+            "scrape_efficiency": "0.9: peanut butter clings to the sponge skin",
+        },
     )
     out["pepper_sauce"] = (
         viscous_material(
-            "pepper_sauce", 6.0, layer_thickness_m=2e-3, density_kg_m3=1150.0,
-            color_rgb=(70, 45, 30), unseen=True,
+            "pepper_sauce",
+            6.0,
+            layer_thickness_m=2e-3,
+            density_kg_m3=1150.0,
+            color_rgb=(70, 45, 30),
+            unseen=True,
         ),
-        {"viscosity_pa_s": "~6 Pa s: black pepper sauce, thickened with starch: between "
-         "ketchup and peanut butter", "layer_thickness_m": "2 mm", **VISCOUS_LAWS,
-         "unseen": "held out for generalisation tests; never trained or calibrated on"},
+        {
+            "viscosity_pa_s": "~6 Pa s: black pepper sauce, thickened with starch: between "
+            "ketchup and peanut butter",
+            "layer_thickness_m": "2 mm",
+            **VISCOUS_LAWS,
+            "unseen": "held out for generalisation tests; never trained or calibrated on",
+        },
     )
     out["oyster_sauce"] = (
         viscous_material(
-            "oyster_sauce", 0.5, layer_thickness_m=1.5e-3, density_kg_m3=1200.0,
-            color_rgb=(90, 50, 25), unseen=True,
+            "oyster_sauce",
+            0.5,
+            layer_thickness_m=1.5e-3,
+            density_kg_m3=1200.0,
+            color_rgb=(90, 50, 25),
+            unseen=True,
         ),
-        {"viscosity_pa_s": "~0.5 Pa s: oyster sauce, thinner than ketchup: beyond the "
-         "training range", "layer_thickness_m": "1.5 mm", **VISCOUS_LAWS,
-         "unseen": "held out for generalisation tests; never trained or calibrated on"},
+        {
+            "viscosity_pa_s": "~0.5 Pa s: oyster sauce, thinner than ketchup: beyond the "
+            "training range",
+            "layer_thickness_m": "1.5 mm",
+            **VISCOUS_LAWS,
+            "unseen": "held out for generalisation tests; never trained or calibrated on",
+        },
     )
     out["liquid"] = (
         Material(
-            name="liquid", viscosity_pa_s=0.002, layer_thickness_m=0.6e-3,
-            density_kg_m3=1000.0, film_deposit_m=4e-6, sponge_capacity_m=3e-3,
-            pickup_fraction=0.9, smear_film_m=1e-6, edge_hold_m2=2e-6,
-            spill_fraction=0.8, spread_rate_per_s=0.01, friction=0.1,
-            scrape_efficiency=0.3, color_rgb=(200, 120, 40),
+            name="liquid",
+            viscosity_pa_s=0.002,
+            layer_thickness_m=0.6e-3,
+            density_kg_m3=1000.0,
+            film_deposit_m=4e-6,
+            sponge_capacity_m=3e-3,
+            pickup_fraction=0.9,
+            smear_film_m=1e-6,
+            edge_hold_m2=2e-6,
+            spill_fraction=0.8,
+            spread_rate_per_s=0.01,
+            friction=0.1,
+            scrape_efficiency=0.3,
+            color_rgb=(200, 120, 40),
         ),
-        {"viscosity_pa_s": "~2 mPa s: juice or milk", "layer_thickness_m": "0.6 mm puddle "
-         "(capillary-limited spreading)", "film_deposit_m": "4 um: low adhesion, below the "
-         "visibility threshold", "sponge_capacity_m": "3 mm over the face (~23 mL): a "
-         "sponge soaks up water", "pickup_fraction": "0.9: fast imbibition",
-         "smear_film_m": "1 um: water stays inside the sponge", "edge_hold_m2":
-         "2e-6 m^2 (a 2 mm x 1 mm meniscus): a liquid flows under the edge", "spill_fraction": "0.8",
-         "spread_rate_per_s": "0.01: a puddle creeps outwards slowly", "friction": "0.1: "
-         "lubricated", "scrape_efficiency": "0.3: absorbed liquid needs squeezing"},
+        {
+            "viscosity_pa_s": "~2 mPa s: juice or milk",
+            "layer_thickness_m": "0.6 mm puddle (capillary-limited spreading)",
+            "film_deposit_m": "4 um: low adhesion, below the visibility threshold",
+            "sponge_capacity_m": "3 mm over the face (~23 mL): a sponge soaks up water",
+            "pickup_fraction": "0.9: fast imbibition",
+            "smear_film_m": "1 um: water stays inside the sponge",
+            "edge_hold_m2": "2e-6 m^2 (a 2 mm x 1 mm meniscus): a liquid flows under the edge",
+            "spill_fraction": "0.8",
+            "spread_rate_per_s": "0.01: a puddle creeps outwards slowly",
+            "friction": "0.1: lubricated",
+            "scrape_efficiency": "0.3: absorbed liquid needs squeezing",
+        },
     )
     out["solid"] = (
         Material(
-            name="solid", viscosity_pa_s=1e6, layer_thickness_m=4e-3, density_kg_m3=600.0,
-            film_deposit_m=0.0, sponge_capacity_m=0.0, pickup_fraction=0.0,
-            smear_film_m=0.0, edge_hold_m2=1.0, spill_fraction=0.0, friction=0.5,
-            scrape_efficiency=1.0, rigid=True, coalesce=False, color_rgb=(230, 210, 150),
+            name="solid",
+            viscosity_pa_s=1e6,
+            layer_thickness_m=4e-3,
+            density_kg_m3=600.0,
+            film_deposit_m=0.0,
+            sponge_capacity_m=0.0,
+            pickup_fraction=0.0,
+            smear_film_m=0.0,
+            edge_hold_m2=1.0,
+            spill_fraction=0.0,
+            friction=0.5,
+            scrape_efficiency=1.0,
+            rigid=True,
+            coalesce=False,
+            color_rgb=(230, 210, 150),
         ),
-        {"rigid": "crumbs/cereal disks: rigid bodies, no film, no coalescence, no pick-up",
-         "edge_hold_m2": "a rigid piece never spills under the sponge", "friction": "0.5: dry",
-         "layer_thickness_m": "4 mm thick pieces"},
+        {
+            "rigid": "crumbs/cereal disks: rigid bodies, no film, no coalescence, no pick-up",
+            "edge_hold_m2": "a rigid piece never spills under the sponge",
+            "friction": "0.5: dry",
+            "layer_thickness_m": "4 mm thick pieces",
+        },
     )
     return out
 

@@ -64,7 +64,7 @@ class VideoWriter:
             else:
                 anim = cv2.Animation()
                 anim.frames = [np.ascontiguousarray(f[:, :, ::-1]) for f in self.frames]
-                anim.durations = [max(20, int(round(1000.0 / self.fps)))] * len(self.frames)
+                anim.durations = [max(20, round(1000.0 / self.fps))] * len(self.frames)
                 anim.loop_count = 0
                 if not cv2.imwriteanimation(str(tmp), anim):
                     raise OSError(f"OpenCV could not write the GIF {tmp}")

@@ -47,9 +47,11 @@ class World:
         self.frame = config.frame
         x0, x1, y0, y1 = self.frame.bounds_m
         self.bounds = (x0, x1, y0, y1)
-        h, w = config.image_shape
+        _h, _w = config.image_shape
         fc = config.film_cell_px
-        self.grid = filmops.FilmGrid(config.film_shape, x0, y0, self.frame.sx * fc, self.frame.sy * fc)
+        self.grid = filmops.FilmGrid(
+            config.film_shape, x0, y0, self.frame.sx * fc, self.frame.sy * fc
+        )
         self.film = np.zeros(self.grid.shape)
         self._xc, self._yc = self.grid.centres()
         self.half_l = config.sponge.length_m / 2.0
@@ -58,8 +60,14 @@ class World:
         self.capacity = material.sponge_capacity_m * self.face_area
         self.load = 0.0
         self.removed = 0.0
-        self.counters = {"merges": 0, "squeezed_blobs": 0, "spilled_m3": 0.0, "smeared_m3": 0.0,
-                         "picked_m3": 0.0, "trail_m3": 0.0}
+        self.counters = {
+            "merges": 0,
+            "squeezed_blobs": 0,
+            "spilled_m3": 0.0,
+            "smeared_m3": 0.0,
+            "picked_m3": 0.0,
+            "trail_m3": 0.0,
+        }
 
         space = pymunk.Space()
         space.damping = 0.0
@@ -86,7 +94,6 @@ class World:
         self._tick_time = 0.0
         self._spread_time = 0.0
         self._order_dirty = False
-        self._parked: list[int] = []
         self._build_blobs(mask)
         self._buf = pymunk.batch.Buffer()
         self._fields = pymunk.batch.BodyFields.BODY_ID | pymunk.batch.BodyFields.POSITION
@@ -186,27 +193,12 @@ class World:
         self.pos[self._order[self._order_valid]] = f[self._order_valid]
 
     def _kill(self, slots: np.ndarray) -> None:
-        """Retire blobs (merged or dissolved): their shapes stop colliding and their bodies
-        are put to sleep.  They stay in the space because chipmunk's removal is a linear
-        search over all bodies (slow with thousands); a sleeping, non-colliding body costs
-        nothing in a step."""
-        pm = self._pymunk
-        none = pm.ShapeFilter(categories=0, mask=0)
+        """Remove retired blobs (merged or dissolved) from the space."""
         for i in slots.tolist():
             if self.alive[i]:
-                self.shapes[i].filter = none
+                self.space.remove(self.bodies[i], self.shapes[i])
                 self.alive[i] = False
-                self._parked.append(i)
         self._order_dirty = True
-
-    def _park(self) -> None:
-        """Put retired bodies to sleep (outside ``space.step``)."""
-        for i in self._parked:
-            b = self.bodies[i]
-            b.velocity = (0.0, 0.0)
-            if not b.is_sleeping:
-                b.sleep()
-        self._parked.clear()
 
     def _sync_radius(self, slots: np.ndarray) -> None:
         """Resize pymunk circles and masses of changed blobs (only if off by > 2 %)."""
@@ -279,7 +271,6 @@ class World:
         lib.cpBodySetAngularVelocity(body, (yaw - a0) / dt)
         if self._order_dirty:  # bodies were added/retired: let pymunk do its bookkeeping
             self._order_dirty = False
-            self._park()
             self.space.step(dt)
         else:  # hot path: the C step directly (pymunk's wrapper costs ~20 us per call)
             lib.cpSpaceStep(self._space_ptr, dt)
@@ -437,13 +428,17 @@ class World:
             along_x = gap_x < gap_y
             ex = np.where(along_x, np.sign(lx + 1e-15) * (self.half_l + r), lx)
             ey = np.where(along_x, ly, np.sign(ly + 1e-15) * (self.half_w + r))
-        new = np.column_stack((self.sponge_pose[0] + ex * c - ey * s, self.sponge_pose[1] + ex * s + ey * c))
+        new = np.column_stack(
+            (self.sponge_pose[0] + ex * c - ey * s, self.sponge_pose[1] + ex * s + ey * c)
+        )
         old = self.pos[under].copy()
         dist = np.hypot(*(new - old).T)
         if mat.film_deposit_m > 0:
             dv = np.minimum(mat.film_deposit_m * 2.0 * self.r_fp[under] * dist, self.vol[under])
             self.vol[under] -= dv
-            self.counters["trail_m3"] += filmops.deposit(self.film, self.grid, 0.5 * (old + new), dv, self.r_fp[under])
+            self.counters["trail_m3"] += filmops.deposit(
+                self.film, self.grid, 0.5 * (old + new), dv, self.r_fp[under]
+            )
         self.pos[under] = new
         for i, (px, py) in zip(under.tolist(), new.tolist(), strict=True):
             self.bodies[i].position = (px, py)
@@ -461,7 +456,9 @@ class World:
         def front() -> tuple[np.ndarray, np.ndarray]:
             idx = self._near(pose, zone)
             lx, ly = self._local(self.pos[idx], pose)
-            dist = np.hypot(np.maximum(np.abs(lx) - self.half_l, 0.0), np.maximum(np.abs(ly) - self.half_w, 0.0))
+            dist = np.hypot(
+                np.maximum(np.abs(lx) - self.half_l, 0.0), np.maximum(np.abs(ly) - self.half_w, 0.0)
+            )
             ahead = ((self.pos[idx] - pose[:2]) @ direction) > 0
             return idx[ahead], dist[ahead]
 
@@ -486,14 +483,27 @@ class World:
         dv = self.vol[touching] * (excess * f / v_bow)
         self.vol[touching] -= dv
         self.fresh[touching] = False
-        # the spilled material flows under the sponge: film spread over the face
+        # the spilled material flows under the leading edge: film on the front strip of
+        # the face, which the whole face then passes over (pick-up) before leaving it
         spilled = float(dv.sum())
-        fc = filmops.face_cells(self.grid, self._xc, self._yc, (pose[0], pose[1]), pose[2],
-                                self.half_l, self.half_w, None)
-        if fc.rows.size:
-            self.film[fc.rows, fc.cols] += spilled / fc.rows.size
+        fc = filmops.face_cells(
+            self.grid,
+            self._xc,
+            self._yc,
+            (pose[0], pose[1]),
+            pose[2],
+            self.half_l,
+            self.half_w,
+            direction,
+        )
+        front = fc.along > fc.extent - 0.3 * 2 * fc.extent if fc.rows.size else fc.rows
+        n_front = int(np.count_nonzero(front))
+        if n_front:
+            self.film[fc.rows[front], fc.cols[front]] += spilled / n_front
         else:  # the face lies off the grid (cannot happen inside the work area)
-            filmops.deposit(self.film, self.grid, pose[None, :2], np.array([spilled]), np.array([0.0]))
+            filmops.deposit(
+                self.film, self.grid, pose[None, :2], np.array([spilled]), np.array([0.0])
+            )
         self.counters["spilled_m3"] += spilled
         self._changed(touching)
 
@@ -560,8 +570,16 @@ class World:
         if mat.rigid or ds_sponge <= 0:
             return
         pose = self.sponge_pose
-        fc = filmops.face_cells(self.grid, self._xc, self._yc, (pose[0], pose[1]), pose[2],
-                                self.half_l, self.half_w, direction)
+        fc = filmops.face_cells(
+            self.grid,
+            self._xc,
+            self._yc,
+            (pose[0], pose[1]),
+            pose[2],
+            self.half_l,
+            self.half_w,
+            direction,
+        )
         if fc.rows.size == 0:
             return
         width = 2 * self.half_w
@@ -597,7 +615,9 @@ class World:
         """Press the sponge at (x, y, yaw) without moving: lift material under it up to capacity."""
         before = self.load
         self.place_sponge(x, y, yaw, flatten=False)
-        fc = filmops.face_cells(self.grid, self._xc, self._yc, (x, y), yaw, self.half_l, self.half_w, None)
+        fc = filmops.face_cells(
+            self.grid, self._xc, self._yc, (x, y), yaw, self.half_l, self.half_w, None
+        )
         room = max(self.capacity - self.load, 0.0)
         under = self.film[fc.rows, fc.cols]
         total = float(under.sum())

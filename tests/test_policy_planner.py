@@ -1,0 +1,121 @@
+"""The shipped checkpoint and plan_stroke: loading, validity of strokes, errors."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+
+import cv2
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from pushwiper.errors import CheckpointError, InvalidInputError, NothingToClean  # noqa: E402
+from pushwiper.expert import rasterize_footprints  # noqa: E402
+from pushwiper.frames import CaptureFrame  # noqa: E402
+from pushwiper.policy.planner import DEFAULT_CHECKPOINT, Planner, plan_stroke  # noqa: E402
+
+FRAME = CaptureFrame.orthographic((480, 640), (0.50, 0.40))
+
+
+def layout(seed: int) -> np.ndarray:
+    """A seeded two- or three-blob stain (480 x 640)."""
+    rng = np.random.default_rng(seed)
+    img = np.zeros((480, 640), np.uint8)
+    for _ in range(2 + seed % 2):
+        c = (int(rng.integers(150, 490)), int(rng.integers(120, 360)))
+        cv2.circle(img, c, int(rng.integers(20, 45)), 1, -1)
+    return img > 0
+
+
+@pytest.fixture(scope="module")
+def planner() -> Planner:
+    return Planner(seed=0, num_threads=1)
+
+
+def test_shipped_checkpoint_loads_and_plans_in_under_a_second():
+    assert (DEFAULT_CHECKPOINT / "model.safetensors").stat().st_size <= 20e6
+    t0 = time.perf_counter()
+    p = Planner(num_threads=1)
+    p.plan_mask(layout(0), seed=0)
+    assert time.perf_counter() - t0 < 1.0
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_strokes_are_finite_inside_and_start_at_the_stain_edge(planner, seed):
+    m = layout(seed)
+    s = planner.plan_mask(m, seed=seed, num_samples=4)
+    a = s.actions
+    assert a.shape == (16, 3) and np.all(np.isfinite(a))
+    x0, x1, y0, y1 = FRAME.bounds_m
+    assert np.all((a[:, 0] >= x0) & (a[:, 0] <= x1) & (a[:, 1] >= y0) & (a[:, 1] <= y1))
+    first = rasterize_footprints(a[:1], FRAME, swept=False)
+    assert (first & m).sum() <= 0.25 * first.sum()  # starts outside or at the edge
+    swept = rasterize_footprints(a, FRAME)
+    assert (swept & m).any()  # and pushes stain
+
+
+def test_moves_material_towards_the_rest_in_the_proxy(planner):
+    pytest.importorskip("pymunk")
+    from pushwiper.objective import aggregation_cost
+    from pushwiper.sim import StainEnv
+
+    lower = 0
+    seeds = (1, 2, 3, 4)
+    for seed in seeds:
+        env = StainEnv()
+        obs, _ = env.reset(seed=seed, options={"layout": layout(seed), "material": "ketchup"})
+        j0 = aggregation_cost(obs["mask"], frame=env.frame, min_area=40)
+        obs, *_ = env.step(planner.plan_mask(obs["mask"], seed=seed, num_samples=8))
+        lower += aggregation_cost(obs["mask"], frame=env.frame, min_area=40) < j0
+    assert lower >= len(seeds) - 1
+
+
+def test_plan_stroke_defaults_any_size_and_frames(planner):
+    m = layout(2)
+    a = plan_stroke(m, seed=3, policy=planner).actions
+    b = plan_stroke(m, seed=3, policy=planner).actions
+    np.testing.assert_array_equal(a, b)  # seeded
+    small = cv2.resize(m.astype(np.uint8), (160, 120), interpolation=cv2.INTER_AREA) > 0
+    s = plan_stroke(small, seed=3, policy=planner)  # default frame: same 0.50 x 0.40 m area
+    np.testing.assert_allclose(s.actions[:, :2], a[:, :2], atol=0.02)
+    # a frame twice as large in metres gives twice the metres
+    big = CaptureFrame.orthographic((480, 640), (1.0, 0.8))
+    s2 = plan_stroke(m, frame=big, seed=3, policy=planner)
+    np.testing.assert_allclose(s2.actions[:, :2], 2 * a[:, :2], atol=1e-9)
+    k = plan_stroke(m, seed=3, num_samples=8, policy=planner)
+    assert "predicted_J" in k.meta
+
+
+def test_errors(planner):
+    with pytest.raises(NothingToClean):
+        plan_stroke(np.zeros((480, 640), bool), policy=planner)
+    with pytest.raises(ValueError, match="2-D"):
+        plan_stroke(np.zeros((4, 4, 3), bool), policy=planner)
+    with pytest.raises(ValueError, match="0/1 or 0/255"):
+        plan_stroke(np.full((48, 64), 7, np.uint8), policy=planner)
+    with pytest.raises(TypeError, match="dtype bool"):
+        plan_stroke(np.zeros((48, 64), np.float32), policy=planner)
+    with pytest.raises(InvalidInputError, match="does not match frame"):
+        plan_stroke(layout(0), frame=CaptureFrame.orthographic((96, 96)), policy=planner)
+    with pytest.raises(InvalidInputError, match="num_samples"):
+        plan_stroke(layout(0), num_samples=0, policy=planner)
+
+
+def test_checkpoint_errors(tmp_path):
+    bad = tmp_path / "v"
+    shutil.copytree(DEFAULT_CHECKPOINT, bad)
+    cfg = json.loads((bad / "config.json").read_text())
+    (bad / "config.json").write_text(json.dumps({**cfg, "format_version": 99}))
+    with pytest.raises(CheckpointError, match="format_version 99"):
+        Planner(bad)
+    shape = tmp_path / "s"
+    shutil.copytree(DEFAULT_CHECKPOINT, shape)
+    cfg["policy"]["down_dims"] = [16, 32]
+    (shape / "config.json").write_text(json.dumps(cfg))
+    with pytest.raises(CheckpointError, match="shape"):
+        Planner(shape)
+    with pytest.raises(CheckpointError, match="config.json is missing"):
+        Planner(tmp_path / "nothing")

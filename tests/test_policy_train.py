@@ -1,0 +1,92 @@
+"""End-to-end training smoke run: 20 expert demos, two epochs, checkpoint, plan, resume."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from pushwiper.errors import CheckpointError  # noqa: E402
+from pushwiper.expert import ExpertPlanner  # noqa: E402
+from pushwiper.frames import CaptureFrame, default_capture_pose  # noqa: E402
+from pushwiper.policy.config import PolicyConfig, TrainConfig  # noqa: E402
+from pushwiper.policy.dataset import DemoWriter  # noqa: E402
+from pushwiper.policy.train import ema_decay, lr_factor, train  # noqa: E402
+
+FRAME = CaptureFrame.orthographic((120, 160))
+SMALL = PolicyConfig(down_dims=(16, 32), encoder_channels=(8, 8), diffusion_step_embed_dim=16,
+                     num_keypoints=8, obs_feature_dim=16)
+
+
+def _demos(root, n=20):
+    rng = np.random.default_rng(0)
+    expert = ExpertPlanner(seed=0)
+    with DemoWriter(root, frame=FRAME) as w:
+        for ep in range(n // 2):
+            w.begin_episode(f"synthetic/{ep}", material="ketchup", layout="complex")
+            for _ in range(2):
+                img = np.zeros((120, 160), np.uint8)
+                for _ in range(2):
+                    c = (int(rng.integers(50, 110)), int(rng.integers(40, 80)))
+                    cv2.circle(img, c, int(rng.integers(5, 10)), 1, -1)
+                m = img > 0
+                w.add(m, default_capture_pose(), expert.plan_mask(m, FRAME).actions)
+            w.end_episode()
+    return root
+
+
+def test_schedules():
+    assert lr_factor(0, 10, 100) == pytest.approx(0.1)
+    assert lr_factor(9, 10, 100) == pytest.approx(1.0)
+    assert lr_factor(55, 10, 100) == pytest.approx(0.5)
+    assert lr_factor(100, 10, 100) == pytest.approx(0.0, abs=1e-12)
+    assert ema_decay(0, 0.75, 0.999) == 0.0
+    assert ema_decay(10**9, 0.75, 0.999) == 0.999
+    assert 0 < ema_decay(100, 0.75, 0.999) == pytest.approx(1 - 101**-0.75)
+
+
+def test_two_epoch_smoke_run_end_to_end(tmp_path):
+    from pushwiper.policy.planner import Planner
+
+    ds = _demos(tmp_path / "demos")
+    batch = 16
+    n_samples = 20 * 6
+    steps = math.ceil(2 * n_samples / batch)  # two epochs of the augmented set
+    cfg = TrainConfig(steps=steps, batch_size=batch, warmup_steps=2, val_every=steps, seed=0,
+                      device="cpu", val_fraction=0.1)
+    res = train(ds, tmp_path / "run", policy=SMALL, config=cfg, progress=False, log=lambda *_: None)
+    assert res.steps == steps and math.isfinite(res.train_loss) and res.val_loss is not None
+    ckpt = res.checkpoint_dir
+    meta = json.loads((ckpt / "config.json").read_text())
+    assert meta["format_version"] == 1 and "torch" in meta["versions"]
+    assert meta["normalizer"]["observation.state"]["min"] == meta["normalizer"]["observation.state"]["max"]
+    planner = Planner(tmp_path / "run", seed=0)  # a training folder resolves to its checkpoint
+    m = np.zeros((120, 160), bool)
+    m[40:60, 50:90] = True
+    s = planner.plan_mask(m, frame=FRAME, num_samples=3)
+    assert s.actions.shape == (16, 3) and np.all(np.isfinite(s.actions))
+    # resume to more steps continues from the saved step
+    more = TrainConfig(**{**cfg.to_dict(), "steps": steps + 3})
+    res2 = train(ds, tmp_path / "run", config=more, resume=True, progress=False, log=lambda *_: None)
+    assert res2.steps == steps + 3
+
+
+def test_resume_needs_a_state(tmp_path):
+    with pytest.raises(CheckpointError, match="cannot resume"):
+        train(_demos(tmp_path / "d", n=4), tmp_path / "none", resume=True, progress=False)
+
+
+def test_training_is_seeded(tmp_path):
+    ds = _demos(tmp_path / "demos", n=4)
+    cfg = TrainConfig(steps=3, batch_size=8, warmup_steps=1, val_every=3, device="cpu", val_fraction=0.0)
+    a = train(ds, tmp_path / "a", policy=SMALL, config=cfg, progress=False, log=lambda *_: None)
+    b = train(ds, tmp_path / "b", policy=SMALL, config=cfg, progress=False, log=lambda *_: None)
+    assert a.train_loss == b.train_loss
+    assert (a.checkpoint_dir / "model.safetensors").read_bytes() == (
+        b.checkpoint_dir / "model.safetensors"
+    ).read_bytes()

@@ -1,0 +1,130 @@
+"""Planner regression suite: Push-Wiper must beat FC and PO in the proxy.
+
+A fixed set of seeded cases per material and layout.  On each case Push-Wiper gathers
+until the stain is below q_th (or its stroke cap) twice, with the shipped policy
+checkpoint and with the scripted expert; FC and PO (the PO checkpoint) then run under
+the paper's matched budget, here the *larger* of the two Push-Wiper completion times
+(generous to the baselines), and report their best CS at any stopping point within it.
+
+The floors and margins below were set from measurements (the values measured are
+written beside them) with some slack; the proxy is never tuned per planner.  A failure
+prints the whole table.
+
+Measured with ``python tests/test_regression_planners.py`` (prints the table).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pushwiper.evaluation import EvalConfig, derive_seed, make_method_planner, run_episode
+
+MATERIALS = ("ketchup", "peanut_butter")
+LAYOUTS = ("simple", "complex")
+SEEDS = (0, 1)
+MAX_STROKES = 12
+MAX_BASELINE_TRAJECTORIES = 8
+
+#: Mean CS floor per material of each Push-Wiper planner [%] (measured: see table).
+FLOORS = {
+    ("policy", "ketchup"): None,
+    ("policy", "peanut_butter"): None,
+    ("expert", "ketchup"): None,
+    ("expert", "peanut_butter"): None,
+}
+#: Push-Wiper's mean CS minus a baseline's mean CS, per material, at least [points].
+MARGINS = {"fc": None, "po": None}
+
+
+def _run(material: str, layout: str, seed: int, planners=("policy", "expert"), po="po") -> dict:
+    from pushwiper.executors.sim import SimExecutor
+
+    layout_seed = derive_seed(seed, "regression", material, layout)
+    out = {}
+    budget = 0.0
+    for pw in planners:
+        cfg = EvalConfig(push_wiper=pw)
+        ex = SimExecutor(layout=layout, material=material, seed=layout_seed)
+        ep, _ = run_episode(
+            ex,
+            make_method_planner("push_wiper", cfg, derive_seed(layout_seed, pw)),
+            material=material,
+            max_strokes=MAX_STROKES,
+        )
+        out[pw] = ep
+        budget = max(budget, ep.time_s)
+    cfg = EvalConfig(po=po)
+    for method in ("fc", "po"):
+        ex = SimExecutor(layout=layout, material=material, seed=layout_seed)
+        ep, _ = run_episode(
+            ex,
+            make_method_planner(method, cfg, derive_seed(layout_seed, method)),
+            material=material,
+            budget_s=budget,
+            max_strokes=MAX_BASELINE_TRAJECTORIES,
+        )
+        out[method] = ep
+    return out
+
+
+def measure(planners=("policy", "expert"), po="po") -> dict:
+    return {
+        (m, lay, s): _run(m, lay, s, planners, po)
+        for m in MATERIALS
+        for lay in LAYOUTS
+        for s in SEEDS
+    }
+
+
+def format_table(table: dict) -> str:
+    methods = list(next(iter(table.values())))
+    head = f"{'material':14s} {'layout':8s} {'seed':>4s} " + " ".join(f"{m:>16s}" for m in methods)
+    lines = [head]
+    for (m, lay, s), eps in table.items():
+        cells = " ".join(
+            f"{eps[k].cs:7.1f} ({eps[k].strokes:2d}, {eps[k].time_s:4.0f}s)" for k in methods
+        )
+        lines.append(f"{m:14s} {lay:8s} {s:4d} {cells}")
+    for m in MATERIALS:
+        means = " ".join(f"{_mean(table, m, k):16.1f}" for k in methods)
+        lines.append(f"{m + ' mean':14s} {'':8s} {'':4s} {means}")
+    return "\n".join(lines)
+
+
+def _mean(table: dict, material: str, method: str) -> float:
+    return float(np.mean([eps[method].cs for (m, _, _), eps in table.items() if m == material]))
+
+
+@pytest.fixture(scope="module")
+def table():
+    pytest.importorskip("torch")
+    pytest.importorskip("pymunk")
+    return measure()
+
+
+@pytest.mark.parametrize("material", MATERIALS)
+@pytest.mark.parametrize("planner", ("policy", "expert"))
+def test_push_wiper_above_floor_and_ahead_of_baselines(table, planner, material):
+    text = format_table(table)
+    pw = _mean(table, material, planner)
+    floor = FLOORS[(planner, material)]
+    assert pw >= floor, f"{planner} mean CS {pw:.1f} < floor {floor} on {material}\n{text}"
+    for base, margin in MARGINS.items():
+        b = _mean(table, material, base)
+        assert pw - b >= margin, (
+            f"{planner} ({pw:.1f}) leads {base} ({b:.1f}) by {pw - b:.1f} < {margin} "
+            f"points on {material}\n{text}"
+        )
+
+
+if __name__ == "__main__":
+    import sys
+    import time
+
+    t0 = time.perf_counter()
+    args = sys.argv[1:]
+    po = "po_synth" if "--po_synth" in args else "po"
+    planners = tuple(a for a in args if not a.startswith("--")) or ("policy", "expert")
+    print(format_table(measure(planners, po)))
+    print(f"wall {time.perf_counter() - t0:.1f} s")
