@@ -73,7 +73,8 @@ class POPlanner:
     """PO: the Push-Wiper diffusion policy class with the PO checkpoint.
 
     Args:
-        checkpoint_dir: checkpoint folder (default: the shipped ``po_dp``).
+        checkpoint_dir: checkpoint folder or a ``pushwiper train`` output folder
+            (default: the shipped ``po_dp``).
         **planner_kwargs: passed to :class:`pushwiper.policy.planner.Planner` (seed,
             num_samples, device ...), the same settings Push-Wiper uses.
 
@@ -87,7 +88,10 @@ class POPlanner:
     def __init__(self, checkpoint_dir: str | os.PathLike | None = None, **planner_kwargs) -> None:
         from pushwiper.policy.planner import Planner
 
-        path = Path(checkpoint_dir) if checkpoint_dir is not None else po_checkpoint_dir()
+        root = Path(checkpoint_dir) if checkpoint_dir is not None else po_checkpoint_dir()
+        # a checkpoint folder, or a `pushwiper train` output folder holding one
+        candidates = (root, root / "pretrained_model", root / "last" / "pretrained_model")
+        path = next((c for c in candidates if (c / "config.json").is_file()), root)
         if not (path / "config.json").is_file():
             raise CheckpointError(
                 f"no PO checkpoint in {path} (expected config.json and model.safetensors); "

@@ -123,6 +123,67 @@ def bench_primitives() -> None:
         print(f"  {name:45s} {cpu:8.2f} ms CPU  ({LAST_WALL[0] * 1e3:8.2f} ms wall)")
 
 
+def _spring_run(cfg: ControllerConfig, k_e: float) -> np.ndarray:
+    """Force trace [N] from the first CONTACT cycle: controller on a noise-free spring
+    under the table plane, perfect position tracking (next pose = this command)."""
+    base = aspi.interpolate(stroke_16(), default_capture_pose())
+    traj = PoseTrajectory(base.times * 10.0, base.positions, base.quaternions)
+    ctrl = HybridController(cfg)
+    ctrl.reset(traj)
+    T = traj.as_matrices()[0]
+    T[2, 3] += 0.003
+    forces, k = [], 0
+    while k < int(3.0 * cfg.rate_hz):
+        f = k_e * max(-T[2, 3], 0.0)
+        w = np.zeros(6)
+        w[2] = -f
+        ctrl.step(T, w, k / cfg.rate_hz)
+        if ctrl.phase is not Phase.APPROACH:
+            forces.append(f)
+        T = ctrl.command.copy()
+        k += 1
+    return np.array(forces)
+
+
+def _model_run(cfg: ControllerConfig, k_e: float, n: int) -> np.ndarray:
+    """The discretised closed loop from rest at the surface (x = x' = 0), filter included:
+    x_k = A_d x_{k-1} + B_d (F_des - F_f,k), F_k = k_e x_{k-1}."""
+    Ad, Bd = cfg.discrete_admittance()
+    a = cfg.filter_alpha()
+    X, ff, out = np.zeros(2), 0.0, []
+    for _ in range(n):
+        f = k_e * max(X[0], 0.0)
+        ff += a * (f - ff)
+        out.append(f)
+        X = Ad @ X + Bd * (cfg.force_setpoint_n - ff)
+    return np.array(out)
+
+
+def _over_settle(f: np.ndarray, fdes: float, dt: float) -> tuple[float, float]:
+    over = max(float(f.max()) - fdes, 0.0) / fdes * 100.0
+    outside = np.nonzero(np.abs(f - fdes) > 0.02 * fdes)[0]
+    return over, (float(outside[-1] + 1) * dt if outside.size else 0.0)
+
+
+def closed_loop_table() -> None:
+    print(
+        "closed loop on a spring (default ControllerConfig, noise-free): overshoot [%] and "
+        "2 % settling time [s]\n  model = discretised loop from rest at the surface; "
+        "controller = measured from the first contact cycle (starts at approach speed)"
+    )
+    for rate in (100.0, 500.0):
+        cfg = ControllerConfig(rate_hz=rate)
+        for k_e in (2e3, 1e4, 5e4):
+            fm = _model_run(cfg, k_e, int(3.0 * rate))
+            fc = _spring_run(cfg, k_e)
+            om, tm = _over_settle(fm, cfg.force_setpoint_n, cfg.dt_s)
+            oc, tc = _over_settle(fc, cfg.force_setpoint_n, cfg.dt_s)
+            print(
+                f"  {rate:5.0f} Hz  k_e {k_e:7.0f} N/m   model {om:5.1f} % {tm:5.2f} s   "
+                f"controller {oc:5.1f} % {tc:5.2f} s"
+            )
+
+
 def calibration() -> None:
     us = median_time(lambda: sum(range(1000)), number=2000) * 1e6
     print(
@@ -136,3 +197,4 @@ if __name__ == "__main__":
     bench_aspi()
     bench_controller()
     bench_primitives()
+    closed_loop_table()

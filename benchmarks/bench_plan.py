@@ -51,7 +51,9 @@ def _resnet18_encoder(out_dim: int = 64):
     def block(cin, cout, stride):
         down = None
         if stride != 1 or cin != cout:
-            down = nn.Sequential(nn.Conv2d(cin, cout, 1, stride, bias=False), nn.GroupNorm(cout // 16, cout))
+            down = nn.Sequential(
+                nn.Conv2d(cin, cout, 1, stride, bias=False), nn.GroupNorm(cout // 16, cout)
+            )
 
         class Basic(nn.Module):
             def __init__(self):
@@ -69,7 +71,12 @@ def _resnet18_encoder(out_dim: int = 64):
 
         return Basic()
 
-    layers = [nn.Conv2d(1, 64, 7, 2, 3, bias=False), nn.GroupNorm(4, 64), nn.ReLU(), nn.MaxPool2d(3, 2, 1)]
+    layers = [
+        nn.Conv2d(1, 64, 7, 2, 3, bias=False),
+        nn.GroupNorm(4, 64),
+        nn.ReLU(),
+        nn.MaxPool2d(3, 2, 1),
+    ]
     cin = 64
     for cout, stride in ((64, 1), (128, 2), (256, 2), (512, 2)):
         layers += [block(cin, cout, stride), block(cout, cout, 1)]
@@ -142,13 +149,17 @@ def main() -> None:
         w, c = res[k]
         print(f"plan_stroke num_samples={k}: median {w:.1f} ms wall, {c:.1f} ms CPU")
     print(f"parameters: {n_params:,} ({size / 1e6:.2f} MB model.safetensors)")
-    print(f"peak Python memory (tracemalloc): {peak / 1e6:.1f} MB; "
-          f"process max RSS: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e3:.0f} MB")
+    print(
+        f"peak Python memory (tracemalloc): {peak / 1e6:.1f} MB; "
+        f"process max RSS: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e3:.0f} MB"
+    )
     print(f"reference DP size: {ref_params:,} parameters ({ref_params * 4 / 1e6:.0f} MB float32)")
     for k in (1, 8):
         w, c = ref_res[k]
-        print(f"reference num_samples={k}: median {w:.1f} ms wall, {c:.1f} ms CPU; "
-              f"speed ratio {w / res[k][0]:.1f}x wall, {c / res[k][1]:.1f}x CPU")
+        print(
+            f"reference num_samples={k}: median {w:.1f} ms wall, {c:.1f} ms CPU; "
+            f"speed ratio {w / res[k][0]:.1f}x wall, {c / res[k][1]:.1f}x CPU"
+        )
 
 
 if __name__ == "__main__":

@@ -40,7 +40,12 @@ def main() -> None:
     for mat, lay in cells:
         cs = {"expert": [], "policy": []}
         for i in range(args.per_cell):
-            task = Task(f"{mat}/{lay}/{i}", mat, lay, args.seed * 100_000 + 1000 * cells.index((mat, lay)) + i)
+            task = Task(
+                f"{mat}/{lay}/{i}",
+                mat,
+                lay,
+                args.seed * 100_000 + 1000 * cells.index((mat, lay)) + i,
+            )
             for name in ("expert", "policy"):
                 planner = ExpertPlanner(seed=task.seed) if name == "expert" else policy
                 r = run_episode(task, planner, max_strokes=args.max_strokes)
@@ -48,19 +53,28 @@ def main() -> None:
                 if name == "policy":
                     plan_times += r.plan_seconds
         rows.append((mat, lay, cs))
-        print(f"{mat:14s} {lay:8s} expert {statistics.mean(cs['expert']):7.1f}  "
-              f"policy {statistics.mean(cs['policy']):7.1f}", flush=True)
+        print(
+            f"{mat:14s} {lay:8s} expert {statistics.mean(cs['expert']):7.1f}  "
+            f"policy {statistics.mean(cs['policy']):7.1f}",
+            flush=True,
+        )
     print()
-    print(f"| material | layout | n | expert CS | policy CS (K={args.num_samples}) | policy - expert |")
+    print(
+        f"| material | layout | n | expert CS | policy CS (K={args.num_samples}) | policy - expert |"
+    )
     print("|---|---|---|---|---|---|")
     for mat, lay, cs in rows:
         e, q = statistics.mean(cs["expert"]), statistics.mean(cs["policy"])
         se = statistics.stdev(cs["expert"]) if len(cs["expert"]) > 1 else 0.0
         sq = statistics.stdev(cs["policy"]) if len(cs["policy"]) > 1 else 0.0
-        print(f"| {mat} | {lay} | {len(cs['expert'])} | {e:.1f} ± {se:.1f} | {q:.1f} ± {sq:.1f} | {q - e:+.1f} |")
-    print(f"\nmax_strokes {args.max_strokes}, held-out seed block {args.seed}, "
-          f"policy plan median {statistics.median(plan_times) * 1e3:.0f} ms, "
-          f"total {time.perf_counter() - t0:.0f} s")
+        print(
+            f"| {mat} | {lay} | {len(cs['expert'])} | {e:.1f} ± {se:.1f} | {q:.1f} ± {sq:.1f} | {q - e:+.1f} |"
+        )
+    print(
+        f"\nmax_strokes {args.max_strokes}, held-out seed block {args.seed}, "
+        f"policy plan median {statistics.median(plan_times) * 1e3:.0f} ms, "
+        f"total {time.perf_counter() - t0:.0f} s"
+    )
 
 
 if __name__ == "__main__":

@@ -73,8 +73,8 @@ class PinocchioConfig:
         settle_s: force statistics start this long after the first contact [s].
         timeout_extra_s: the loop stops with fault ``"timeout"`` this long after the
             trajectory's end if the controller has not finished [s].
-        capture_plan_time_s: overhead per executed stroke: moving to p_cap, capturing,
-            planning [s] (the proxy's default).
+        capture_plan_time_s: overhead per executed stroke for capturing and planning [s]
+            (the move to the capture pose is simulated by :meth:`PinocchioExecutor.observe`).
         station_time_s: duration of a station primitive if its trajectory is shorter [s].
         lift_m: the transfer ends this far behind the first sample, along -tool z [m],
             so the controller approaches the surface itself.
@@ -87,7 +87,7 @@ class PinocchioConfig:
     contact_threshold_n: float = 2.0
     settle_s: float = 0.5
     timeout_extra_s: float = 5.0
-    capture_plan_time_s: float = 2.0
+    capture_plan_time_s: float = 1.0
     station_time_s: float = 0.0
     lift_m: float = 0.005
 
@@ -182,6 +182,8 @@ class PinocchioExecutor:
         controller: :class:`pushwiper.control.ControllerConfig` (default: its defaults).
         config: :class:`PinocchioConfig`.
         q_start: initial joints [rad]; default: IK of the capture pose from home.
+        surface_view: a precomputed :class:`SurfaceView` of ``surface`` seen from
+            ``T_base_cap`` by ``camera_frame`` (saves recomputing the camera lookup).
     """
 
     name = "pinocchio"
@@ -203,6 +205,7 @@ class PinocchioExecutor:
         controller=None,
         config: PinocchioConfig | None = None,
         q_start: np.ndarray | None = None,
+        surface_view: SurfaceView | None = None,
     ) -> None:
         from pushwiper.control import ControllerConfig, HybridController
         from pushwiper.surfaces import default_surface
@@ -225,7 +228,9 @@ class PinocchioExecutor:
         self.view: SurfaceView | None = None
         if env is not None and not is_identity_view(self.surface, env.T_base_cap):
             self.camera_frame = camera_frame or env.frame
-            self.view = SurfaceView(self.surface, self.T_base_cap, self.camera_frame)
+            self.view = surface_view or SurfaceView(
+                self.surface, self.T_base_cap, self.camera_frame
+            )
         self.model = UR7eModel(robot)
         self.contact = ContactModel(self.surface, contact, seed=seed)
         self.controller_config = controller or ControllerConfig()
@@ -247,6 +252,8 @@ class PinocchioExecutor:
                 )
         self.q = np.asarray(q_start, dtype=float).copy()
         self.model.check_joint_path(self.q[None, :])
+        #: joints at the capture pose: every observation is taken from there
+        self.q_capture = self.q.copy()
 
     @classmethod
     def on_surface(
@@ -264,7 +271,7 @@ class PinocchioExecutor:
         """The executor on ``surface`` with a stain proxy living in the surface's (u, v)
         chart (:func:`~pushwiper.executors.surface_view.chart_env`); ``kwargs`` go to
         the constructor."""
-        env, cam = chart_env(
+        env, cam, view = chart_env(
             surface,
             seed=seed,
             layout=layout,
@@ -273,7 +280,7 @@ class PinocchioExecutor:
             T_base_cap=T_base_cap,
             **(sim_overrides or {}),
         )
-        return cls(env, surface=surface, camera_frame=cam, seed=seed, **kwargs)
+        return cls(env, surface=surface, camera_frame=cam, seed=seed, surface_view=view, **kwargs)
 
     # -- protocol -----------------------------------------------------------------------
     @property
@@ -290,7 +297,10 @@ class PinocchioExecutor:
         return self.observe()
 
     def observe(self) -> Observation:
-        """The stain mask seen from the capture pose (empty without a stain proxy)."""
+        """Move to the capture pose (joint-space transfer, simulated time) and return the
+        stain mask seen from there (empty without a stain proxy)."""
+        if np.abs(self.q - self.q_capture).max() > 1e-9:
+            self._clock += self._transfer(self.q_capture)
         if self.env is None:
             m = np.zeros(self.camera_frame.image_shape, dtype=bool)
         else:
@@ -589,9 +599,9 @@ class PinocchioExecutor:
         controller: every contact piece of a dab (``primitive.contact``, one hold per
         press) is pressed in turn and the proxy dabs where the sponge pressed hardest; a
         final wipe starts with a scraped sponge and drives the proxy like a stroke.
-        ``scrape``, ``rinse`` and ``squeeze`` happen at their stations: the arm follows
-        the primitive's position-level motion (``primitive.motion``) under position
-        control and the proxy's sponge action is applied.  All pieces pass the pre-motion
+        ``scrape``, ``rinse`` and ``squeeze`` happen at their stations, which have no contact model: the arm follows the primitive's
+        position-level motion (``primitive.motion``) kinematically along its checked
+        joint path and the proxy's sponge action is applied.  All pieces pass the pre-motion
         checks before the first one moves.
         """
         kind = getattr(primitive, "kind", None)
@@ -641,10 +651,22 @@ class PinocchioExecutor:
         )
         q_plan = self._plan_station(motion)
         t_transfer = self._transfer(q_plan[0])
-        tr, k, fault, message = self._servo_loop(motion, force_control=False)
-        report = self._report(motion, tr, k, fault, message)
-        report.extra.update(kind=kind, transfer_s=t_transfer)
-        if env is not None and fault is None:
+        # stations are modelled kinematically: the arm follows the checked joint path
+        # (there is no contact model at the stations, so no closed loop to simulate)
+        achieved = self.model.fk_many(q_plan)[:, :3, 3]
+        n = len(motion)
+        report = ExecutionReport(
+            times=motion.times - motion.times[0],
+            achieved_positions=achieved,
+            commanded_positions=np.array(motion.positions),
+            force_z_n=np.zeros(n),
+            tracking_error_m=np.linalg.norm(achieved - motion.positions, axis=1),
+            force_error_n=np.zeros(n),
+            duration_s=float(motion.duration),
+            extra={"kind": kind, "transfer_s": t_transfer, "q": q_plan, "model": "kinematic"},
+        )
+        self.q = q_plan[-1].copy()
+        if env is not None:
             action = {"scrape": env.scrape, "rinse": env.rinse, "squeeze": env.squeeze}[kind]
             report.extra["removed_m3"] = action()
         self._clock += t_transfer + max(report.duration_s, self.config.station_time_s)

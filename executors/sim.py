@@ -68,6 +68,7 @@ class SimExecutor:
             (default: the env's frame).  Unused on the capture plane.
         force_setpoint_n: the force reported while pressing [N] (ideal regulation).
         max_speed_mps: sponge speed above which a trajectory is refused [m/s].
+        surface_view: a precomputed :class:`SurfaceView` (saves the camera lookup).
     """
 
     name = "sim"
@@ -84,6 +85,7 @@ class SimExecutor:
         camera_frame: CaptureFrame | None = None,
         force_setpoint_n: float = 20.0,
         max_speed_mps: float = 0.5,
+        surface_view: SurfaceView | None = None,
     ) -> None:
         from pushwiper.sim import StainEnv
 
@@ -102,7 +104,7 @@ class SimExecutor:
         self.camera_frame = env.frame
         if not is_identity_view(surface, env.T_base_cap):
             self.camera_frame = camera_frame or env.frame
-            self.view = SurfaceView(surface, env.T_base_cap, self.camera_frame)
+            self.view = surface_view or SurfaceView(surface, env.T_base_cap, self.camera_frame)
 
     @classmethod
     def on_surface(
@@ -118,7 +120,7 @@ class SimExecutor:
     ) -> SimExecutor:
         """The proxy on ``surface``: its stain lives in the surface's (u, v) chart
         (:func:`~pushwiper.executors.surface_view.chart_env`)."""
-        env, cam = chart_env(
+        env, cam, view = chart_env(
             surface,
             seed=seed,
             layout=layout,
@@ -126,7 +128,7 @@ class SimExecutor:
             camera_frame=camera_frame,
             **(sim_overrides or {}),
         )
-        return cls(env, surface=surface, camera_frame=cam, **kwargs)
+        return cls(env, surface=surface, camera_frame=cam, surface_view=view, **kwargs)
 
     # -- protocol -----------------------------------------------------------------------
     @property

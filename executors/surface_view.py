@@ -159,20 +159,19 @@ def is_identity_view(surface, T_base_cap: np.ndarray) -> bool:
     return n is not None and abs(float(np.dot(n, -T[:3, 2])) - 1.0) < 1e-9
 
 
-def chart_sim_config(surface, camera_frame: CaptureFrame, T_base_cap: np.ndarray, **overrides):
+def chart_sim_config(view: SurfaceView, **overrides):
     """A :class:`pushwiper.sim.SimConfig` whose work area covers the part of the surface
-    chart the camera sees, at the camera's metres per pixel (sides in multiples of 8 px).
-
-    ``overrides`` are further SimConfig fields."""
+    chart ``view``'s camera sees, at the camera's metres per pixel (sides in multiples of
+    8 px).  ``overrides`` are further SimConfig fields."""
     import math
 
     from pushwiper.sim import SimConfig
 
-    xy = SurfaceView(surface, T_base_cap, camera_frame).camera_env_xy().reshape(-1, 2)
+    xy = view.camera_env_xy().reshape(-1, 2)
     xy = xy[np.isfinite(xy).all(axis=1)]
     if xy.size == 0:
         raise SurfaceMissError("the capture camera does not see the surface at all")
-    sx, sy = camera_frame.sx, camera_frame.sy
+    sx, sy = view.camera_frame.sx, view.camera_frame.sy
     half = np.abs(xy).max(axis=0) + np.array([sx, sy])
     w = 8 * math.ceil(2 * half[0] / sx / 8)
     h = 8 * math.ceil(2 * half[1] / sy / 8)
@@ -191,18 +190,20 @@ def chart_env(
 ):
     """A reset :class:`pushwiper.sim.StainEnv` living in ``surface``'s chart.
 
-    Returns ``(env, camera_frame)``; the camera defaults to the proxy's orthographic
-    0.50 x 0.40 m view at 480 x 640 px, the capture pose to ``default_capture_pose()``.
+    Returns ``(env, camera_frame, view)``: the camera defaults to the proxy's
+    orthographic 0.50 x 0.40 m view at 480 x 640 px, the capture pose to
+    ``default_capture_pose()``; ``view`` is the :class:`SurfaceView` between them.
     """
     from pushwiper.frames import default_capture_pose
     from pushwiper.sim import StainEnv
 
     cam = camera_frame or CaptureFrame.orthographic()
-    T = default_capture_pose() if T_base_cap is None else T_base_cap
-    env = StainEnv(chart_sim_config(surface, cam, T, **overrides))
-    env.T_base_cap = np.array(T, dtype=float)
+    T = default_capture_pose() if T_base_cap is None else np.asarray(T_base_cap, dtype=float)
+    view = SurfaceView(surface, T, cam)
+    env = StainEnv(chart_sim_config(view, **overrides))
+    env.T_base_cap = T.copy()
     env.reset(seed=seed, options={"layout": layout, "material": material})
-    return env, cam
+    return env, cam, view
 
 
 __all__ = ["SurfaceView", "chart_env", "chart_sim_config", "is_identity_view"]

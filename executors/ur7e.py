@@ -647,7 +647,17 @@ class UR7eExecutor:
         kind = getattr(primitive, "kind", "primitive")
         pieces = tuple(getattr(primitive, "contact", ()) or ())
         check_trajectory_limits(traj, self.config)
-        plans = [self.plan(c) for c in pieces] if pieces else [self.plan(traj)]
+        if pieces:
+            # piece k starts where the controller's retract after piece k-1 ends
+            lift = float(getattr(self.controller.config, "retract_height_m", 0.0))
+            plans, start = [], None
+            for c in pieces:
+                plans.append(self.plan(c, start))
+                start = transform_to_ur_pose(
+                    _offset_along_tool_z(ur_pose_to_transform(plans[-1].last_pose), -lift)
+                )
+        else:
+            plans = [self.plan(traj)]
         if self.config.dry_run:
             text = "\n".join(p.describe() for p in plans)
             self._log(f"[dry run] planned {kind}, {len(plans)} piece(s) (nothing is sent):\n{text}")
@@ -703,14 +713,15 @@ class UR7eExecutor:
         self._latched = None
 
     # -- planning and checks (no motion) ---------------------------------------------
-    def plan(self, traj: PoseTrajectory) -> MotionPlan:
+    def plan(self, traj: PoseTrajectory, start_pose: np.ndarray | None = None) -> MotionPlan:
         """Check ``traj`` against every limit and describe the motion; raises before motion.
 
         Checks: frame, workspace box and speed limits of the samples
         (:func:`check_trajectory_limits`); the approach point inside the box; IK, joint
         limits, joint speeds and singularities along the free move and the trajectory
         (Pinocchio, if installed and ``check_ik``); the controller's own safety limits
-        (``isPoseWithinSafetyLimits``, not in a dry run).
+        (``isPoseWithinSafetyLimits``, not in a dry run).  ``start_pose`` (UR pose): where
+        the free move starts (default: the measured TCP pose).
         """
         cfg = self.config
         check_trajectory_limits(traj, cfg)
@@ -721,7 +732,10 @@ class UR7eExecutor:
                 f"approach point {np.round(T_app[:3, 3], 4).tolist()} m lies outside the workspace box",
                 index=0,
             )
-        start = np.asarray(self.rtde_r.getActualTCPPose(), dtype=float)
+        if start_pose is None:
+            start = np.asarray(self.rtde_r.getActualTCPPose(), dtype=float)
+        else:
+            start = as_array(start_pose, "start_pose", shape=(6,))
         if start.shape != (6,) or not np.all(np.isfinite(start)):
             raise TrajectoryRefused(f"the measured TCP pose is invalid: {start.tolist()}")
         T_start = ur_pose_to_transform(start)

@@ -24,6 +24,8 @@ OPTIONAL: dict[str, tuple[str, str]] = {
     "rtde_control": ("ur-rtde", "ur"),
     "rtde_receive": ("ur-rtde", "ur"),
     "pyrealsense2": ("pyrealsense2", "realsense"),
+    "serial": ("pyserial", "ft"),
+    "pyspacemouse": ("pyspacemouse", "teleop"),
     "matplotlib": ("matplotlib", "plot"),
 }
 

@@ -93,7 +93,8 @@ class ControllerConfig:
         contact_lost_after_s: below the threshold this long while pressing -> fault [s].
         stale_after_s: a measurement older than this, or a gap between steps longer than
             this, is stale -> fault [s].
-        approach_speed_mps: speed of the approach along tool z (and of the retract) [m/s].
+        approach_speed_mps: speed of the approach along +tool z (contact search) [m/s].
+        retract_speed_mps: speed of the retract along -tool z [m/s].
         max_start_offset_m: the first measured pose must lie within this distance of the
             first reference pose (along and across tool z) [m].
         settle_tolerance_n, settle_time_s: CONTACT -> TRACK once the filtered force stays
@@ -117,6 +118,7 @@ class ControllerConfig:
     contact_lost_after_s: float = 0.2
     stale_after_s: float = 0.05
     approach_speed_mps: float = 0.01
+    retract_speed_mps: float = 0.03
     max_start_offset_m: float = 0.05
     settle_tolerance_n: float = 2.0
     settle_time_s: float = 0.1
@@ -136,6 +138,7 @@ class ControllerConfig:
             "contact_lost_after_s",
             "stale_after_s",
             "approach_speed_mps",
+            "retract_speed_mps",
             "max_start_offset_m",
             "settle_tolerance_n",
             "contact_timeout_s",
@@ -412,8 +415,8 @@ class HybridController:
                 else:
                     self._advance(tau)
         elif phase is Phase.RETRACT:
-            x -= cfg.approach_speed_mps * dt
-            v = -cfg.approach_speed_mps
+            x -= cfg.retract_speed_mps * dt
+            v = -cfg.retract_speed_mps
             if x <= self._x_retract_end:
                 x, v = self._x_retract_end, 0.0
                 phase = Phase.DONE

@@ -878,9 +878,11 @@ def plot_mask_strip(results: Sequence[dict], path: str | Path, max_steps: int = 
             cv2.rectangle(tile, (0, 0), (tile_hw[1] - 1, tile_hw[0] - 1), (180, 180, 180), 1)
             tiles.append(tile)
         label = np.full((tile_hw[0], 110, 3), 255, np.uint8)
-        cv2.putText(
-            label, method, (4, tile_hw[0] // 2), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1
-        )
+        name = {"push_wiper": "Push-Wiper", "fc": "FC", "po": "PO"}[method]
+        where = f"{case['material']} {case['layout']} #{case['trial']}"
+        font = cv2.FONT_HERSHEY_SIMPLEX
+        cv2.putText(label, name, (4, tile_hw[0] // 2), font, 0.5, (0, 0, 0), 1)
+        cv2.putText(label, where, (4, tile_hw[0] // 2 + 18), font, 0.3, (80, 80, 80), 1)
         rows.append(np.hstack([label, *tiles]))
     if not rows:
         return None

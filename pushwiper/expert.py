@@ -32,7 +32,7 @@ import numpy as np
 from pushwiper._validate import as_mask, in_range, positive
 from pushwiper.errors import InvalidInputError, NothingToClean
 from pushwiper.frames import CaptureFrame
-from pushwiper.stroke import N_ACTIONS, SPONGE, SpongeSize, Stroke, sponge_corners
+from pushwiper.stroke import N_ACTIONS, SPONGE, SpongeSize, Stroke
 
 
 @dataclass(frozen=True)
@@ -96,7 +96,9 @@ class ExpertConfig:
         if self.lam is not None:
             positive(self.lam, "lam", allow_zero=True)
         if not isinstance(self.min_region_px, int) or self.min_region_px < 1:
-            raise InvalidInputError(f"min_region_px must be an integer >= 1, got {self.min_region_px}")
+            raise InvalidInputError(
+                f"min_region_px must be an integer >= 1, got {self.min_region_px}"
+            )
         positive(self.length_weight, "length_weight", allow_zero=True)
         in_range(self.max_start_overlap, "max_start_overlap", 0.0, 1.0)
         positive(self.tie_tolerance_m, "tie_tolerance_m", allow_zero=True)
@@ -188,7 +190,12 @@ def predict_push(
     depth = collected * frame.pixel_area_m2 / max(2.0 * width, 1e-6)
     c = a[-1, :2] + d * reach
     quad = np.array(
-        [c + side * width, c - side * width, c - side * width + d * depth, c + side * width + d * depth]
+        [
+            c + side * width,
+            c - side * width,
+            c - side * width + d * depth,
+            c + side * width + d * depth,
+        ]
     )
     img = np.zeros(frame.image_shape, dtype=np.uint8)
     pts = np.round(frame.metres_to_pixels(quad) * 16).astype(np.int32)
@@ -321,10 +328,12 @@ class ExpertPlanner:
         return out
 
     # -- internals ----------------------------------------------------------------------
-    def _gathering_points(self, small: np.ndarray, pf: CaptureFrame) -> list[tuple[str, np.ndarray]]:
+    def _gathering_points(
+        self, small: np.ndarray, pf: CaptureFrame
+    ) -> list[tuple[str, np.ndarray]]:
         import cv2
 
-        n, labels, stats, cents = cv2.connectedComponentsWithStats(small.astype(np.uint8), 8)
+        _n, _labels, stats, cents = cv2.connectedComponentsWithStats(small.astype(np.uint8), 8)
         areas = stats[1:, cv2.CC_STAT_AREA]
         order = np.argsort(-areas)
         goals = [("mass", pf.mask_points_m(small).mean(axis=0))]
@@ -340,7 +349,7 @@ class ExpertPlanner:
         rel = pts - g
         dist = np.hypot(rel[:, 0], rel[:, 1])
         dmax = float(dist.max())
-        sector = ((np.arctan2(rel[:, 1], rel[:, 0]) + math.pi) / (2 * math.pi) * cfg.n_sectors)
+        sector = (np.arctan2(rel[:, 1], rel[:, 0]) + math.pi) / (2 * math.pi) * cfg.n_sectors
         sector = np.minimum(sector.astype(int), cfg.n_sectors - 1)
         far = []
         for s in range(cfg.n_sectors):

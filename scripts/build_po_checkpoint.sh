@@ -16,9 +16,9 @@ cd "$(dirname "$0")/.."
 PY=${PY:-python}
 DEMO=${DEMO:-outputs/demos}
 WORK=${WORK:-outputs/po_build}
-PO_STEPS=${PO_STEPS:-1500}
+PO_STEPS=${PO_STEPS:-400}
 SEED=${SEED:-0}
-THREADS=${THREADS:-2}
+THREADS=${THREADS:-1}
 DEST=pushwiper/checkpoints/po_dp
 
 if [ ! -f "$DEMO/meta/info.json" ]; then
@@ -26,7 +26,7 @@ if [ ! -f "$DEMO/meta/info.json" ]; then
 fi
 "$PY" -m pushwiper.baselines.po_dataset "$DEMO" "$WORK/dataset" --no_progress
 "$PY" -m pushwiper.cli train --dataset.root "$WORK/dataset" --output_dir "$WORK/train" \
-  --steps "$PO_STEPS" --seed "$SEED" --policy.device cpu --num_threads "$THREADS" --no_progress
+  --steps "$PO_STEPS" --val_every 200 --seed "$SEED" --policy.device cpu --num_threads "$THREADS" --no_progress
 mkdir -p "$DEST"
 cp "$WORK/train/last/pretrained_model/config.json" "$WORK/train/last/pretrained_model/model.safetensors" "$DEST/"
 ls -l "$DEST"

@@ -22,6 +22,8 @@ Usage::
     python scripts/calibrate_materials.py            # fit and write (a few minutes, 2 cores)
     python scripts/calibrate_materials.py --physical # write the uncalibrated values only
     python scripts/calibrate_materials.py --check    # print FC CS of the frozen file
+    python scripts/calibrate_materials.py --from-fit old.json  # re-freeze: reuse the fitted
+        # adhesion scales of an earlier run, every other value from the physical defaults
 """
 
 from __future__ import annotations
@@ -120,6 +122,19 @@ def fit(name: str, base, cases, iters: int, log) -> tuple[object, dict]:
     }
 
 
+def _fitted_rationale(why: dict, rep: dict) -> dict:
+    name_target = rep["target_mean_cs"]
+    note = (
+        f"FITTED (adhesion scale a = {rep['fitted_value']:.4f} on the physical law) to the "
+        f"paper's FC mean CS {name_target} (130 s budget, scrape after each pass; "
+        f"residual {rep['residual_cs']:+.2f} CS). Physical start: "
+    )
+    why = dict(why)
+    for key in ("film_deposit_m", "smear_film_m", "spill_fraction"):
+        why[key] = note + why[key]
+    return why
+
+
 def main(argv: list[str] | None = None) -> int:
     from pushwiper._io import atomic_write_json
     from pushwiper.sim.materials import MATERIALS_JSON, _load, materials_document, physical_defaults
@@ -130,6 +145,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--iters", type=int, default=5, help="bisection steps per material")
     ap.add_argument("--cases", type=int, default=3, help="seeds per layout kind (simple, complex)")
     ap.add_argument("--out", default=str(MATERIALS_JSON))
+    ap.add_argument("--from-fit", default=None, help="reuse the fit recorded in this file")
     args = ap.parse_args(argv)
     cases = tuple(
         [("simple", s) for s in range(args.cases)] + [("complex", s) for s in range(args.cases)]
@@ -153,21 +169,22 @@ def main(argv: list[str] | None = None) -> int:
         "budget_s": BUDGET_S,
         "cases": [list(c) for c in cases],
     }
-    if not args.physical:
+    if args.from_fit:
+        import json
+
+        old = json.loads(open(args.from_fit).read())["calibration"]
+        for name in TARGETS:
+            base, why = mats[name]
+            fitted = scaled(base, old[name]["fitted_value"])
+            mats[name] = (fitted, _fitted_rationale(why, old[name]))
+        calibration = dict(old)
+        calibration["refrozen_from"] = str(args.from_fit)
+    elif not args.physical:
         t0 = time.perf_counter()
         for name in TARGETS:
             base, why = mats[name]
             fitted, rep = fit(name, base, cases, args.iters, log)
-            why = dict(why)
-            note = (
-                f"FITTED (adhesion scale a = {rep['fitted_value']:.4f} on the physical law) to the "
-                f"paper's FC mean CS {TARGETS[name]} (130 s budget, scrape after each pass; "
-                f"residual {rep['residual_cs']:+.2f} CS). Physical start: "
-            )
-            why["film_deposit_m"] = note + why["film_deposit_m"]
-            why["smear_film_m"] = note + why["smear_film_m"]
-            why["spill_fraction"] = note + why["spill_fraction"]
-            mats[name] = (fitted, why)
+            mats[name] = (fitted, _fitted_rationale(why, rep))
             calibration[name] = rep
         calibration["wall_time_s"] = time.perf_counter() - t0
         calibration["status"] = "calibrated"

@@ -321,3 +321,20 @@ def test_rotation_helpers_match_scipy():
     a = Slerp(kt, kr)(tt).as_quat()
     b = aspi.slerp(kt, kr.as_quat(), tt)
     np.testing.assert_allclose(np.abs(np.einsum("ij,ij->i", a, b)), 1.0, atol=1e-12)
+
+
+@given(
+    field=st.sampled_from(["v_max_mps", "a_max_mps2", "rate_hz", "approach_height_m"]),
+    value=st.one_of(st.floats(max_value=0.0), st.just(math.nan), st.just(math.inf)),
+)
+def test_property_config_refuses_non_positive(field, value):
+    with pytest.raises(InvalidInputError, match=field):
+        ASPIConfig(**{field: value})
+
+
+@given(st.integers(0, 15), st.sampled_from([math.nan, math.inf]))
+def test_property_non_finite_action_is_refused(i, bad):
+    a = np.array(_curvy().actions)
+    a[i, i % 3] = bad
+    with pytest.raises(InvalidInputError, match="finite"):
+        interpolate(a, T_CAP)

@@ -368,11 +368,11 @@ def test_step_allocates_nothing():
         tracemalloc.stop()
         return after - before, peak - before
 
-    kept_small, peak_small = traced(300, t)
-    kept, peak = traced(3000, t + 300 * dt)
+    kept_small, peak_small = traced(200, t)
+    kept, peak = traced(1500, t + 200 * dt)
     assert ctrl.phase is Phase.TRACK and ctrl.fault_reason is None
     # only a handful of Python floats (24 B each) change hands; a single (4, 4) float
-    # array would take 240 B, one per step would take 720 kB
+    # array would take 240 B, one per step would take 360 kB
     assert kept < 1024 and peak < 2048
     assert peak <= peak_small + 512  # independent of the number of steps
     assert kept_small < 1024

@@ -9,10 +9,10 @@ import pytest
 
 pytest.importorskip("pyarrow")
 
-from pushwiper.errors import InvalidInputError  # noqa: E402
-from pushwiper.expert import resize_mask  # noqa: E402
-from pushwiper.frames import CaptureFrame, default_capture_pose, pose_to_vector  # noqa: E402
-from pushwiper.policy.dataset import DatasetError, DemoDataset, DemoWriter  # noqa: E402
+from pushwiper.errors import InvalidInputError
+from pushwiper.expert import resize_mask
+from pushwiper.frames import CaptureFrame, default_capture_pose, pose_to_vector
+from pushwiper.policy.dataset import DatasetError, DemoDataset, DemoWriter
 
 FRAME = CaptureFrame.orthographic((120, 160))
 

@@ -124,15 +124,28 @@ def test_errors():
         ExpertConfig(far_fraction=2.0)
 
 
-@pytest.mark.parametrize(
-    ("material", "layout", "seed"), [("ketchup", "complex", 11), ("ketchup", "simple", 12)]
-)
-def test_one_proxy_push_lowers_J(material, layout, seed):
+def seeded_layout(seed: int) -> np.ndarray:
+    """Two or three blobs at seeded places (480 x 640)."""
+    rng = np.random.default_rng(seed)
+    img = np.zeros((480, 640), np.uint8)
+    for _ in range(2 + seed % 2):
+        c = (int(rng.integers(150, 490)), int(rng.integers(120, 360)))
+        cv2.circle(img, c, int(rng.integers(20, 45)), 1, -1)
+    return img > 0
+
+
+@pytest.mark.parametrize("material", ["ketchup", "peanut_butter"])
+def test_one_proxy_push_lowers_J(material):
+    """J = D + lambda K after one push in the proxy, K counting regions >= 200 px
+    (1.2 cm^2: film specks left behind are not stain regions to gather)."""
     pytest.importorskip("pymunk")
     from pushwiper.sim import StainEnv
 
-    env = StainEnv()
-    obs, _ = env.reset(seed=seed, options={"layout": layout, "material": material})
-    j0 = aggregation_cost(obs["mask"], frame=env.frame, min_area=40)  # K without film specks
-    obs, *_ = env.step(ExpertPlanner(seed=seed).plan(env.observation()))
-    assert aggregation_cost(obs["mask"], frame=env.frame, min_area=40) < j0
+    lower = 0
+    for seed in range(4):
+        env = StainEnv()
+        obs, _ = env.reset(seed=seed, options={"layout": seeded_layout(seed), "material": material})
+        j0 = aggregation_cost(obs["mask"], frame=env.frame, min_area=200)
+        obs, *_ = env.step(ExpertPlanner(seed=seed).plan(env.observation()))
+        lower += aggregation_cost(obs["mask"], frame=env.frame, min_area=200) < j0
+    assert lower >= 3

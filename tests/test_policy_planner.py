@@ -117,5 +117,5 @@ def test_checkpoint_errors(tmp_path):
     (shape / "config.json").write_text(json.dumps(cfg))
     with pytest.raises(CheckpointError, match="shape"):
         Planner(shape)
-    with pytest.raises(CheckpointError, match="config.json is missing"):
+    with pytest.raises(CheckpointError, match=r"config\.json is missing"):
         Planner(tmp_path / "nothing")

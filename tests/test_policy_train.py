@@ -19,8 +19,13 @@ from pushwiper.policy.dataset import DemoWriter  # noqa: E402
 from pushwiper.policy.train import ema_decay, lr_factor, train  # noqa: E402
 
 FRAME = CaptureFrame.orthographic((120, 160))
-SMALL = PolicyConfig(down_dims=(16, 32), encoder_channels=(8, 8), diffusion_step_embed_dim=16,
-                     num_keypoints=8, obs_feature_dim=16)
+SMALL = PolicyConfig(
+    down_dims=(16, 32),
+    encoder_channels=(8, 8),
+    diffusion_step_embed_dim=16,
+    num_keypoints=8,
+    obs_feature_dim=16,
+)
 
 
 def _demos(root, n=20):
@@ -57,14 +62,24 @@ def test_two_epoch_smoke_run_end_to_end(tmp_path):
     batch = 16
     n_samples = 20 * 6
     steps = math.ceil(2 * n_samples / batch)  # two epochs of the augmented set
-    cfg = TrainConfig(steps=steps, batch_size=batch, warmup_steps=2, val_every=steps, seed=0,
-                      device="cpu", val_fraction=0.1)
+    cfg = TrainConfig(
+        steps=steps,
+        batch_size=batch,
+        warmup_steps=2,
+        val_every=steps,
+        seed=0,
+        device="cpu",
+        val_fraction=0.1,
+    )
     res = train(ds, tmp_path / "run", policy=SMALL, config=cfg, progress=False, log=lambda *_: None)
     assert res.steps == steps and math.isfinite(res.train_loss) and res.val_loss is not None
     ckpt = res.checkpoint_dir
     meta = json.loads((ckpt / "config.json").read_text())
     assert meta["format_version"] == 1 and "torch" in meta["versions"]
-    assert meta["normalizer"]["observation.state"]["min"] == meta["normalizer"]["observation.state"]["max"]
+    assert (
+        meta["normalizer"]["observation.state"]["min"]
+        == meta["normalizer"]["observation.state"]["max"]
+    )
     planner = Planner(tmp_path / "run", seed=0)  # a training folder resolves to its checkpoint
     m = np.zeros((120, 160), bool)
     m[40:60, 50:90] = True
@@ -72,7 +87,9 @@ def test_two_epoch_smoke_run_end_to_end(tmp_path):
     assert s.actions.shape == (16, 3) and np.all(np.isfinite(s.actions))
     # resume to more steps continues from the saved step
     more = TrainConfig(**{**cfg.to_dict(), "steps": steps + 3})
-    res2 = train(ds, tmp_path / "run", config=more, resume=True, progress=False, log=lambda *_: None)
+    res2 = train(
+        ds, tmp_path / "run", config=more, resume=True, progress=False, log=lambda *_: None
+    )
     assert res2.steps == steps + 3
 
 
@@ -83,7 +100,9 @@ def test_resume_needs_a_state(tmp_path):
 
 def test_training_is_seeded(tmp_path):
     ds = _demos(tmp_path / "demos", n=4)
-    cfg = TrainConfig(steps=3, batch_size=8, warmup_steps=1, val_every=3, device="cpu", val_fraction=0.0)
+    cfg = TrainConfig(
+        steps=3, batch_size=8, warmup_steps=1, val_every=3, device="cpu", val_fraction=0.0
+    )
     a = train(ds, tmp_path / "a", policy=SMALL, config=cfg, progress=False, log=lambda *_: None)
     b = train(ds, tmp_path / "b", policy=SMALL, config=cfg, progress=False, log=lambda *_: None)
     assert a.train_loss == b.train_loss

@@ -202,14 +202,32 @@ def wipe_passes(material: str, layout, passes: int = 2) -> list[int]:
     return out
 
 
-def test_wiping_peanut_butter_contaminates_but_wiping_a_liquid_absorbs():
+def full_cover_passes(material: str, passes: int, seed: int = 1000) -> list[int]:
+    """Stain pixels before and after each Full-Cover boustrophedon pass (scrape after each)."""
+    from pushwiper.baselines.full_cover import boustrophedon
+
     env = StainEnv()
-    pb = wipe_passes(
-        "peanut_butter", disk_mask([(-0.05, 0.02), (0.06, -0.04)], 0.025, env), passes=1
-    )
-    assert pb[1] > 1.2 * pb[0], pb  # secondary contamination: > 20 % more stained pixels
+    _, info = env.reset(seed=seed, options={"layout": "simple", "material": material})
+    path = PlanarPath.from_stroke(boustrophedon(env.frame))
+    out = [info["stain_pixels"]]
+    for _ in range(passes):
+        _, _, _, _, info = env.step(path)
+        out.append(info["stain_pixels"])
+    return out
+
+
+def test_wiping_peanut_butter_contaminates_but_wiping_a_liquid_absorbs():
+    """The same layout (simple, seed 1000: a thick letter) wiped by FC boustrophedon passes."""
+    pb = full_cover_passes("peanut_butter", 1)
+    assert pb[1] > 1.3 * pb[0], pb  # secondary contamination: > 30 % more stained pixels
+    liq = full_cover_passes("liquid", 1)
+    assert liq[1] < 0.1 * liq[0], liq  # absorption: one wipe takes up the spill
+
+
+def test_wiping_a_small_liquid_puddle_absorbs_it():
+    env = StainEnv()
     liq = wipe_passes("liquid", disk_mask([(0.0, 0.0)], 0.05, env), passes=2)
-    assert liq[1] < 0.7 * liq[0] and liq[2] <= liq[1] * 1.05, liq  # absorption
+    assert liq[1] < 0.7 * liq[0] and liq[2] <= liq[1] * 1.05, liq
 
 
 def test_pressing_material_into_the_wall_stays_finite_and_inside():

@@ -293,3 +293,24 @@ def test_validation():
         Sphere(np.zeros(3), 1.0, convex="yes")
     with pytest.raises(InvalidInputError, match="pi"):
         SURFACES["sph_convex"].point_at(np.array([[2.0, 0.0]]))
+
+
+@pytest.mark.parametrize("name", list(SURFACES))
+@given(
+    n=st.integers(1, 5),
+    bad=st.sampled_from([np.nan, np.inf, -np.inf]),
+    where=st.integers(0, 14),
+)
+def test_property_non_finite_origins_are_refused(name, n, bad, where):
+    o = np.tile([0.45, 0.0, 0.45], (n, 1))
+    o.flat[where % o.size] = bad
+    with pytest.raises(InvalidInputError, match="origins must be finite"):
+        SURFACES[name].ray_intersect(o, DOWN)
+
+
+@given(r=st.one_of(st.floats(max_value=0.0), st.just(np.nan), st.just(np.inf)))
+def test_property_bad_radius_is_refused(r):
+    with pytest.raises(InvalidInputError, match="radius"):
+        Sphere(np.zeros(3), r)
+    with pytest.raises(InvalidInputError, match="radius"):
+        Cylinder(np.zeros(3), np.array([1.0, 0, 0]), r)

@@ -13,6 +13,8 @@ import time
 import numpy as np
 import pytest
 from fake_rtde import MOTION_METHODS, FakeUR7e, InjectedFault
+from hypothesis import given
+from hypothesis import strategies as st
 from pushwiper.executors.ur7e import UR7eConfig, UR7eExecutor, check_trajectory_limits
 
 from pushwiper.errors import ExecutionFault, InvalidInputError, TrajectoryRefused
@@ -464,20 +466,39 @@ def test_external_source_needs_a_sensor():
         UR7eExecutor.fake(UR7eConfig(host="fake", ft_source="external"), cell=cell)
 
 
-def test_fake_method_names_match_ur_rtde():
-    """Import-compat check: every method the executor calls on the fake exists in ur_rtde."""
+def _arities(method: object, name: str) -> list[tuple[int, int]]:
+    """(required, total) positional parameter counts of each pybind11 overload of ``name``."""
+    out = []
+    for m in re.finditer(rf"{name}\(self: [^,)]+(.*?)\) ->", method.__doc__ or ""):
+        params = [q for q in m.group(1).split(", ") if q]
+        out.append((sum(" = " not in q for q in params), len(params)))
+    return out
+
+
+def test_fake_calls_match_ur_rtde_signatures():
+    """Import-compat check against the real bindings (runs when ur-rtde is installed):
+    every method the executor calls on the fake exists in ur_rtde and accepts the number
+    of positional arguments it was called with."""
     rtde_control = pytest.importorskip("rtde_control")
     rtde_receive = pytest.importorskip("rtde_receive")
-    ex, cell = make()
-    ex.execute(push(duration_s=0.5, length_m=0.02))
+    ex, cell = make([InjectedFault("force_spike", at_s=2.6, duration_s=0.05)])
+    ex.execute(push(duration_s=0.5, length_m=0.02))  # nominal calls + the safety path
+    ex.recover()
     ex.close()
     real = {
         "control": rtde_control.RTDEControlInterface,
         "receive": rtde_receive.RTDEReceiveInterface,
     }
-    for iface, method, _ in cell.calls:
-        if method not in ("RTDEControlInterface", "RTDEReceiveInterface"):
-            assert hasattr(real[iface], method), f"{iface}.{method} is not in ur_rtde"
+    checked = set()
+    for iface, method, args in cell.calls:
+        if method in ("RTDEControlInterface", "RTDEReceiveInterface"):
+            method = "__init__"
+        assert hasattr(real[iface], method), f"{iface}.{method} is not in ur_rtde"
+        arities = _arities(getattr(real[iface], method), method)
+        assert arities, f"no signature parsed for {iface}.{method}"
+        assert any(lo <= len(args) <= hi for lo, hi in arities), (iface, method, args, arities)
+        checked.add(method)
+    assert {"servoL", "moveL", "servoStop", "stopScript", "setWatchdog", "__init__"} <= checked
     assert MOTION_METHODS <= set(dir(rtde_control.RTDEControlInterface))
 
 
@@ -494,3 +515,25 @@ def test_conformance_suite_on_the_fake_arm():
     ex.camera, ex.frame = StillCamera(img, clock=ex.cell.clock), frame
     ex._detector = lambda im: im[:, :, 2].astype(int) > im[:, :, 0].astype(int) + 50
     assert check_executor(ex) == ["protocol", "observe", "execute", "refuse", "primitive"]
+
+
+@given(
+    pts=st.lists(
+        st.tuples(st.floats(0.0, 1.0), st.floats(-0.6, 0.6), st.floats(-0.1, 0.7)),
+        min_size=2,
+        max_size=30,
+    )
+)
+def test_workspace_refusal_names_the_first_sample_outside(pts):
+    """Brute force: the refusal index is the first sample outside the box, or none."""
+    cfg = UR7eConfig(host="x", max_tcp_speed_mps=1e6, max_tcp_angular_speed_radps=1e6)
+    p = np.array(pts)
+    traj = PoseTrajectory(np.arange(len(p)) * 0.01, p, np.tile(DOWN_QUAT, (len(p), 1)))
+    lo, hi = np.array(cfg.workspace_min_m), np.array(cfg.workspace_max_m)
+    outside = [i for i, q in enumerate(p) if np.any(q < lo) or np.any(q > hi)]
+    if outside:
+        with pytest.raises(TrajectoryRefused) as info:
+            check_trajectory_limits(traj, cfg)
+        assert info.value.index == outside[0]
+    else:
+        check_trajectory_limits(traj, cfg)

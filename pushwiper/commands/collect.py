@@ -30,7 +30,13 @@ def _episode(args: tuple):
 
 
 def collect(
-    output_dir, *, tasks: int = 150, seed: int = 0, jobs: int = 1, max_strokes: int = 6, progress=True
+    output_dir,
+    *,
+    tasks: int = 150,
+    seed: int = 0,
+    jobs: int = 1,
+    max_strokes: int = 6,
+    progress=True,
 ) -> dict:
     """Run the expert on the protocol tasks and write the dataset; returns totals."""
     from pushwiper.errors import InvalidInputError

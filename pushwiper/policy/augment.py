@@ -90,7 +90,9 @@ def is_valid(
     x0, x1, y0, y1 = frame.bounds_m
     pts = t.apply_points(frame.mask_points_m(mask))
     if pts.size and not (
-        pts[:, 0].min() >= x0 and pts[:, 0].max() <= x1 and pts[:, 1].min() >= y0
+        pts[:, 0].min() >= x0
+        and pts[:, 0].max() <= x1
+        and pts[:, 1].min() >= y0
         and pts[:, 1].max() <= y1
     ):
         return False

@@ -33,7 +33,10 @@ def protocol_tasks(n_tasks: int = 150, seed: int = 0, materials=MATERIALS) -> li
     ``seed * 100_000 + i`` so disjoint ``seed`` values give held-out layouts.
     """
     tasks = []
-    per = [n_tasks // len(materials) + (1 if i < n_tasks % len(materials) else 0) for i in range(len(materials))]
+    per = [
+        n_tasks // len(materials) + (1 if i < n_tasks % len(materials) else 0)
+        for i in range(len(materials))
+    ]
     i = 0
     for mat, n in zip(materials, per, strict=True):
         n_simple = round(n / 3)

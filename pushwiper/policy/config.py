@@ -127,7 +127,9 @@ class PolicyConfig:
             )
 
     def to_dict(self) -> dict:
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
+        return {
+            k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()
+        }
 
     @classmethod
     def from_dict(cls, d: dict) -> PolicyConfig:
@@ -187,9 +189,7 @@ class TrainConfig:
         if not 0 <= self.val_fraction < 1:
             raise InvalidInputError(f"val_fraction must be in [0, 1), got {self.val_fraction}")
         if self.device not in ("cpu", "cuda", "auto"):
-            raise InvalidInputError(
-                f"device must be 'cpu', 'cuda' or 'auto', got {self.device!r}"
-            )
+            raise InvalidInputError(f"device must be 'cpu', 'cuda' or 'auto', got {self.device!r}")
         if isinstance(self.num_threads, bool) or not isinstance(self.num_threads, int):
             raise InvalidInputError(f"num_threads must be an integer, got {self.num_threads!r}")
         if self.num_threads < 0:

@@ -43,9 +43,7 @@ def betas_for(schedule: str, num_train_timesteps: int) -> np.ndarray:
             [min(1 - alpha_bar((i + 1) / T) / alpha_bar(i / T), 0.999) for i in range(T)],
             dtype=np.float64,
         )
-    raise InvalidInputError(
-        f"schedule must be 'squaredcos_cap_v2' or 'linear', got {schedule!r}"
-    )
+    raise InvalidInputError(f"schedule must be 'squaredcos_cap_v2' or 'linear', got {schedule!r}")
 
 
 def inference_timesteps(num_train_timesteps: int, num_inference_steps: int) -> np.ndarray:

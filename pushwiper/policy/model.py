@@ -11,6 +11,7 @@ pretrained weights.  Input masks are float ``(B, 1, H, W)`` with stain = 1.
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import torch
@@ -29,7 +30,8 @@ class SinusoidalPosEmb(nn.Module):
     def forward(self, t: torch.Tensor) -> torch.Tensor:
         half = self.dim // 2
         freq = torch.exp(
-            torch.arange(half, device=t.device, dtype=torch.float32) * -(math.log(10000) / (half - 1))
+            torch.arange(half, device=t.device, dtype=torch.float32)
+            * -(math.log(10000) / (half - 1))
         )
         arg = t.float()[:, None] * freq[None, :]
         return torch.cat((arg.sin(), arg.cos()), dim=-1)
@@ -76,7 +78,7 @@ class ConditionalUnet1D(nn.Module):
         )
         cond_dim = ded + global_cond_dim
         dims = [c.action_dim, *c.down_dims]
-        in_out = list(zip(dims[:-1], dims[1:], strict=True))
+        in_out = list(itertools.pairwise(dims))
         k, g = c.kernel_size, c.n_groups
 
         def res(a: int, b: int) -> CondResBlock1d:
@@ -95,7 +97,9 @@ class ConditionalUnet1D(nn.Module):
                 nn.ModuleList([res(2 * b, a), res(a, a), nn.ConvTranspose1d(a, a, 4, 2, 1)])
             )
         start = c.down_dims[0]
-        self.final = nn.Sequential(Conv1dBlock(start, start, k, g), nn.Conv1d(start, c.action_dim, 1))
+        self.final = nn.Sequential(
+            Conv1dBlock(start, start, k, g), nn.Conv1d(start, c.action_dim, 1)
+        )
 
     def forward(
         self, sample: torch.Tensor, timestep: torch.Tensor, global_cond: torch.Tensor

@@ -75,7 +75,9 @@ class Planner:
         self.config = self.meta.policy
         self.device = device
         c = self.config
-        self.ddim = DDIM(c.num_train_timesteps, c.num_inference_steps, c.beta_schedule, c.clip_sample)
+        self.ddim = DDIM(
+            c.num_train_timesteps, c.num_inference_steps, c.beta_schedule, c.clip_sample
+        )
         self.train_frame96 = self.meta.frame.resized(tuple(c.image_shape))
         self._torch_gen = torch.Generator(device=device)
         self.rng = np.random.default_rng(seed)
@@ -133,7 +135,11 @@ class Planner:
             scores = self.score(m96, actions)
             best = int(np.argmin(scores))
         out = self._to_frame(actions[best], frame)
-        meta = {"planner": "policy", "checkpoint": str(self.checkpoint_dir), "num_samples": int(num_samples)}
+        meta = {
+            "planner": "policy",
+            "checkpoint": str(self.checkpoint_dir),
+            "num_samples": int(num_samples),
+        }
         if scores is not None:
             meta["predicted_J"] = float(scores[best])
         return Stroke(out, frame.bounds_m, meta)
@@ -150,14 +156,21 @@ class Planner:
             c = self.config
             mt = torch.as_tensor(mask96, dtype=torch.float32, device=self.device)[None, None]
             st = torch.as_tensor(
-                self.meta.state_normalizer.normalize(state7)[None], dtype=torch.float32, device=self.device
+                self.meta.state_normalizer.normalize(state7)[None],
+                dtype=torch.float32,
+                device=self.device,
             )
             cond = self.model.encode(mt, st).expand(num_samples, -1)
             x = torch.randn(
-                (num_samples, c.horizon, c.action_dim), generator=self._torch_gen, device=self.device
+                (num_samples, c.horizon, c.action_dim),
+                generator=self._torch_gen,
+                device=self.device,
             )
             unet = self._unet(num_samples, x, cond)
-            tt = {t: torch.full((num_samples,), int(t), device=self.device) for t in self.ddim.timesteps}
+            tt = {
+                t: torch.full((num_samples,), int(t), device=self.device)
+                for t in self.ddim.timesteps
+            }
             x = self.ddim.sample(lambda xt, t: unet(xt, tt[t], cond), x)
             if c.clip_sample:
                 x = x.clamp(-1.0, 1.0)

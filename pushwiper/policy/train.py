@@ -66,7 +66,7 @@ def split_episodes(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Boolean (train, val) row masks, split by whole episodes."""
     eps = np.unique(episode_index)
-    n_val = int(round(val_fraction * len(eps)))
+    n_val = round(val_fraction * len(eps))
     if val_fraction > 0 and len(eps) >= 2:
         n_val = max(1, n_val)
     val_eps = rng.choice(eps, size=min(n_val, len(eps) - 1), replace=False) if n_val else []
@@ -141,7 +141,9 @@ def train(
     rng = np.random.default_rng(config.seed)
     arrays = ds.arrays()
     tr, va = split_episodes(arrays.episode_index, config.val_fraction, rng)
-    m_tr, s_tr, a_tr = prepare_arrays(arrays.subset(tr), ds.frame, policy, config.augment_factor, rng)
+    m_tr, s_tr, a_tr = prepare_arrays(
+        arrays.subset(tr), ds.frame, policy, config.augment_factor, rng
+    )
     act_norm = MinMaxNormalizer.fit(a_tr)
     state_norm = MinMaxNormalizer.fit(s_tr)
 

@@ -508,60 +508,72 @@ class World:
         self._changed(touching)
 
     def _merge(self, cand: np.ndarray, direction: np.ndarray) -> bool:
-        """Coalesce touching candidates (union-find); returns True if anything merged."""
+        """Coalesce touching candidates (connected groups of contacts); True if any merged.
+
+        Each group becomes its largest member: volume summed, position and area
+        coefficient volume-weighted, so volume is conserved exactly.
+        """
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
         from scipy.spatial import cKDTree
 
         pts = self.pos[cand]
         rc = self.r_col[cand]
-        pairs = cKDTree(pts).query_pairs(2.0 * float(rc.max()) * 1.05 + 1e-4, output_type="ndarray")
+        tree = cKDTree(pts)
+        # small-small pairs in one query; the few big piles are queried one by one (a
+        # single radius sized for the biggest pile would list O(n^2) pairs)
+        r_small = float(np.percentile(rc, 90))
+        pair_list = [tree.query_pairs(2.1 * r_small + 1e-4, output_type="ndarray")]
+        for i in np.nonzero(rc > r_small)[0].tolist():
+            nb = np.asarray(tree.query_ball_point(pts[i], 1.05 * (rc[i] + rc.max()) + 1e-4), np.int64)
+            nb = nb[nb != i]
+            pair_list.append(np.column_stack((np.minimum(nb, i), np.maximum(nb, i))))
+        pairs = np.concatenate(pair_list).reshape(-1, 2)
         if pairs.size == 0:
             return False
         d = np.hypot(*(pts[pairs[:, 0]] - pts[pairs[:, 1]]).T)
         pairs = pairs[d <= 1.05 * (rc[pairs[:, 0]] + rc[pairs[:, 1]]) + 1e-4]
         if pairs.size == 0:
             return False
-        parent = list(range(cand.size))
-
-        def find(a: int) -> int:
-            while parent[a] != a:
-                parent[a] = parent[parent[a]]
-                a = parent[a]
-            return a
-
-        for a, b in sorted(map(tuple, pairs.tolist())):
-            ra, rb = find(a), find(b)
-            if ra != rb:
-                parent[max(ra, rb)] = min(ra, rb)
-        roots = np.array([find(a) for a in range(cand.size)])
-        dead = []
-        for root in np.unique(roots).tolist():
-            members = cand[roots == root]
-            if members.size < 2:
-                continue
-            v = self.vol[members]
-            keep = int(members[int(np.argmax(v))])
-            vt = float(v.sum())
-            p = (self.pos[members] * v[:, None]).sum(axis=0) / vt
-            self.coef[keep] = float((self.coef[members] * v).sum() / vt)
-            self.vol[members] = 0.0
-            self.vol[keep] = vt
-            self.fresh[keep] = False
-            self.r_fp[keep] = self.footprint_radius(np.array([keep]))[0]
-            # keep the new pile clear of the sponge face
-            r_new = self._col_factor * float(self.r_fp[keep])
-            lx, ly = self._local(p[None, :], self.sponge_pose)
-            gap = math.hypot(max(abs(lx[0]) - self.half_l, 0.0), max(abs(ly[0]) - self.half_w, 0.0))
-            if gap < r_new:
-                p = p + direction * (r_new - gap)
-            self.pos[keep] = p
-            self.bodies[keep].position = (float(p[0]), float(p[1]))
-            others = members[members != keep]
-            dead.append(others)
-            self.counters["merges"] += int(others.size)
-            self._sync_radius(np.array([keep]))
-        if not dead:
+        m = cand.size
+        g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(m, m))
+        ngroups, lab = connected_components(g, directed=False)
+        size = np.bincount(lab, minlength=ngroups)
+        v = self.vol[cand]
+        vt = np.bincount(lab, weights=v, minlength=ngroups)
+        px = np.bincount(lab, weights=v * pts[:, 0], minlength=ngroups) / vt
+        py = np.bincount(lab, weights=v * pts[:, 1], minlength=ngroups) / vt
+        coef = np.bincount(lab, weights=v * self.coef[cand], minlength=ngroups) / vt
+        # survivor of each group: its largest member (ties: the lowest slot)
+        order = np.lexsort((cand, -v, lab))
+        first = np.ones(m, bool)
+        first[1:] = lab[order][1:] != lab[order][:-1]
+        keep_of = np.empty(ngroups, np.int64)
+        keep_of[lab[order][first]] = cand[order][first]
+        merged = np.nonzero(size > 1)[0]
+        if merged.size == 0:
             return False
-        self._kill(np.concatenate(dead))
+        in_merged = size[lab] > 1
+        others = cand[in_merged & (cand != keep_of[lab])]
+        keep = keep_of[merged]
+        self.vol[others] = 0.0
+        self.vol[keep] = vt[merged]
+        self.coef[keep] = coef[merged]
+        self.fresh[keep] = False
+        self.r_fp[keep] = self.footprint_radius(keep)
+        # keep the new piles clear of the sponge face
+        p = np.column_stack((px[merged], py[merged]))
+        r_new = self._col_factor * self.r_fp[keep]
+        lx, ly = self._local(p, self.sponge_pose)
+        gap = np.hypot(np.maximum(np.abs(lx) - self.half_l, 0.0), np.maximum(np.abs(ly) - self.half_w, 0.0))
+        push = np.maximum(r_new - gap, 0.0)
+        p = p + push[:, None] * direction[None, :]
+        self.pos[keep] = p
+        for i, (x, y) in zip(keep.tolist(), p.tolist(), strict=True):
+            self.bodies[i].position = (x, y)
+        self.counters["merges"] += int(others.size)
+        self._sync_radius(keep)
+        self._kill(others)
         return True
 
     def _face_film(self, direction: np.ndarray | None, ds_sponge: float) -> None:
