@@ -2,9 +2,11 @@
 
     python benchmarks/bench_sim.py [--repeats 5]
 
-* one 16-waypoint stroke of ~3 s simulated time (a broadside push through the stain,
-  ASPI-interpolated beforehand) with 500, 1000 and 2000 blob particles: wall time of
-  ``execute_path`` and physics steps per second;
+* one 16-waypoint stroke of ~3 s simulated time (a broadside push, ASPI-interpolated
+  beforehand) with 500, 1000 and 2000 blob particles: wall and CPU time of
+  ``execute_path`` and physics steps per second, for two layouts: a solid slab the
+  sponge bulldozes completely (worst case: every particle is pushed and merged) and the
+  same number of separate blobs scattered over the whole image (a speckled spill);
 * ``reset`` time of a complex layout;
 * a 10-stroke episode (scripted inward pushes with a scrape after each, ASPI included).
 
@@ -39,6 +41,18 @@ def particle_mask(n: int, shape=(480, 640), cell: int = 8) -> np.ndarray:
     return m
 
 
+def scattered_mask(n: int, shape=(480, 640), cell: int = 8, seed: int = 0) -> np.ndarray:
+    """``n`` separate blob cells scattered over the whole image (a speckled spill)."""
+    rng = np.random.default_rng(seed)
+    rows, cols = shape[0] // cell, shape[1] // cell
+    pick = rng.choice(rows * cols, size=n, replace=False)
+    m = np.zeros(shape, bool)
+    for k in pick.tolist():
+        r, c = divmod(k, cols)
+        m[r * cell + 1 : (r + 1) * cell - 1, c * cell + 1 : (c + 1) * cell - 1] = True
+    return m
+
+
 def stroke_path(duration_s: float = 3.0):
     from pushwiper.planar import PlanarPath
     from pushwiper.stroke import Stroke
@@ -50,22 +64,31 @@ def stroke_path(duration_s: float = 3.0):
     return s, path
 
 
-def bench_stroke(n: int, repeats: int, material: str) -> tuple[float, float, int, float]:
+def bench_stroke(
+    n: int, repeats: int, material: str, layout=particle_mask
+) -> tuple[float, float, int, float, float]:
     from pushwiper.sim import StainEnv
 
     _, path = stroke_path()
-    times, rates = [], []
+    times, rates, cpu = [], [], []
     env = StainEnv()
     count = 0
     for _ in range(repeats):
-        env.reset(seed=0, options={"layout": particle_mask(n), "material": material})
+        env.reset(seed=0, options={"layout": layout(n), "material": material})
         count = env.world.n
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         rep = env.execute_path(path)
         dt = time.perf_counter() - t0
+        cpu.append(time.process_time() - c0)
         times.append(dt)
         rates.append(rep["steps"] / dt)
-    return statistics.median(times), statistics.median(rates), count, path.duration
+    return (
+        statistics.median(times),
+        statistics.median(rates),
+        count,
+        path.duration,
+        statistics.median(cpu),
+    )
 
 
 def bench_reset(repeats: int) -> float:
@@ -80,24 +103,25 @@ def bench_reset(repeats: int) -> float:
     return statistics.median(out)
 
 
-def bench_episode(repeats: int, material: str) -> tuple[float, float, int]:
+def bench_episode(repeats: int, material: str) -> tuple[float, float, int, float]:
     from pushwiper.commands.sim import inward_stroke
     from pushwiper.sim import StainEnv
 
     env = StainEnv()
-    out, sim_t, blobs = [], [], 0
+    out, sim_t, blobs, cpu = [], [], 0, []
     for k in range(repeats):
         env.reset(seed=k, options={"layout": "complex", "material": material})
         blobs = env.world.n
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for j in range(10):
             obs = env.observation()
             if not obs.mask.any():
                 break
             env.step(inward_stroke(obs.mask, obs.frame, j))
         out.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
         sim_t.append(env.sim_time_s)
-    return statistics.median(out), statistics.median(sim_t), blobs
+    return statistics.median(out), statistics.median(sim_t), blobs, statistics.median(cpu)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -114,19 +138,21 @@ def main(argv: list[str] | None = None) -> int:
         stroke_path()
     aspi_ms = (time.perf_counter() - t0) / args.repeats * 1e3
     print(f"ASPI interpolation of the 16-waypoint stroke: {aspi_ms:.1f} ms (mean)")
-    for n in (500, 1000, 2000):
-        wall, rate, count, dur = bench_stroke(n, args.repeats, args.material)
-        flag = "  (target <= 50 ms)" if n == 1000 else ""
-        print(
-            f"stroke {dur:.2f} s sim, {count} particles: median {wall * 1e3:.1f} ms wall, "
-            f"{rate:.0f} physics steps/s{flag}"
-        )
+    for label, layout in (("solid slab, all pushed", particle_mask), ("scattered", scattered_mask)):
+        for n in (500, 1000, 2000):
+            wall, rate, count, dur, cpu = bench_stroke(n, args.repeats, args.material, layout)
+            flag = "  (target <= 50 ms)" if n == 1000 else ""
+            print(
+                f"stroke {dur:.2f} s sim, {count} particles ({label}): median {wall * 1e3:.1f} ms "
+                f"wall ({cpu * 1e3:.1f} ms CPU), {rate:.0f} physics steps/s{flag}"
+            )
     print(f"reset (complex layout): median {bench_reset(args.repeats) * 1e3:.1f} ms")
-    wall, sim_t, blobs = bench_episode(max(3, args.repeats // 2), args.material)
+    wall, sim_t, blobs, cpu = bench_episode(max(3, args.repeats // 2), args.material)
     print(
-        f"10-stroke episode (complex, {blobs} particles, {sim_t:.0f} s sim): median {wall:.2f} s wall "
-        "(target <= 1 s)"
+        f"10-stroke episode (complex, {blobs} particles, {sim_t:.0f} s sim): median {wall:.2f} s "
+        f"wall ({cpu:.2f} s CPU) (target <= 1 s)"
     )
+    print(f"load average during the run: {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
     return 0
 
 

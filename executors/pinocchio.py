@@ -109,6 +109,26 @@ class PinocchioConfig:
         positive(self.lift_m, "lift_m", allow_zero=True)
 
 
+#: Capture-pose x [m] of the simulated cell (see :func:`cell_capture_pose`).
+CELL_CAPTURE_X_M = 0.55
+
+
+def cell_capture_pose(height_m: float = 0.45) -> np.ndarray:
+    """The Pinocchio executor's default capture pose: ``default_capture_pose()`` moved to
+    x = 0.55 m, so the 0.50 x 0.40 m work area spans x in [0.30, 0.80] m of the base.
+
+    Why: with the sponge TCP 0.15 m below the flange, sponge centres at the near edge of
+    the proxy's default area (x = 0.25 m) on a convex surface tilted towards the base fold
+    the elbow to ~172 deg (smallest Jacobian singular value < 0.01: refused as singular).
+    A reach study over sponge centres |x| <= 0.2 m, |y| <= 0.165 m, yaws in [-90, 90] deg on
+    the plane and on convex/concave cylinders of R = 0.5/0.6 m gives, at x = 0.55 m, an
+    elbow of at most 164 deg and singular values >= 0.076 everywhere.
+    """
+    T = default_capture_pose(height_m)
+    T[0, 3] = CELL_CAPTURE_X_M
+    return T
+
+
 @dataclass
 class _Trace:
     """Per-cycle log, preallocated."""
@@ -175,7 +195,9 @@ class PinocchioExecutor:
         stain: build a stain proxy when ``env`` is None (False: no stain, empty masks).
         surface: the work surface (any :class:`pushwiper.surfaces.Surface`); None = the
             plane facing the camera through base z = 0.
-        T_base_cap: capture pose; default the env's (or ``default_capture_pose()``).
+        T_base_cap: capture pose; default :func:`cell_capture_pose` (the work area
+            0.10 m farther from the base than the proxy's default, see there).  A stain
+            proxy's ``T_base_cap`` is set to it (the proxy is laid under the camera).
         camera_frame: capture image frame on a curved surface (default the env's frame).
         robot: :class:`UR7eConfig` (limits, TCP offset, mounting, IK settings).
         contact: :class:`ContactConfig` (sponge stiffness, sensor noise and lag).
@@ -218,15 +240,17 @@ class PinocchioExecutor:
         self.env = env
         self.config = config or PinocchioConfig()
         if T_base_cap is None:
-            T_base_cap = env.T_base_cap if env is not None else default_capture_pose()
+            T_base_cap = cell_capture_pose()
         self.T_base_cap = as_transform(T_base_cap, "T_base_cap").copy()
+        if env is not None:
+            env.T_base_cap = self.T_base_cap.copy()
         self.surface = surface if surface is not None else default_surface(self.T_base_cap)
         if env is not None:
             self.camera_frame = env.frame
         else:
             self.camera_frame = camera_frame or CaptureFrame.orthographic()
         self.view: SurfaceView | None = None
-        if env is not None and not is_identity_view(self.surface, env.T_base_cap):
+        if env is not None and not is_identity_view(self.surface, self.T_base_cap):
             self.camera_frame = camera_frame or env.frame
             self.view = surface_view or SurfaceView(
                 self.surface, self.T_base_cap, self.camera_frame
@@ -255,6 +279,11 @@ class PinocchioExecutor:
         #: joints at the capture pose: every observation is taken from there
         self.q_capture = self.q.copy()
 
+    @staticmethod
+    def default_capture_pose() -> np.ndarray:
+        """:func:`cell_capture_pose`: where this executor's camera looks from by default."""
+        return cell_capture_pose()
+
     @classmethod
     def on_surface(
         cls,
@@ -271,6 +300,7 @@ class PinocchioExecutor:
         """The executor on ``surface`` with a stain proxy living in the surface's (u, v)
         chart (:func:`~pushwiper.executors.surface_view.chart_env`); ``kwargs`` go to
         the constructor."""
+        T_base_cap = cell_capture_pose() if T_base_cap is None else T_base_cap
         env, cam, view = chart_env(
             surface,
             seed=seed,
@@ -280,7 +310,15 @@ class PinocchioExecutor:
             T_base_cap=T_base_cap,
             **(sim_overrides or {}),
         )
-        return cls(env, surface=surface, camera_frame=cam, seed=seed, surface_view=view, **kwargs)
+        return cls(
+            env,
+            surface=surface,
+            camera_frame=cam,
+            seed=seed,
+            surface_view=view,
+            T_base_cap=T_base_cap,
+            **kwargs,
+        )
 
     # -- protocol -----------------------------------------------------------------------
     @property
@@ -731,4 +769,11 @@ def _refuse_start(message: str) -> None:
     raise err
 
 
-__all__ = ["PinocchioConfig", "PinocchioExecutor", "concatenate_reports", "trapezoid_joint_move"]
+__all__ = [
+    "CELL_CAPTURE_X_M",
+    "PinocchioConfig",
+    "PinocchioExecutor",
+    "cell_capture_pose",
+    "concatenate_reports",
+    "trapezoid_joint_move",
+]

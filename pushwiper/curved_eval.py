@@ -32,6 +32,8 @@ from pushwiper.errors import InvalidInputError
 from pushwiper.frames import CaptureFrame, default_capture_pose
 
 SURFACE_KINDS = ("convex", "concave")
+#: Also accepted by :func:`curved_surface` / :func:`curved_table`: the flat control case.
+CONTROL_KINDS = ("plane",)
 #: The paper's Table II (CS mean +- std), for side-by-side printing.
 PAPER_CURVED = {
     ("convex", "ketchup"): (95.27, 0.77),
@@ -47,12 +49,15 @@ def curved_surface(kind: str, radius_m: float = 0.5, T_base_cap: np.ndarray | No
     """A cylinder under the capture pose whose axis runs along the capture y axis.
 
     ``"convex"``: a pipe whose top line passes through the table point under the camera
-    (base z = 0); ``"concave"``: a trough whose bottom line passes there.
+    (base z = 0); ``"concave"``: a trough whose bottom line passes there; ``"plane"``: the
+    table itself (the flat control case, same pipeline).
     """
-    from pushwiper.surfaces import Cylinder
+    from pushwiper.surfaces import Cylinder, Plane
 
-    if kind not in SURFACE_KINDS:
-        raise InvalidInputError(f"kind must be one of {SURFACE_KINDS}, got {kind!r}")
+    if kind not in SURFACE_KINDS + CONTROL_KINDS:
+        raise InvalidInputError(
+            f"kind must be one of {SURFACE_KINDS + CONTROL_KINDS}, got {kind!r}"
+        )
     r = positive(radius_m, "radius_m")
     T = default_capture_pose() if T_base_cap is None else np.asarray(T_base_cap, dtype=float)
     # the table point under the camera, base z = 0
@@ -61,6 +66,8 @@ def curved_surface(kind: str, radius_m: float = 0.5, T_base_cap: np.ndarray | No
         raise InvalidInputError("the capture pose must look down at the table")
     apex = T[:3, 3] + (T[2, 3] / -look[2]) * look
     up = np.array([0.0, 0.0, 1.0])
+    if kind == "plane":
+        return Plane.facing(T, float(np.dot(apex - T[:3, 3], look)))
     centre = apex - r * up if kind == "convex" else apex + r * up
     return Cylinder(centre, T[:3, 1], r, convex=(kind == "convex"))
 
@@ -140,7 +147,7 @@ class CurvedTable:
             f"{'surface':8s} {'material':14s} {'CS (proxy)':>15s} {'CS (paper)':>15s} "
             f"{'|F-Fd| rms [N]':>15s} {'align mean/max [deg]':>21s} {'strokes':>8s}"
         ]
-        surfaces = [s for s in SURFACE_KINDS if any(k[0] == s for k in self.cells)]
+        surfaces = [s for s in SURFACE_KINDS + CONTROL_KINDS if any(k[0] == s for k in self.cells)]
         for s in surfaces:
             cells = [c for (ss, _), c in self.cells.items() if ss == s] + [self.average(s)]
             for c in cells:
@@ -152,7 +159,7 @@ class CurvedTable:
                 a_x = float(np.nanmax(c.alignment_max_deg)) if c.alignment_max_deg else math.nan
                 lines.append(
                     f"{s:8s} {c.material:14s} {m:6.2f} +- {sd:5.2f} {paper:>15s} "
-                    f"{f_m:7.3f} +- {f_s:5.3f} {a_m:9.3f} / {a_x:8.3f} {np.mean(c.strokes):8.1f}"
+                    f"{f_m:7.3f} +- {f_s:5.3f} {a_m:9.4f} / {a_x:8.4f} {np.mean(c.strokes):8.1f}"
                 )
         return "\n".join(lines)
 
@@ -199,13 +206,16 @@ def run_trial(
     from pushwiper.registry import load_executor
     from pushwiper.runner import clean
 
-    surface = curved_surface(surface_kind, radius_m)
-    ex = load_executor("pinocchio").on_surface(
+    factory = load_executor("pinocchio")
+    T_cap = factory.default_capture_pose()
+    surface = curved_surface(surface_kind, radius_m, T_cap)
+    ex = factory.on_surface(
         surface,
         seed=seed,
         layout=layout,
         material=material,
         camera_frame=CaptureFrame.orthographic(),
+        T_base_cap=T_cap,
     )
     res = clean(
         ex,
@@ -238,7 +248,8 @@ def curved_table(
     """Reproduce the paper's curved-surface table in the proxy.
 
     Args:
-        surfaces: subset of ``("convex", "concave")``.
+        surfaces: subset of ``("convex", "concave")``, optionally with ``"plane"`` (the
+            same pipeline on the flat table, as a control).
         materials: proxy material names.
         trials: episodes per (surface, material) (paper: 5).
         layout: layout kind (paper: complex).
@@ -254,8 +265,10 @@ def curved_table(
     from pushwiper.planning import make_planner
 
     for s in surfaces:
-        if s not in SURFACE_KINDS:
-            raise InvalidInputError(f"surfaces must be drawn from {SURFACE_KINDS}, got {s!r}")
+        if s not in SURFACE_KINDS + CONTROL_KINDS:
+            raise InvalidInputError(
+                f"surfaces must be drawn from {SURFACE_KINDS + CONTROL_KINDS}, got {s!r}"
+            )
     if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
         raise InvalidInputError(f"trials must be an integer >= 1, got {trials!r}")
     cells: dict[tuple[str, str], CurvedCell] = {}
@@ -301,6 +314,7 @@ def curved_table(
 
 
 __all__ = [
+    "CONTROL_KINDS",
     "PAPER_CURVED",
     "SURFACE_KINDS",
     "CurvedCell",

@@ -5,7 +5,7 @@
 # 2. the PO dataset: for every demo push, the global sweep synthesised for the *same*
 #    mask by the pygame synthesis tool (python -m pushwiper.baselines.po_dataset),
 # 3. the same diffusion policy and trainer as Push-Wiper (pushwiper train), with the
-#    same flags except the step count (PO_STEPS, default sized for <= 10 min on 2 CPUs),
+#    same flags as the Push-Wiper checkpoint (2000 steps, batch 64, seed 0, CPU),
 # 4. the EMA weights + config copied into the package.
 #
 # Deterministic for the seeds below on the same machine and library versions.
@@ -16,9 +16,9 @@ cd "$(dirname "$0")/.."
 PY=${PY:-python}
 DEMO=${DEMO:-outputs/demos}
 WORK=${WORK:-outputs/po_build}
-PO_STEPS=${PO_STEPS:-400}
+PO_STEPS=${PO_STEPS:-2000}
 SEED=${SEED:-0}
-THREADS=${THREADS:-1}
+THREADS=${THREADS:-0}
 DEST=pushwiper/checkpoints/po_dp
 
 if [ ! -f "$DEMO/meta/info.json" ]; then
@@ -26,7 +26,7 @@ if [ ! -f "$DEMO/meta/info.json" ]; then
 fi
 "$PY" -m pushwiper.baselines.po_dataset "$DEMO" "$WORK/dataset" --no_progress
 "$PY" -m pushwiper.cli train --dataset.root "$WORK/dataset" --output_dir "$WORK/train" \
-  --steps "$PO_STEPS" --val_every 200 --seed "$SEED" --policy.device cpu --num_threads "$THREADS" --no_progress
+  --steps "$PO_STEPS" --batch_size 64 --seed "$SEED" --policy.device cpu --num_threads "$THREADS" --no_progress
 mkdir -p "$DEST"
 cp "$WORK/train/last/pretrained_model/config.json" "$WORK/train/last/pretrained_model/model.safetensors" "$DEST/"
 ls -l "$DEST"

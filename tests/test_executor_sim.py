@@ -101,3 +101,9 @@ def test_curved_surface_stain_lives_in_the_chart():
     traj = aspi.interpolate(_stroke_through_stain(obs), obs.T_base_cap, cyl)
     ex.execute(traj)
     assert not np.array_equal(ex.observe().mask, obs.mask)
+
+
+def test_sim_executor_passes_the_conformance_suite():
+    from pushwiper.check_executor import CHECKS, check_executor
+
+    assert tuple(check_executor(SimExecutor(seed=3))) == CHECKS

@@ -10,17 +10,21 @@ import pytest
 
 pytest.importorskip("pinocchio")
 
-from pushwiper.executors.pinocchio import PinocchioExecutor, trapezoid_joint_move
+from pushwiper.executors.pinocchio import (
+    PinocchioExecutor,
+    cell_capture_pose,
+    trapezoid_joint_move,
+)
 from pushwiper.executors.surface_view import SurfaceView, is_identity_view
 
 from pushwiper import aspi
 from pushwiper.errors import TrajectoryRefused
-from pushwiper.frames import CaptureFrame, default_capture_pose
+from pushwiper.frames import CaptureFrame
 from pushwiper.stroke import Stroke
 from pushwiper.surfaces import Cylinder, Plane
 from pushwiper.trajectory import PoseTrajectory
 
-T_CAP = default_capture_pose()
+T_CAP = cell_capture_pose()  # the executor's default capture pose
 
 
 def _stroke(kind="straight"):
@@ -32,7 +36,9 @@ def _stroke(kind="straight"):
 
 
 def _cylinder(convex, R=0.5):
-    return Cylinder(np.array([0.45, 0.0, -R if convex else R]), T_CAP[:3, 1], R, convex=convex)
+    return Cylinder(
+        np.array([T_CAP[0, 3], 0.0, -R if convex else R]), T_CAP[:3, 1], R, convex=convex
+    )
 
 
 def _settled(rep):
@@ -105,7 +111,8 @@ def test_curved_stroke_keeps_normal_alignment_and_force(convex):
 
 
 def _unchanged_after(ex, traj, reason):
-    q0, t0, m0 = ex.q.copy(), ex.elapsed_s, ex.observe().mask.copy()
+    m0 = ex.observe().mask.copy()  # (observing moves the arm to the capture pose)
+    q0, t0 = ex.q.copy(), ex.elapsed_s
     with pytest.raises(TrajectoryRefused) as exc:
         ex.execute(traj)
     assert getattr(exc.value, "reason", None) == reason
@@ -152,9 +159,9 @@ def test_executing_a_stroke_drives_the_stain_along_the_pressed_path():
     assert rep.ok and rep.extra["proxy_pressed"]
     after = ex.observe()
     assert not np.array_equal(after.mask, before.mask)
-    assert after.time_s == pytest.approx(
-        before.time_s + rep.extra["transfer_s"] + rep.duration_s + 2.0
-    )
+    back = after.time_s - (before.time_s + rep.extra["transfer_s"] + rep.duration_s + 1.0)
+    assert 0.0 < back < 5.0  # the joint-space move back to the capture pose
+    np.testing.assert_allclose(ex.q, ex.q_capture)
 
 
 def test_surface_view_is_the_identity_on_the_facing_plane_and_arcsine_on_a_cylinder():
@@ -208,3 +215,13 @@ def test_transfer_move_is_a_synchronised_trapezoid():
     # all joints move in proportion (straight line in joint space)
     np.testing.assert_allclose(q[:, 0] / q1[0], q[:, 5] / q1[5], atol=1e-12)
     assert t[-1] == pytest.approx(2.0 / 1.0 + 1.0 / 2.0)  # L / v + v / a
+
+
+def test_pinocchio_executor_passes_the_conformance_suite():
+    from pushwiper.check_executor import CHECKS, check_executor
+
+    assert tuple(check_executor(PinocchioExecutor(seed=3))) == CHECKS
+    cyl = _cylinder(True)
+    assert (
+        tuple(check_executor(PinocchioExecutor.on_surface(cyl, seed=3, T_base_cap=T_CAP))) == CHECKS
+    )

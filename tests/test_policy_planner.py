@@ -57,20 +57,35 @@ def test_strokes_are_finite_inside_and_start_at_the_stain_edge(planner, seed):
     assert (swept & m).any()  # and pushes stain
 
 
+def big_and_small(seed: int) -> np.ndarray:
+    """A large blob and a small one 11-15 cm away in a seeded direction (480 x 640)."""
+    rng = np.random.default_rng(seed)
+    img = np.zeros((480, 640), np.uint8)
+    c = np.array([320, 240]) + rng.integers(-60, 60, 2)
+    ang, d = rng.uniform(0, 2 * np.pi), rng.uniform(110, 150)
+    c2 = c + d * np.array([np.cos(ang), np.sin(ang)])
+    cv2.circle(img, (int(c[0]), int(c[1])), int(rng.integers(40, 55)), 1, -1)
+    cv2.circle(img, (int(c2[0]), int(c2[1])), int(rng.integers(18, 28)), 1, -1)
+    return img > 0
+
+
 def test_moves_material_towards_the_rest_in_the_proxy(planner):
+    """J = D + lambda K after one proxy push is lower than before on most of 8 seeded
+    masks (K counts regions >= 200 px: film specks are not regions to gather)."""
     pytest.importorskip("pymunk")
     from pushwiper.objective import aggregation_cost
     from pushwiper.sim import StainEnv
 
     lower = 0
-    seeds = (1, 2, 3, 4)
-    for seed in seeds:
+    for seed in range(8):
         env = StainEnv()
-        obs, _ = env.reset(seed=seed, options={"layout": layout(seed), "material": "ketchup"})
-        j0 = aggregation_cost(obs["mask"], frame=env.frame, min_area=40)
+        obs, _ = env.reset(
+            seed=seed, options={"layout": big_and_small(seed), "material": "ketchup"}
+        )
+        j0 = aggregation_cost(obs["mask"], frame=env.frame, min_area=200)
         obs, *_ = env.step(planner.plan_mask(obs["mask"], seed=seed, num_samples=8))
-        lower += aggregation_cost(obs["mask"], frame=env.frame, min_area=40) < j0
-    assert lower >= len(seeds) - 1
+        lower += aggregation_cost(obs["mask"], frame=env.frame, min_area=200) < j0
+    assert lower >= 6
 
 
 def test_plan_stroke_defaults_any_size_and_frames(planner):
@@ -86,7 +101,7 @@ def test_plan_stroke_defaults_any_size_and_frames(planner):
     s2 = plan_stroke(m, frame=big, seed=3, policy=planner)
     np.testing.assert_allclose(s2.actions[:, :2], 2 * a[:, :2], atol=1e-9)
     k = plan_stroke(m, seed=3, num_samples=8, policy=planner)
-    assert "predicted_J" in k.meta
+    assert "score" in k.meta
 
 
 def test_errors(planner):

@@ -4,7 +4,9 @@ The test writes a tiny distribution (a module plus a ``.dist-info`` with
 ``entry_points.txt``) into a temporary folder on ``sys.path``, exactly what ``pip install``
 of a plugin package leaves in site-packages, and checks that the registry lists and
 loads it and that it passes the shipped conformance suite.  Then every executor
-registered in this installation that can be constructed here is checked too.
+registered in this installation that can be built here without arguments is checked too
+(a real-robot executor needs a host and is skipped; sim and pinocchio are also checked
+directly in their own test files).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import textwrap
 import pytest
 
 from pushwiper.check_executor import ExecutorCheckError, check_executor
+from pushwiper.errors import PushWiperError
 from pushwiper.registry import available_executors, load_executor, make_executor
 
 PLUGIN_SOURCE = textwrap.dedent(
@@ -128,7 +131,7 @@ def _constructible(name: str):
         pytest.skip(f"executor {name!r} needs arguments to be built: {', '.join(required)}")
     try:
         return factory()
-    except (ImportError, OSError, RuntimeError, ConnectionError) as exc:
+    except (PushWiperError, ImportError, OSError, RuntimeError, ConnectionError) as exc:
         pytest.skip(f"executor {name!r} cannot be constructed here: {exc}")
 
 

@@ -26,15 +26,19 @@ SEEDS = (0, 1)
 MAX_STROKES = 12
 MAX_BASELINE_TRAJECTORIES = 8
 
-#: Mean CS floor per material of each Push-Wiper planner [%] (measured: see table).
-FLOORS = {
+#: Mean CS floor [%] per (Push-Wiper planner, material); measured value in the comment.
+FLOORS: dict[tuple[str, str], float] = {
     ("policy", "ketchup"): None,
     ("policy", "peanut_butter"): None,
     ("expert", "ketchup"): None,
     ("expert", "peanut_butter"): None,
 }
-#: Push-Wiper's mean CS minus a baseline's mean CS, per material, at least [points].
-MARGINS = {"fc": None, "po": None}
+#: Points by which Push-Wiper's mean CS must lead a baseline's, per material.
+MARGIN = 5.0
+#: (planner, material, baseline) where the proxy does NOT show that lead when measured:
+#: kept as strict xfails with the measured numbers, so a change that makes Push-Wiper
+#: lead there (or a regression elsewhere) is noticed.
+NOT_AHEAD: dict[tuple[str, str, str], str] = {}
 
 
 def _run(material: str, layout: str, seed: int, planners=("policy", "expert"), po="po") -> dict:
@@ -105,17 +109,30 @@ def table():
 
 @pytest.mark.parametrize("material", MATERIALS)
 @pytest.mark.parametrize("planner", ("policy", "expert"))
-def test_push_wiper_above_floor_and_ahead_of_baselines(table, planner, material):
-    text = format_table(table)
+def test_push_wiper_stays_above_its_floor(table, planner, material):
     pw = _mean(table, material, planner)
     floor = FLOORS[(planner, material)]
-    assert pw >= floor, f"{planner} mean CS {pw:.1f} < floor {floor} on {material}\n{text}"
-    for base, margin in MARGINS.items():
-        b = _mean(table, material, base)
-        assert pw - b >= margin, (
-            f"{planner} ({pw:.1f}) leads {base} ({b:.1f}) by {pw - b:.1f} < {margin} "
-            f"points on {material}\n{text}"
-        )
+    assert pw >= floor, (
+        f"{planner} mean CS {pw:.1f} < floor {floor} on {material}\n{format_table(table)}"
+    )
+
+
+def _lead_cases():
+    for planner in ("policy", "expert"):
+        for material in MATERIALS:
+            for base in ("fc", "po"):
+                reason = NOT_AHEAD.get((planner, material, base))
+                marks = [pytest.mark.xfail(strict=True, reason=reason)] if reason else []
+                yield pytest.param(planner, material, base, marks=marks)
+
+
+@pytest.mark.parametrize(("planner", "material", "baseline"), list(_lead_cases()))
+def test_push_wiper_leads_the_baselines(table, planner, material, baseline):
+    pw, b = _mean(table, material, planner), _mean(table, material, baseline)
+    assert pw - b >= MARGIN, (
+        f"{planner} ({pw:.1f}) leads {baseline} ({b:.1f}) by {pw - b:.1f} < {MARGIN} points "
+        f"on {material}\n{format_table(table)}"
+    )
 
 
 if __name__ == "__main__":

@@ -59,10 +59,20 @@ class CondResBlock1d(nn.Module):
         self.residual = nn.Conv1d(c_in, c_out, 1) if c_in != c_out else nn.Identity()
         self.c_out = c_out
 
-    def forward(self, x: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
-        out = self.block1(x)  # (B, C, T)
+    def film_of(self, cond: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """FiLM (scale, bias), each (B, C_out, 1), for a condition (B, cond_dim)."""
         scale, bias = self.film(cond).unsqueeze(-1).chunk(2, dim=1)
-        out = self.block2(scale * out + bias)
+        return scale, bias
+
+    def forward(
+        self,
+        x: torch.Tensor,
+        cond: torch.Tensor | None = None,
+        film: tuple[torch.Tensor, torch.Tensor] | None = None,
+    ) -> torch.Tensor:
+        """x (B, C_in, T) -> (B, C_out, T); give ``cond`` or a precomputed ``film``."""
+        scale, bias = film if film is not None else self.film_of(cond)
+        out = self.block2(torch.addcmul(bias, scale, self.block1(x)))
         return out + self.residual(x)
 
 
@@ -101,22 +111,50 @@ class ConditionalUnet1D(nn.Module):
             Conv1dBlock(start, start, k, g), nn.Conv1d(start, c.action_dim, 1)
         )
 
-    def forward(
-        self, sample: torch.Tensor, timestep: torch.Tensor, global_cond: torch.Tensor
-    ) -> torch.Tensor:
-        """sample (B, T, A), timestep (B,), global_cond (B, G) -> (B, T, A)."""
-        x = sample.transpose(1, 2)  # (B, A, T)
+    def res_blocks(self) -> list[CondResBlock1d]:
+        """The residual blocks in the order ``forward`` runs them."""
+        out: list[CondResBlock1d] = []
+        for r1, r2, _ in self.down:
+            out += [r1, r2]
+        out += list(self.mid)
+        for r1, r2, _ in self.up:
+            out += [r1, r2]
+        return out
+
+    def films(
+        self, timestep: torch.Tensor, global_cond: torch.Tensor
+    ) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """Every block's FiLM (scale, bias) for timesteps (B,) and conditions (B, G).
+
+        Sampling computes these once for all DDIM steps (the condition does not change)
+        and passes one step's slice to :meth:`forward`."""
         cond = torch.cat((self.time_emb(timestep), global_cond), dim=-1)
+        return [r.film_of(cond) for r in self.res_blocks()]
+
+    def forward(
+        self,
+        sample: torch.Tensor,
+        timestep: torch.Tensor | None = None,
+        global_cond: torch.Tensor | None = None,
+        films: list[tuple[torch.Tensor, torch.Tensor]] | None = None,
+    ) -> torch.Tensor:
+        """sample (B, T, A), timestep (B,), global_cond (B, G) -> (B, T, A).
+
+        ``films`` (from :meth:`films`) replaces ``timestep`` and ``global_cond``."""
+        if films is None:
+            films = self.films(timestep, global_cond)
+        it = iter(films)
+        x = sample.transpose(1, 2)  # (B, A, T)
         skips = []
         for r1, r2, down in self.down:
-            x = r2(r1(x, cond), cond)
+            x = r2(r1(x, film=next(it)), film=next(it))
             skips.append(x)
             x = down(x)
         for r in self.mid:
-            x = r(x, cond)
+            x = r(x, film=next(it))
         for r1, r2, up in self.up:
             x = torch.cat((x, skips.pop()), dim=1)
-            x = up(r2(r1(x, cond), cond))
+            x = up(r2(r1(x, film=next(it)), film=next(it)))
         return self.final(x).transpose(1, 2)
 
 

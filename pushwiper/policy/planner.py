@@ -1,9 +1,9 @@
 """``plan_stroke(mask)`` and the :class:`Planner` behind it.
 
-The planner loads a checkpoint once (the shipped default lazily, cached), owns its RNG
-and caches the traced U-Net per batch size.  One plan: resize the mask to 96 x 96
-(``cv2.INTER_AREA`` + threshold 0.5), encode it once, run 10 DDIM steps on K noise
-samples in one batch, unnormalise, map from the training frame to the caller's frame
+The planner loads a checkpoint once (the shipped default lazily, cached) and owns its
+RNG.  One plan: resize the mask to 96 x 96 (``cv2.INTER_AREA`` + threshold 0.5), encode
+it once, compute every block's FiLM for all 10 DDIM steps in one batch, run the 10 U-Net
+steps on K noise samples in one batch, unnormalise, map from the training frame to the caller's frame
 and, for K > 1, return the sample whose mask-space predicted push
 (:func:`pushwiper.expert.predict_push`) gives the lowest ``J = D + lambda K``:
 the policy's multimodality is used, not averaged away.
@@ -23,6 +23,8 @@ from pushwiper.errors import InvalidInputError, NothingToClean
 from pushwiper.frames import DEFAULT_WORK_AREA_M, CaptureFrame, default_capture_pose, pose_to_vector
 from pushwiper.stroke import Stroke
 
+#: A sample whose first sponge face covers more stain than this fraction is ranked last.
+MAX_START_OVERLAP = 0.1
 #: The checkpoint shipped in the package.
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent.parent / "checkpoints" / "pushwiper_dp"
 
@@ -47,7 +49,6 @@ class Planner:
         device: torch device ("cpu" or "cuda").
         seed: seeds the planner's RNG (per-call ``seed`` overrides it for that call).
         num_threads: torch CPU threads (None: leave torch's setting).
-        trace: trace the U-Net with ``torch.jit.trace`` once per batch size (faster on CPU).
         num_samples: samples drawn per :meth:`plan` call (best by predicted J).
     """
 
@@ -60,7 +61,6 @@ class Planner:
         device: str = "cpu",
         seed: int | None = None,
         num_threads: int | None = None,
-        trace: bool = True,
         num_samples: int = 1,
     ) -> None:
         import torch
@@ -81,8 +81,6 @@ class Planner:
         self.train_frame96 = self.meta.frame.resized(tuple(c.image_shape))
         self._torch_gen = torch.Generator(device=device)
         self.rng = np.random.default_rng(seed)
-        self._trace = trace
-        self._traced: dict[int, object] = {}
         self._lock = threading.Lock()
         if isinstance(num_samples, bool) or not isinstance(num_samples, int) or num_samples < 1:
             raise InvalidInputError(f"num_samples must be an integer >= 1, got {num_samples!r}")
@@ -94,7 +92,7 @@ class Planner:
         return self.plan_mask(obs.mask, obs.T_base_cap, obs.frame, num_samples=self.num_samples)
 
     def reset(self, seed: int | None = None) -> None:
-        """Reseed the planner's RNG (weights and traces are kept)."""
+        """Reseed the planner's RNG (the loaded weights are kept)."""
         self.rng = np.random.default_rng(seed)
 
     def plan_mask(
@@ -141,7 +139,7 @@ class Planner:
             "num_samples": int(num_samples),
         }
         if scores is not None:
-            meta["predicted_J"] = float(scores[best])
+            meta["score"] = float(scores[best])
         return Stroke(out, frame.bounds_m, meta)
 
     def sample(
@@ -160,32 +158,50 @@ class Planner:
                 dtype=torch.float32,
                 device=self.device,
             )
-            cond = self.model.encode(mt, st).expand(num_samples, -1)
+            cond = self.model.encode(mt, st)  # (1, G): the mask is encoded once
             x = torch.randn(
                 (num_samples, c.horizon, c.action_dim),
                 generator=self._torch_gen,
                 device=self.device,
             )
-            unet = self._unet(num_samples, x, cond)
-            tt = {
-                t: torch.full((num_samples,), int(t), device=self.device)
-                for t in self.ddim.timesteps
+            # FiLM of every block for all DDIM steps at once: (steps * K, C, 1) per block
+            steps = self.ddim.timesteps.tolist()
+            ts = torch.as_tensor(steps, device=self.device).repeat_interleave(num_samples)
+            films = self.model.unet.films(ts, cond.expand(len(steps) * num_samples, -1))
+            per_step = {
+                t: [
+                    (
+                        sc[i * num_samples : (i + 1) * num_samples],
+                        b[i * num_samples : (i + 1) * num_samples],
+                    )
+                    for sc, b in films
+                ]
+                for i, t in enumerate(steps)
             }
-            x = self.ddim.sample(lambda xt, t: unet(xt, tt[t], cond), x)
+            x = self.ddim.sample(lambda xt, t: self.model.unet(xt, films=per_step[t]), x)
             if c.clip_sample:
                 x = x.clamp(-1.0, 1.0)
             y = x.cpu().numpy().astype(np.float64)
         return self.meta.action_normalizer.unnormalize(y)
 
     def score(self, mask96: np.ndarray, actions: np.ndarray) -> np.ndarray:
-        """(K,) predicted J [m] after each candidate (training frame, policy-resolution mask)."""
-        from pushwiper.expert import predict_push
+        """(K,) ranking cost of candidate strokes (training frame, policy-resolution mask).
+
+        The predicted J [m] after the push (:func:`pushwiper.expert.predict_push`), plus 1
+        for a stroke whose first sponge face covers more than ``MAX_START_OVERLAP`` of
+        stain (it would not start outside the stain): such a stroke wins only if every
+        sample does so.
+        """
+        from pushwiper.expert import predict_push, rasterize_footprints
         from pushwiper.objective import aggregation_cost
 
         out = np.empty(len(actions))
         for i, a in enumerate(actions):
             pred = predict_push(mask96, a, self.train_frame96)
-            out[i] = aggregation_cost(pred, frame=self.train_frame96) if pred.any() else 0.0
+            j = aggregation_cost(pred, frame=self.train_frame96) if pred.any() else 0.0
+            first = rasterize_footprints(a[:1], self.train_frame96, swept=False)
+            overlap = (first & mask96).sum() / max(1, first.sum())
+            out[i] = j + (1.0 if overlap > MAX_START_OVERLAP else 0.0)
         return out
 
     # -- internals ----------------------------------------------------------------------
@@ -196,22 +212,6 @@ class Planner:
         if arr.shape == (4, 4):
             return pose_to_vector(arr)
         return as_array(arr, "p_cap", shape=(7,))
-
-    def _unet(self, k: int, x, cond):
-        if not self._trace or self.device != "cpu":
-            return self.model.unet
-        if k not in self._traced:
-            import warnings
-
-            import torch
-
-            t = torch.zeros(k, device=self.device)
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                self._traced[k] = torch.jit.freeze(
-                    torch.jit.trace(self.model.unet, (x, t, cond), check_trace=False).eval()
-                )
-        return self._traced[k]
 
     def _to_frame(self, actions: np.ndarray, frame: CaptureFrame) -> np.ndarray:
         """Training-frame metres -> metres of ``frame`` through the 96 x 96 pixel grid."""
@@ -255,7 +255,8 @@ def plan_stroke(
             0.50 x 0.40 m frame of the mask's shape.
         seed: makes this call deterministic (None: the planner's RNG).
         num_samples: K strokes drawn in one batch; the one with the lowest predicted
-            J after a mask-space push is returned.
+            J after a mask-space push, among those starting outside the stain, is
+            returned (:meth:`Planner.score`).
         policy: a :class:`Planner` or a checkpoint folder; None = the shipped default.
 
     Returns:

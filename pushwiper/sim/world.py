@@ -9,10 +9,11 @@ Volumes are m^3.  The rules (docs/sim.md, DESIGN.md "The stain proxy"):
    blob covers exactly its layout patch (which it renders until it is touched).  Blobs
    compressed together in front of the moving sponge coalesce (volume conserved).
 3. A blob dragged a distance ds deposits ``film_deposit_m * width * ds`` of film.
-4. The sponge absorbs film under its face up to its capacity and re-deposits part of its
-   load behind its trailing edge (smear).  Blobs whose centre gets under the face are
-   absorbed up to capacity, the rest is pressed into film.
-5. Bow-wave volume above what the leading edge holds spills under the face as film.
+4. The sponge absorbs film under its face up to its capacity and a loaded skin
+   re-deposits film behind its trailing edge (smear).  Blobs whose centre gets under
+   the face are absorbed up to capacity; the rest is squeezed out behind the sponge.
+5. Bow-wave volume above what the leading edge holds spills under the leading edge as
+   film (which the face then picks up, capacity permitting, or leaves behind).
 6. Mass ledger: blobs + film + sponge load + removed = initial, exactly (float rounding).
 7. Blob centres are kept inside the work area by a soft positional wall (no static wall
    shapes, so a sponge pressing material into the border cannot blow up).
@@ -34,7 +35,12 @@ _SPONGE = 2
 
 
 class World:
-    """Blobs + sponge + film for one episode (built by :meth:`from_mask`)."""
+    """Blobs + sponge + film for one episode, laid from a bool layout ``mask``.
+
+    State: ``vol``/``coef``/``pos``/``r_fp``/``alive``/``fresh`` per blob slot (numpy),
+    ``film`` (volume per cell), ``load`` and ``removed`` [m^3].  The environment drives it
+    with :meth:`place_sponge`, :meth:`step` (many times), :meth:`lift_sponge`.
+    """
 
     def __init__(self, config: SimConfig, material: Material, mask: np.ndarray) -> None:
         import pymunk
@@ -47,7 +53,6 @@ class World:
         self.frame = config.frame
         x0, x1, y0, y1 = self.frame.bounds_m
         self.bounds = (x0, x1, y0, y1)
-        _h, _w = config.image_shape
         fc = config.film_cell_px
         self.grid = filmops.FilmGrid(
             config.film_shape, x0, y0, self.frame.sx * fc, self.frame.sy * fc
@@ -217,7 +222,8 @@ class World:
         """Press the sponge down at (x, y, yaw).
 
         Blobs whose centre is under the face are absorbed up to capacity; the rest is
-        pressed into film (``flatten``) or stays a (smaller) blob (a dab).
+        squeezed out past the nearest edge (``flatten``) or stays where it is, smaller
+        (a dab).
         """
         if not self.sponge_pressed:
             self.space.add(self.sponge, self.sponge_shape)
@@ -513,8 +519,6 @@ class World:
         Each group becomes its largest member: volume summed, position and area
         coefficient volume-weighted, so volume is conserved exactly.
         """
-        from scipy.sparse import coo_matrix
-        from scipy.sparse.csgraph import connected_components
         from scipy.spatial import cKDTree
 
         pts = self.pos[cand]
@@ -525,7 +529,9 @@ class World:
         r_small = float(np.percentile(rc, 90))
         pair_list = [tree.query_pairs(2.1 * r_small + 1e-4, output_type="ndarray")]
         for i in np.nonzero(rc > r_small)[0].tolist():
-            nb = np.asarray(tree.query_ball_point(pts[i], 1.05 * (rc[i] + rc.max()) + 1e-4), np.int64)
+            nb = np.asarray(
+                tree.query_ball_point(pts[i], 1.05 * (rc[i] + rc.max()) + 1e-4), np.int64
+            )
             nb = nb[nb != i]
             pair_list.append(np.column_stack((np.minimum(nb, i), np.maximum(nb, i))))
         pairs = np.concatenate(pair_list).reshape(-1, 2)
@@ -536,8 +542,7 @@ class World:
         if pairs.size == 0:
             return False
         m = cand.size
-        g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(m, m))
-        ngroups, lab = connected_components(g, directed=False)
+        ngroups, lab = _connected_labels(m, pairs)
         size = np.bincount(lab, minlength=ngroups)
         v = self.vol[cand]
         vt = np.bincount(lab, weights=v, minlength=ngroups)
@@ -565,7 +570,9 @@ class World:
         p = np.column_stack((px[merged], py[merged]))
         r_new = self._col_factor * self.r_fp[keep]
         lx, ly = self._local(p, self.sponge_pose)
-        gap = np.hypot(np.maximum(np.abs(lx) - self.half_l, 0.0), np.maximum(np.abs(ly) - self.half_w, 0.0))
+        gap = np.hypot(
+            np.maximum(np.abs(lx) - self.half_l, 0.0), np.maximum(np.abs(ly) - self.half_w, 0.0)
+        )
         push = np.maximum(r_new - gap, 0.0)
         p = p + push[:, None] * direction[None, :]
         self.pos[keep] = p
@@ -695,3 +702,24 @@ def rasterise_ellipses(out: np.ndarray, uv: np.ndarray, ax: np.ndarray, ay: np.n
         rows = (np.arange(r0, r1 + 1) - v) / b
         inside = rows[:, None] ** 2 + cols[None, :] ** 2 <= 1.0
         out[r0 : r1 + 1, c0 : c1 + 1] |= inside.view(np.uint8)
+
+
+def _connected_labels(m: int, pairs: np.ndarray) -> tuple[int, np.ndarray]:
+    """Connected components of ``m`` nodes joined by ``pairs`` (K, 2): (count, labels 0..count-1).
+
+    Min-label propagation with pointer jumping, vectorised (the groups are small, so a
+    few sweeps converge); labels are numbered in order of their smallest node.
+    """
+    lab = np.arange(m)
+    a, b = pairs[:, 0], pairs[:, 1]
+    while True:
+        low = np.minimum(lab[a], lab[b])
+        new = lab.copy()
+        np.minimum.at(new, a, low)
+        np.minimum.at(new, b, low)
+        new = new[new]  # pointer jumping
+        if np.array_equal(new, lab):
+            break
+        lab = new
+    uniq, inv = np.unique(lab, return_inverse=True)
+    return int(uniq.size), inv

@@ -1,0 +1,51 @@
+"""The curved-surface table through the Pinocchio executor (tiny configuration)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pinocchio")
+pytest.importorskip("pymunk")
+
+from pushwiper.curved_eval import PAPER_CURVED, curved_surface, curved_table
+from pushwiper.errors import InvalidInputError
+from pushwiper.frames import default_capture_pose
+
+
+@pytest.mark.parametrize("kind", ["convex", "concave", "plane"])
+def test_curved_surface_passes_under_the_camera(kind):
+    T = default_capture_pose()
+    surf = curved_surface(kind, 0.5, T)
+    p, n = surf.ray_intersect(T[:3, 3][None, :], T[:3, 2])
+    np.testing.assert_allclose(p[0], [0.45, 0.0, 0.0], atol=1e-12)  # apex / bottom line at z = 0
+    np.testing.assert_allclose(n[0], [0.0, 0.0, 1.0], atol=1e-12)
+    # 0.2 m to the side the surface is R (1 - cos) lower (convex) or higher (concave)
+    p, n = surf.ray_intersect(np.array([[0.65, 0.0, 0.45]]), T[:3, 2])
+    dz = 0.5 - math.sqrt(0.5**2 - 0.2**2)
+    expected = {"convex": -dz, "concave": dz, "plane": 0.0}[kind]
+    assert p[0, 2] == pytest.approx(expected, abs=1e-12)
+
+
+def test_curved_table_runs_the_cycle_and_reports_execution_quality():
+    table = curved_table(
+        surfaces=("concave",), materials=("ketchup",), trials=1, planner="expert", max_strokes=2
+    )
+    cell = table.cells[("concave", "ketchup")]
+    assert len(cell.cs) == 1 and cell.strokes == [2]
+    assert math.isfinite(cell.cs[0])
+    assert 0.0 < cell.force_rms_n[0] < 2.0  # force held near 20 N after contact settles
+    assert cell.alignment_max_deg[0] < 0.5  # tool z stays on -n
+    text = table.format()
+    assert "concave" in text and f"{PAPER_CURVED[('concave', 'ketchup')][0]:6.2f}" in text
+    d = table.to_dict()
+    assert d["cells"][0]["cs"] == cell.cs and d["settings"]["planner"] == "expert"
+
+
+def test_curved_table_validates_its_arguments():
+    with pytest.raises(InvalidInputError, match="surfaces"):
+        curved_table(surfaces=("saddle",), trials=1)
+    with pytest.raises(InvalidInputError, match="trials"):
+        curved_table(trials=0)
