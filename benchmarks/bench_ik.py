@@ -12,6 +12,7 @@ Run: ``python benchmarks/bench_ik.py [--repeats 7]``.
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 
@@ -89,6 +90,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=7)
     args = ap.parse_args()
+    print(
+        f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs (wall times scale with it)"
+    )
     bench_ik(args.repeats)
     bench_rtf(max(3, args.repeats // 2))
 

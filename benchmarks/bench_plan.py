@@ -113,7 +113,6 @@ def main() -> None:
     from pushwiper.policy.planner import Planner, plan_stroke
 
     mask = _mask()
-    tracemalloc.start()
     t0 = time.perf_counter()
     planner = Planner(args.checkpoint, seed=0)
     plan_stroke(mask, policy=planner, seed=0)
@@ -121,6 +120,10 @@ def main() -> None:
     res = {}
     for k in (1, 8):
         res[k] = _time(lambda k=k: plan_stroke(mask, policy=planner, num_samples=k), args.repeats)
+    # peak memory of planning, measured apart (tracemalloc slows Python down)
+    tracemalloc.start()
+    for k in (1, 8):
+        plan_stroke(mask, policy=planner, num_samples=k)
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     n_params = parameter_count(planner.model)

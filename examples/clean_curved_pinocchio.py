@@ -103,7 +103,7 @@ def plot_tool_path(executor, result, initial_chart_mask: np.ndarray, path: Path)
             ax1.plot(pp.xy[:, 0], pp.xy[:, 1], lw=1.0)
     ax1.set_xlabel("chart x (arc length across the axis) [m]")
     ax1.set_ylabel("chart y (along the axis) [m]")
-    ax1.set_title("surface chart: stain before (grey) / after (black), pressed paths")
+    ax1.set_title("chart: stain before (grey) / after (black), pressed paths", fontsize=10)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
@@ -131,13 +131,16 @@ def main() -> None:
         Path(args.output_dir)
         / f"{args.surface}_{args.material}_{args.seed}_{time.strftime('%H%M%S')}"
     )
-    surface = curved_surface(args.surface, args.radius_m)
-    executor = load_executor("pinocchio").on_surface(
+    factory = load_executor("pinocchio")
+    T_cap = factory.default_capture_pose()  # the simulated cell's camera pose
+    surface = curved_surface(args.surface, args.radius_m, T_cap)
+    executor = factory.on_surface(
         surface,
         seed=args.seed,
         layout=args.layout,
         material=args.material,
         camera_frame=CaptureFrame.orthographic(),
+        T_base_cap=T_cap,
     )
     initial_chart_mask = executor.env.mask().copy()
     planner = make_planner(args.planner, seed=args.seed)
@@ -155,7 +158,7 @@ def main() -> None:
     print(f"CS           {result.cs_before_post:.2f}")
     print(f"|F - 20 N|   {stats['force_rms_n']:.3f} N rms after contact settles")
     print(
-        f"alignment    {stats['alignment_mean_deg']:.3f} deg mean, {stats['alignment_max_deg']:.3f} deg max (tool z vs -n)"
+        f"alignment    {stats['alignment_mean_deg']:.4f} deg mean, {stats['alignment_max_deg']:.4f} deg max (tool z vs -n)"
     )
     print(f"time         {result.sim_time_s:.1f} s simulated in {wall:.1f} s wall")
     plot_force(result.reports, executor.controller_config.force_setpoint_n, out / "force.png")

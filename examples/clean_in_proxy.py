@@ -22,7 +22,7 @@ def main() -> None:
     ap.add_argument("--layout", default="simple", help="simple | complex | solid | a mask PNG")
     ap.add_argument("--material", default="ketchup")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--max_strokes", type=int, default=20)
+    ap.add_argument("--max_strokes", type=int, default=12)
     ap.add_argument("--no_post", action="store_true", help="skip the post-processing phase")
     ap.add_argument("--output_dir", default="runs/clean_in_proxy")
     args = ap.parse_args()

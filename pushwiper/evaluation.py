@@ -877,7 +877,7 @@ def plot_mask_strip(results: Sequence[dict], path: str | Path, max_steps: int = 
                 )
             cv2.rectangle(tile, (0, 0), (tile_hw[1] - 1, tile_hw[0] - 1), (180, 180, 180), 1)
             tiles.append(tile)
-        label = np.full((tile_hw[0], 110, 3), 255, np.uint8)
+        label = np.full((tile_hw[0], 150, 3), 255, np.uint8)
         name = {"push_wiper": "Push-Wiper", "fc": "FC", "po": "PO"}[method]
         where = f"{case['material']} {case['layout']} #{case['trial']}"
         font = cv2.FONT_HERSHEY_SIMPLEX

@@ -149,25 +149,39 @@ def summary_text(run: RunRecord) -> str:
 
 
 def mask_strip(
-    masks: list[np.ndarray], *, height_px: int = 120, labels: list[str] | None = None
+    masks: list[np.ndarray],
+    *,
+    height_px: int = 120,
+    labels: list[str] | None = None,
+    per_row: int = 8,
 ) -> np.ndarray:
-    """(H, W, 3) uint8 RGB strip of masks side by side (stain dark on white), labelled."""
+    """(H, W, 3) uint8 RGB picture of masks side by side (stain dark on white), labelled,
+    wrapped into rows of at most ``per_row`` tiles."""
     import cv2
 
     if not masks:
         raise InvalidInputError("masks must hold at least one mask")
+    if labels is not None and len(labels) != len(masks):
+        raise InvalidInputError(f"labels must match masks: {len(labels)} != {len(masks)}")
+    h0, w0 = masks[0].shape
+    width = max(1, round(w0 * height_px / h0))
     tiles = []
     for i, m in enumerate(masks):
-        h, w = m.shape
-        width = max(1, round(w * height_px / h))
         img = np.where(m, 40, 255).astype(np.uint8)
         img = cv2.resize(img, (width, height_px), interpolation=cv2.INTER_AREA)
         rgb = np.repeat(img[:, :, None], 3, axis=2)
         if labels is not None:
             cv2.putText(rgb, labels[i], (4, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (200, 30, 30), 1)
-        rgb[:, -2:] = (120, 120, 120)  # separator
+        rgb[:, -2:] = (120, 120, 120)  # separators
+        rgb[-2:, :] = (120, 120, 120)
         tiles.append(rgb)
-    return np.hstack(tiles)
+    blank = np.full_like(tiles[0], 255)
+    rows = []
+    for r in range(0, len(tiles), per_row):
+        row = tiles[r : r + per_row]
+        row += [blank] * (min(per_row, len(tiles)) - len(row))
+        rows.append(np.hstack(row))
+    return np.vstack(rows)
 
 
 def write_pictures(run: RunRecord, out_dir: str | Path | None = None) -> list[Path]:

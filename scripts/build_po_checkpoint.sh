@@ -5,7 +5,9 @@
 # 2. the PO dataset: for every demo push, the global sweep synthesised for the *same*
 #    mask by the pygame synthesis tool (python -m pushwiper.baselines.po_dataset),
 # 3. the same diffusion policy and trainer as Push-Wiper (pushwiper train), with the
-#    same flags as the Push-Wiper checkpoint (2000 steps, batch 64, seed 0, CPU),
+#    same flags as the Push-Wiper checkpoint (batch 64, seed 0, CPU) except the step
+#    count: PO_STEPS=400 fits the 10-minute budget on the shared 2-core CPU (Push-Wiper
+#    used 2000; set PO_STEPS=2000 for an exact match),
 # 4. the EMA weights + config copied into the package.
 #
 # Deterministic for the seeds below on the same machine and library versions.
@@ -14,19 +16,19 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 PY=${PY:-python}
-DEMO=${DEMO:-outputs/demos}
+DEMO=${DEMO:-outputs/pushwiper_dp/demos}  # the demos of scripts/reproduce_checkpoint.sh
 WORK=${WORK:-outputs/po_build}
-PO_STEPS=${PO_STEPS:-2000}
+PO_STEPS=${PO_STEPS:-400}
 SEED=${SEED:-0}
-THREADS=${THREADS:-0}
+THREADS=${THREADS:-1}
 DEST=pushwiper/checkpoints/po_dp
 
 if [ ! -f "$DEMO/meta/info.json" ]; then
-  "$PY" -m pushwiper.cli collect --output_dir "$DEMO" --seed "$SEED" --no_progress
+  "$PY" -m pushwiper.cli collect --output_dir "$DEMO" --tasks 150 --seed "$SEED" --max_strokes 6 --no_progress
 fi
 "$PY" -m pushwiper.baselines.po_dataset "$DEMO" "$WORK/dataset" --no_progress
 "$PY" -m pushwiper.cli train --dataset.root "$WORK/dataset" --output_dir "$WORK/train" \
-  --steps "$PO_STEPS" --batch_size 64 --seed "$SEED" --policy.device cpu --num_threads "$THREADS" --no_progress
+  --steps "$PO_STEPS" --val_every 200 --batch_size 64 --seed "$SEED" --policy.device cpu --num_threads "$THREADS" --no_progress
 mkdir -p "$DEST"
 cp "$WORK/train/last/pretrained_model/config.json" "$WORK/train/last/pretrained_model/model.safetensors" "$DEST/"
 ls -l "$DEST"

@@ -70,6 +70,7 @@ def test_two_epoch_smoke_run_end_to_end(tmp_path):
         seed=0,
         device="cpu",
         val_fraction=0.1,
+        num_threads=1,
     )
     res = train(ds, tmp_path / "run", policy=SMALL, config=cfg, progress=False, log=lambda *_: None)
     assert res.steps == steps and math.isfinite(res.train_loss) and res.val_loss is not None
@@ -101,7 +102,13 @@ def test_resume_needs_a_state(tmp_path):
 def test_training_is_seeded(tmp_path):
     ds = _demos(tmp_path / "demos", n=4)
     cfg = TrainConfig(
-        steps=3, batch_size=8, warmup_steps=1, val_every=3, device="cpu", val_fraction=0.0
+        steps=3,
+        batch_size=8,
+        warmup_steps=1,
+        val_every=3,
+        device="cpu",
+        val_fraction=0.0,
+        num_threads=1,
     )
     a = train(ds, tmp_path / "a", policy=SMALL, config=cfg, progress=False, log=lambda *_: None)
     b = train(ds, tmp_path / "b", policy=SMALL, config=cfg, progress=False, log=lambda *_: None)

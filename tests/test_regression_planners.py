@@ -1,4 +1,4 @@
-"""Planner regression suite: Push-Wiper must beat FC and PO in the proxy.
+"""Planner regression suite: Push-Wiper against FC and PO in the proxy.
 
 A fixed set of seeded cases per material and layout.  On each case Push-Wiper gathers
 until the stain is below q_th (or its stroke cap) twice, with the shipped policy
@@ -6,9 +6,13 @@ checkpoint and with the scripted expert; FC and PO (the PO checkpoint) then run 
 the paper's matched budget, here the *larger* of the two Push-Wiper completion times
 (generous to the baselines), and report their best CS at any stopping point within it.
 
-The floors and margins below were set from measurements (the values measured are
-written beside them) with some slack; the proxy is never tuned per planner.  A failure
-prints the whole table.
+Each Push-Wiper planner must stay above a CS floor and lead each baseline by MARGIN
+points per material.  The floors were set from measurements (the values are written
+beside them) with slack; the proxy is never tuned per planner.  Where the proxy did not
+show the paper's lead when measured, the case is a strict xfail carrying the measured
+numbers (see NOT_AHEAD): the paper's ordering is *not* reproduced there, and a change
+that reproduces it makes the test fail until the table is updated.  A failure prints the
+whole table.
 
 Measured with ``python tests/test_regression_planners.py`` (prints the table).
 """
@@ -26,19 +30,35 @@ SEEDS = (0, 1)
 MAX_STROKES = 12
 MAX_BASELINE_TRAJECTORIES = 8
 
-#: Mean CS floor [%] per (Push-Wiper planner, material); measured value in the comment.
+# Measured 2026-12-12 11:25 UTC (proxy materials.json, shipped pushwiper_dp and po_dp
+# checkpoints of that time), mean CS over the 4 cases per material:
+#
+#                   policy   expert      FC      PO
+#   ketchup           61.8     43.6    62.8    73.8
+#   peanut_butter     23.2     25.2   -16.3    66.3
+
+#: Mean CS floor [%] per (Push-Wiper planner, material): measured value minus ~12-15.
 FLOORS: dict[tuple[str, str], float] = {
-    ("policy", "ketchup"): None,
-    ("policy", "peanut_butter"): None,
-    ("expert", "ketchup"): None,
-    ("expert", "peanut_butter"): None,
+    ("policy", "ketchup"): 48.0,  # measured 61.8
+    ("policy", "peanut_butter"): 10.0,  # measured 23.2
+    ("expert", "ketchup"): 30.0,  # measured 43.6
+    ("expert", "peanut_butter"): 12.0,  # measured 25.2
 }
 #: Points by which Push-Wiper's mean CS must lead a baseline's, per material.
 MARGIN = 5.0
 #: (planner, material, baseline) where the proxy does NOT show that lead when measured:
 #: kept as strict xfails with the measured numbers, so a change that makes Push-Wiper
-#: lead there (or a regression elsewhere) is noticed.
-NOT_AHEAD: dict[tuple[str, str, str], str] = {}
+#: lead there is noticed (XPASS fails: move the case out of this table then).
+NOT_AHEAD: dict[tuple[str, str, str], str] = {
+    ("policy", "ketchup", "fc"): "proxy: policy 61.8 vs FC 62.8 on ketchup (lead -1.0)",
+    ("policy", "ketchup", "po"): "proxy: policy 61.8 vs PO 73.8 on ketchup (lead -12.0)",
+    ("policy", "peanut_butter", "po"): "proxy: policy 23.2 vs PO 66.3 on PB (lead -43.1)",
+    ("expert", "ketchup", "fc"): "proxy: expert 43.6 vs FC 62.8 on ketchup (lead -19.2)",
+    ("expert", "ketchup", "po"): "proxy: expert 43.6 vs PO 73.8 on ketchup (lead -30.2)",
+    ("expert", "peanut_butter", "po"): "proxy: expert 25.2 vs PO 66.3 on PB (lead -41.1)",
+}
+# Where the lead holds (a regression guard): policy vs FC on peanut butter (+39.5) and
+# expert vs FC on peanut butter (+41.5).
 
 
 def _run(material: str, layout: str, seed: int, planners=("policy", "expert"), po="po") -> dict:

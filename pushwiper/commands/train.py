@@ -25,7 +25,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--policy.path",
         dest="policy_path",
         default=None,
-        help="resume from this training output folder (its last checkpoint)",
+        help="resume from this run (output folder, its last/ or pretrained_model/ folder)",
     )
     parser.add_argument("--num_threads", type=int, default=0, help="torch CPU threads (0: default)")
     parser.add_argument("--no_progress", action="store_true")
@@ -34,7 +34,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from pushwiper.errors import InvalidInputError
     from pushwiper.policy.config import TrainConfig
     from pushwiper.policy.train import train
 
@@ -49,14 +48,7 @@ def run(args: argparse.Namespace) -> int:
         num_threads=args.num_threads,
         warmup_steps=min(200, max(0, args.steps // 10)),
     )
-    resume = False
-    if args.policy_path is not None:
-        if Path(args.policy_path).resolve() != Path(args.output_dir).resolve():
-            raise InvalidInputError(
-                "--policy.path must be the --output_dir of the run to resume "
-                f"(got {args.policy_path} and {args.output_dir})"
-            )
-        resume = True
+    resume = False if args.policy_path is None else Path(args.policy_path)
     res = train(
         args.dataset_root, args.output_dir, config=cfg, resume=resume, progress=not args.no_progress
     )

@@ -48,6 +48,14 @@ class TrainResult:
     num_train_samples: int
 
 
+def resume_state_path(run: Path) -> Path:
+    """The training state of a run folder, its ``last`` folder or its checkpoint folder."""
+    for cand in (run / LAST / STATE_FILE, run / STATE_FILE, run.parent / STATE_FILE):
+        if cand.exists():
+            return cand
+    raise CheckpointError(f"cannot resume: no {STATE_FILE} under {run}")
+
+
 def lr_factor(step: int, warmup: int, total: int) -> float:
     """Linear warm-up to 1 over ``warmup`` steps, then cosine decay to 0 at ``total``."""
     if step < warmup:
@@ -106,13 +114,15 @@ def train(
     *,
     policy: PolicyConfig | None = None,
     config: TrainConfig | None = None,
-    resume: bool = False,
+    resume: bool | str | os.PathLike = False,
     progress: bool = True,
     log=print,
 ) -> TrainResult:
     """Train a diffusion policy on a :class:`DemoDataset`; returns the summary.
 
-    ``resume=True`` continues from ``output_dir/last`` (its stored configs win).
+    ``resume=True`` continues from ``output_dir/last``; ``resume=PATH`` from another run
+    (its output folder, its ``last`` folder or its ``pretrained_model`` folder).  The
+    stored policy/train configs win, except ``config.steps`` when ``config`` is given.
     """
     import torch
 
@@ -123,10 +133,9 @@ def train(
     ds = dataset if isinstance(dataset, DemoDataset) else DemoDataset(dataset)
     state_path = out / LAST / STATE_FILE
     saved = None
-    if resume:
-        if not state_path.exists():
-            raise CheckpointError(f"cannot resume: {state_path} does not exist")
-        saved = torch.load(state_path, map_location="cpu", weights_only=True)
+    if resume is not False:
+        src = resume_state_path(out if resume is True else Path(resume))
+        saved = torch.load(src, map_location="cpu", weights_only=True)
         policy = PolicyConfig.from_dict(saved["policy"])
         old = TrainConfig.from_dict(saved["train"])
         new_steps = config.steps if config is not None else old.steps

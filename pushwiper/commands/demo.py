@@ -1,0 +1,101 @@
+"""Clean a proxy stain end to end on built-in defaults, and show it.
+
+The whole Push-Wiper cycle through the same runner that drives a real UR7e: the
+shipped diffusion-policy checkpoint plans each stroke from the 96x96 mask, ASPI turns
+it into a 100 Hz trajectory, the pymunk proxy executes it pressed at 20 N, the sponge is
+scraped, and so on until fewer than 100 stain pixels remain (or the stroke cap); then
+the post-processing primitives (dab, scrape, rinse, squeeze, final wipe).
+
+Writes ``OUTPUT_DIR/run`` (every mask, stroke and report; ``pushwiper report`` reads it),
+``OUTPUT_DIR/demo.gif`` (or ``.mp4``) and prints the cleaning score before and after
+post-processing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--material",
+        default="ketchup",
+        help="ketchup, peanut_butter, liquid, solid, pepper_sauce, oyster_sauce",
+    )
+    parser.add_argument("--layout", default="complex", help="simple, complex, solid or a mask PNG")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--planner", default="policy", help="policy (default), expert, po or fc")
+    parser.add_argument(
+        "--policy.path",
+        dest="policy_path",
+        default=None,
+        help="checkpoint folder for --planner policy (default: the shipped one)",
+    )
+    parser.add_argument("--max_strokes", type=int, default=15)
+    parser.add_argument("--no_post", action="store_true", help="skip post-processing")
+    parser.add_argument("--output_dir", default="runs/demo")
+    parser.add_argument(
+        "--video",
+        default="demo.gif",
+        help="video file name inside --output_dir (.gif or .mp4); '' = none",
+    )
+    parser.add_argument("--fps", type=float, default=6.0, help="video frames per simulated second")
+
+
+def run(args: argparse.Namespace) -> int:
+    import os
+
+    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
+
+    from pushwiper.planning import make_planner
+    from pushwiper.registry import make_executor
+    from pushwiper.run_report import load_run, summary_text, write_pictures
+    from pushwiper.runner import clean
+    from pushwiper.sim.video import VideoWriter
+
+    out = Path(args.output_dir)
+    run_dir = (
+        out / f"run_{args.material}_{args.layout}_{args.seed}_{time.strftime('%Y%m%d-%H%M%S')}"
+    )
+    executor = make_executor("sim", seed=args.seed, layout=args.layout, material=args.material)
+    kwargs = {"seed": args.seed}
+    if args.planner == "policy" and args.policy_path:
+        kwargs["checkpoint_dir"] = args.policy_path
+    planner = make_planner(args.planner, **kwargs)
+
+    writer = None
+    if args.video:
+        out.mkdir(parents=True, exist_ok=True)
+        writer = VideoWriter(out / args.video, fps=10.0)
+        executor.env.start_recording(writer.add, fps=args.fps)
+    t0 = time.perf_counter()
+    try:
+        result = clean(
+            executor,
+            planner,
+            max_strokes=args.max_strokes,
+            post_process=not args.no_post,
+            run_dir=run_dir,
+            meta={
+                "layout": args.layout,
+                "material": args.material,
+                "seed": args.seed,
+                "planner": args.planner,
+            },
+        )
+    finally:
+        if writer is not None:
+            executor.env.stop_recording()
+            video = writer.close()
+    wall = time.perf_counter() - t0
+    record = load_run(run_dir)
+    print(summary_text(record))
+    for p in write_pictures(record):
+        print(f"wrote        {p}")
+    if writer is not None:
+        print(f"wrote        {video}")
+    print(f"wall time    {wall:.1f} s for {result.sim_time_s:.0f} s of simulated cleaning")
+    return 0
