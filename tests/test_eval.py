@@ -254,9 +254,12 @@ def _strip_wall(results):
 
 
 def test_jobs_1_and_2_give_identical_results():
+    """Shipped policy and PO checkpoints (torch sampling) in one process and in two."""
     pytest.importorskip("pymunk")
-    pytest.importorskip("pushwiper.sim", reason="proxy not built").StainEnv  # noqa: B018
-    cases = build_cases(_tiny(1))[:2]
+    pytest.importorskip("torch")
+    cfg = EvalConfig.quick(tables=("main",), trials=1, max_strokes=2, max_baseline_trajectories=2)
+    assert (cfg.push_wiper, cfg.po) == ("policy", "po")
+    cases = build_cases(cfg)[1:3]
     a = run_cases(cases, jobs=1, progress=False)
     b = run_cases(cases, jobs=2, progress=False)
     assert _strip_wall(a) == _strip_wall(b)

@@ -22,7 +22,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--table",
         choices=TABLE_CHOICES,
         default="all",
-        help="which table to run (all = main, unseen, post; curved needs the robot extra)",
+        help="which table to run (all = main, unseen, post and curved)",
     )
     parser.add_argument(
         "--trials", type=int, default=None, help="trials per cell (default 10; quick 1)"
@@ -57,7 +57,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from pushwiper.evaluation import EvalConfig, evaluate
 
-    tables = ("main", "unseen", "post") if args.table == "all" else (args.table,)
+    tables = ("main", "unseen", "post", "curved") if args.table == "all" else (args.table,)
     overrides: dict = {
         "tables": tables,
         "seed": args.seed,
