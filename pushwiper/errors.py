@@ -46,12 +46,15 @@ class SurfaceMissError(PushWiperError, ValueError):
 class TrajectoryRefused(PushWiperError):
     """A trajectory violates a limit (workspace, joint, speed, singularity) and was not executed.
 
-    Raised *before* anything moves.  ``index`` names the first offending sample (or None).
+    Raised *before* anything moves.  ``index`` names the first offending sample (or None),
+    ``reason`` is a short machine-readable cause (``"unreachable"``, ``"joint_limit"``,
+    ``"joint_speed"``, ``"singularity"``, ``"workspace"``, ``"speed"`` ...) or None.
     """
 
-    def __init__(self, message: str, index: int | None = None) -> None:
+    def __init__(self, message: str, index: int | None = None, reason: str | None = None) -> None:
         super().__init__(message)
         self.index = index
+        self.reason = reason
 
 
 class ExecutionFault(PushWiperError):

@@ -234,10 +234,69 @@ def pile_xy(obs: Observation) -> tuple[float, float] | None:
     return float(xy[0]), float(xy[1])
 
 
-def _scrape(obs: Observation, surface) -> object:
+def _scrape(obs: Observation, surface, stations=None) -> object:
     from pushwiper import postprocess
 
-    return postprocess.scrape(obs.T_base_cap, surface=surface)
+    return postprocess.scrape(obs.T_base_cap, surface=surface, stations=stations)
+
+
+def residue_sites(obs: Observation, min_area_px: int) -> list[tuple[float, float]]:
+    """Capture-plane centroids [m] of every stain region of at least ``min_area_px``
+    pixels, largest first: the residue piles the post-processing phase dabs."""
+    import cv2
+
+    m = obs.mask.astype(np.uint8)
+    _, _, stats, centroids = cv2.connectedComponentsWithStats(m, connectivity=8)
+    order = 1 + np.argsort(-stats[1:, cv2.CC_STAT_AREA], kind="stable")
+    keep = [k for k in order if stats[k, cv2.CC_STAT_AREA] >= max(1, min_area_px)]
+    if not keep:
+        return []
+    xy = obs.frame.pixels_to_metres(centroids[keep])
+    return [(float(x), float(y)) for x, y in xy]
+
+
+def _post_process(executor, obs, surface, q_th_px, dab_rounds, fail, log) -> Observation:
+    """The post-processing phase: dab every residue pile (scraping the sponge after each
+    dab) for up to ``dab_rounds`` rounds while a round still lowers the stain area, then
+    rinse, squeeze and the final full-coverage wipe with a clean sponge.
+
+    The paper's primitive order is kept (dab, scrape, rinse, squeeze, final wipe); the dab
+    and scrape pair is repeated per pile because a sponge lifts at most its capacity per
+    dab, and a final wipe over an un-lifted pile smears it.
+    """
+    from pushwiper import postprocess
+
+    done: list[dict] = []
+    kw = {"stations": getattr(executor, "stations", None)}
+
+    def run(prim) -> None:
+        try:
+            rep = executor.run_primitive(prim)
+        except ExecutionFault as exc:
+            fail(exc)
+            raise
+        done.append({"kind": prim.kind, "duration_s": rep.duration_s, "fault": rep.fault})
+
+    pixels = int(np.count_nonzero(obs.mask))
+    for _ in range(dab_rounds):
+        sites = residue_sites(obs, q_th_px)
+        if not sites:
+            break
+        for xy in sites:
+            run(postprocess.dab(xy, obs.T_base_cap, surface, **kw))
+            run(postprocess.scrape(obs.T_base_cap, surface, **kw))
+        obs = executor.observe()
+        now = int(np.count_nonzero(obs.mask))
+        if now > 0.95 * pixels:  # this round lifted (almost) nothing more
+            break
+        pixels = now
+    run(postprocess.rinse(obs.T_base_cap, surface, **kw))
+    run(postprocess.squeeze(obs.T_base_cap, surface, **kw))
+    run(postprocess.final_wipe(obs.T_base_cap, obs.frame, surface, **kw))
+    post_obs = executor.observe()
+    if log is not None:
+        log.post(post_obs, done)
+    return post_obs
 
 
 def clean(
@@ -248,6 +307,7 @@ def clean(
     max_strokes: int = 30,
     time_budget_s: float | None = None,
     post_process: bool = True,
+    dab_rounds: int = 3,
     run_dir: str | Path | None = None,
     aspi_config=None,
     surface=None,
@@ -266,6 +326,9 @@ def clean(
         time_budget_s: executor seconds available to the gathering phase; a stroke whose
             trajectory would end past it is not started (the paper's matched budget).
         post_process: run the post-processing phase afterwards.
+        dab_rounds: rounds of dabbing every residue pile of >= ``q_th_px`` pixels (a
+            scrape after each dab) before rinse, squeeze and the final wipe; a round
+            that lowers the stain area by less than 5 % ends the dabbing.
         run_dir: folder to log every step into (must not hold a run yet); None = no log.
         aspi_config: :class:`pushwiper.aspi.ASPIConfig` for the stroke trajectories.
         surface: the surface ASPI maps strokes onto; None = the executor's ``surface``
@@ -294,6 +357,12 @@ def clean(
         or max_strokes < 0
     ):
         raise InvalidInputError(f"max_strokes must be an integer >= 0, got {max_strokes!r}")
+    if (
+        isinstance(dab_rounds, bool)
+        or not isinstance(dab_rounds, (int, np.integer))
+        or dab_rounds < 0
+    ):
+        raise InvalidInputError(f"dab_rounds must be an integer >= 0, got {dab_rounds!r}")
     if time_budget_s is not None:
         positive(time_budget_s, "time_budget_s")
     if not callable(getattr(planner, "plan", None)):
@@ -411,9 +480,12 @@ def clean(
         reports.append(report)
         if log is not None:
             log.stroke(len(strokes), stroke, report)
+        if report.fault is not None:  # a faulted executor is not asked to scrape
+            stop = "fault"
+            break
         if scrape_after_stroke:
             try:
-                executor.run_primitive(_scrape(obs, surf))
+                executor.run_primitive(_scrape(obs, surf, getattr(executor, "stations", None)))
             except ExecutionFault as exc:
                 _fail(exc)
                 raise
@@ -424,36 +496,15 @@ def clean(
         if log is not None:
             log.observation(len(strokes), obs, n)
             log.attach_pending()
-        if report.fault is not None:
-            stop = "fault"
-            break
 
     t_gather = float(executor.elapsed_s)
     post_obs = None
     if post_process:
-        from pushwiper import postprocess
-
-        pile = pile_xy(obs)
-        prims = postprocess.post_processing_sequence(
-            (0.0, 0.0) if pile is None else pile, obs.T_base_cap, obs.frame, surf
-        )
-        if pile is None:  # nothing left to dab on
-            prims = [p for p in prims if p.kind != "dab"]
-        done = []
-        for prim in prims:
-            try:
-                rep = executor.run_primitive(prim)
-            except ExecutionFault as exc:
-                _fail(exc)
-                raise
-            done.append({"kind": prim.kind, "duration_s": rep.duration_s, "fault": rep.fault})
-        post_obs = executor.observe()
-        if log is not None:
-            log.post(post_obs, done)
+        post_obs = _post_process(executor, obs, surf, q_th_px, dab_rounds, _fail, log)
     result = _result(stop, post_obs, t_gather)
     if log is not None:
         log.finish(result)
     return result
 
 
-__all__ = ["STOP_REASONS", "CleaningResult", "clean", "default_score", "pile_xy"]
+__all__ = ["STOP_REASONS", "CleaningResult", "clean", "default_score", "pile_xy", "residue_sites"]

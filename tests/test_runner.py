@@ -200,6 +200,12 @@ def test_a_faulted_stroke_ends_the_gathering_phase():
     )
 
 
+def test_a_faulted_executor_is_not_asked_to_scrape():
+    ex = WipeFake(_square_mask(), fault_at=1)
+    res = clean(ex, ColumnPlanner(), post_process=False, scrape_after_stroke=True)
+    assert res.stop_reason == "fault" and ex.primitives == []
+
+
 def test_an_execution_fault_is_raised_and_the_run_folder_closed(tmp_path):
     with pytest.raises(ExecutionFault):
         clean(
@@ -276,7 +282,11 @@ def test_seeded_sim_episode_is_deterministic_and_fully_logged(tmp_path):
     # post-processing ran the paper's sequence after the gathering phase
     run = load_run(tmp_path / "a")
     kinds = [p["kind"] for p in run.meta["post"]["primitives"]]
-    assert kinds == ["dab", "scrape", "rinse", "squeeze", "final_wipe"]
+    # (dab, scrape) per residue pile and round, then rinse, squeeze, final wipe
+    assert kinds[-3:] == ["rinse", "squeeze", "final_wipe"]
+    pairs = kinds[:-3]
+    assert len(pairs) >= 2 and len(pairs) % 2 == 0
+    assert pairs == ["dab", "scrape"] * (len(pairs) // 2)
     np.testing.assert_array_equal(run.post_mask, a.post_mask)
     assert a.cs_after_post == pytest.approx((1 - a.post_pixels / a.stain_pixels[0]) * 100)
     # the proxy's clock: every stroke, scrape and primitive is accounted
@@ -285,3 +295,27 @@ def test_seeded_sim_episode_is_deterministic_and_fully_logged(tmp_path):
     # a different seed gives a different episode
     _, c = _sim_episode(seed=5)
     assert c.stain_pixels != a.stain_pixels
+
+
+def test_dabbing_residue_piles_before_the_final_wipe_stops_it_smearing():
+    """A final full-coverage wipe over un-lifted ketchup smears it (measured CS -234 on
+    this case); dabbing every pile first (a scrape after each dab) lifts it (CS +51.6)."""
+    from pushwiper.executors.sim import SimExecutor
+    from pushwiper.planning import make_planner
+
+    cs = {}
+    for rounds in (0, 3):
+        ex = SimExecutor(seed=1, layout="simple", material="ketchup")
+        r = clean(ex, make_planner("expert", seed=1), max_strokes=0, dab_rounds=rounds)
+        cs[rounds] = r.cs_after_post
+    assert cs[0] < -100.0, cs
+    assert cs[3] > 30.0, cs
+
+
+def test_dab_rounds_is_validated():
+    from pushwiper.executors.sim import SimExecutor
+    from pushwiper.planning import make_planner
+
+    ex = SimExecutor(seed=1, layout="simple", material="ketchup")
+    with pytest.raises(ValueError, match="dab_rounds"):
+        clean(ex, make_planner("expert", seed=1), dab_rounds=-1)

@@ -22,7 +22,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--table",
         choices=TABLE_CHOICES,
         default="all",
-        help="which table to run (all = main, unseen, post and curved)",
+        help="which table to run (all = main, unseen, post; curved is run on its own: it "
+        "is not parallelised yet and takes tens of minutes)",
     )
     parser.add_argument(
         "--trials", type=int, default=None, help="trials per cell (default 10; quick 1)"
@@ -57,7 +58,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from pushwiper.evaluation import EvalConfig, evaluate
 
-    tables = ("main", "unseen", "post", "curved") if args.table == "all" else (args.table,)
+    tables = ("main", "unseen", "post") if args.table == "all" else (args.table,)
     overrides: dict = {
         "tables": tables,
         "seed": args.seed,
