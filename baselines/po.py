@@ -24,9 +24,8 @@ import os
 from importlib.resources import files
 from pathlib import Path
 
-from pushwiper.baselines.po_synthesis import SweepConfig, synthesise_sweep
-
 from pushwiper._validate import as_mask
+from pushwiper.baselines.po_synthesis import SweepConfig, synthesise_sweep
 from pushwiper.errors import CheckpointError, InvalidTypeError, NothingToClean
 from pushwiper.executor import Observation
 from pushwiper.stroke import Stroke

@@ -19,8 +19,8 @@ import os
 from pathlib import Path
 
 import numpy as np
-from pushwiper.baselines.po_synthesis import SweepConfig, synthesise_sweep
 
+from pushwiper.baselines.po_synthesis import SweepConfig, synthesise_sweep
 from pushwiper.errors import InvalidInputError, NothingToClean
 
 

@@ -16,10 +16,10 @@ import statistics
 import time
 
 import numpy as np
-from pushwiper.executors.ur7e import UR7eConfig, UR7eExecutor
-from pushwiper.executors.ur7e_fake import FakeUR7e
 
 from pushwiper.control import ControllerConfig
+from pushwiper.executors.ur7e import UR7eConfig, UR7eExecutor
+from pushwiper.executors.ur7e_fake import FakeUR7e
 from pushwiper.trajectory import PoseTrajectory
 
 START = (0.40, 0.0, 0.05, math.pi, 0.0, 0.0)

@@ -48,8 +48,6 @@ def main() -> int:
     if not args.fake and not args.robot_ip:
         ap.error("--robot-ip is required unless --fake is given")
 
-    from pushwiper.executors.ur7e import UR7eConfig, UR7eExecutor
-
     from pushwiper import aspi
     from pushwiper.camera import (
         Intrinsics,
@@ -58,6 +56,7 @@ def main() -> int:
         StillCamera,
         calibrate_capture_frame,
     )
+    from pushwiper.executors.ur7e import UR7eConfig, UR7eExecutor
 
     stations = None
     if args.fake:

@@ -38,9 +38,6 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from pushwiper.executors.contact import ContactConfig, ContactModel
-from pushwiper.executors.surface_view import SurfaceView, chart_env, is_identity_view
-from pushwiper.executors.ur7e_model import UR7eConfig, UR7eModel
 
 from pushwiper._validate import positive
 from pushwiper.errors import (
@@ -50,6 +47,9 @@ from pushwiper.errors import (
     UnknownNameError,
 )
 from pushwiper.executor import ExecutionReport, Observation
+from pushwiper.executors.contact import ContactConfig, ContactModel
+from pushwiper.executors.surface_view import SurfaceView, chart_env, is_identity_view
+from pushwiper.executors.ur7e_model import UR7eConfig, UR7eModel
 from pushwiper.frames import CaptureFrame, as_transform, default_capture_pose
 from pushwiper.planar import PlanarPath
 from pushwiper.trajectory import PoseTrajectory

@@ -24,7 +24,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from pushwiper.executors.surface_view import SurfaceView, chart_env, is_identity_view
 
 from pushwiper.errors import (
     InvalidInputError,
@@ -33,6 +32,7 @@ from pushwiper.errors import (
     UnknownNameError,
 )
 from pushwiper.executor import ExecutionReport, Observation
+from pushwiper.executors.surface_view import SurfaceView, chart_env, is_identity_view
 from pushwiper.frames import CaptureFrame
 from pushwiper.planar import PlanarPath
 from pushwiper.trajectory import PoseTrajectory

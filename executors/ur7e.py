@@ -41,7 +41,6 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
-from pushwiper.executors.ur7e_math import matrix_to_pose, pose_to_matrix
 
 from pushwiper._validate import as_array, in_range, positive
 from pushwiper.errors import (
@@ -51,6 +50,7 @@ from pushwiper.errors import (
     TrajectoryRefused,
 )
 from pushwiper.executor import ExecutionReport, Observation
+from pushwiper.executors.ur7e_math import matrix_to_pose, pose_to_matrix
 from pushwiper.frames import CaptureFrame, transform_to_ur_pose, ur_pose_to_transform
 from pushwiper.trajectory import PoseTrajectory
 
@@ -988,9 +988,8 @@ class UR7eExecutor:
         ``kickWatchdog``; ``waitPeriod``.  Any failed check raises ExecutionFault before
         the command is sent.  Scalar maths on Python floats keeps a cycle well under 1 ms.
         """
-        from pushwiper.executors.ft_sensor import wrench_to_tool
-
         from pushwiper.control import ControlStatus
+        from pushwiper.executors.ft_sensor import wrench_to_tool
 
         cfg = self.config
         c, r, ft = self.rtde_c, self.rtde_r, self.ft

@@ -41,10 +41,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from pushwiper.executors.ur7e_math import matrix_to_rotvec, rotvec_to_matrix
 
 from pushwiper._validate import as_array, positive
 from pushwiper.errors import InvalidInputError
+from pushwiper.executors.ur7e_math import matrix_to_rotvec, rotvec_to_matrix
 
 #: Fault kinds understood by :class:`InjectedFault`.
 FAULT_KINDS = ("force_spike", "connection_loss", "nan_pose", "stale")

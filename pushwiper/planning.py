@@ -29,6 +29,7 @@ PLANNERS: dict[str, str] = {
     "policy": "pushwiper.policy.planner:Planner",
     "expert": "pushwiper.expert:ExpertPlanner",
     "po": "pushwiper.baselines.po:POPlanner",
+    "po_synth": "pushwiper.baselines.po:POSynthPlanner",
     "fc": "pushwiper.baselines.full_cover:FullCoverPlanner",
 }
 

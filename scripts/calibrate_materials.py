@@ -46,7 +46,6 @@ def fc_best_cs(
 ) -> tuple[float, list[float]]:
     """Best CS of repeated boustrophedon FC passes within ``budget_s`` (scrape after each)."""
     from pushwiper.baselines.full_cover import FullCoverPlanner
-
     from pushwiper.planar import PlanarPath
     from pushwiper.sim import SimConfig, StainEnv
 

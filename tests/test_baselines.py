@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from pushwiper.baselines.po import POPlanner, POSynthPlanner, po_checkpoint_dir
 from pushwiper.baselines.po_synthesis import SweepConfig, synthesise_sweep
-
 from pushwiper.errors import CheckpointError, InvalidTypeError, NothingToClean
 from pushwiper.executor import Observation
 from pushwiper.frames import CaptureFrame, default_capture_pose
@@ -58,7 +58,6 @@ def test_po_checkpoint_lives_in_the_package():
 def test_po_dataset_mirrors_the_demo_masks(tmp_path):
     pytest.importorskip("pyarrow")
     from pushwiper.baselines.po_dataset import build_po_dataset
-
     from pushwiper.policy.dataset import DemoDataset, DemoWriter
 
     masks = _masks(4)

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from pushwiper.executors.contact import ContactConfig, ContactModel
 
 from pushwiper.errors import InvalidInputError
+from pushwiper.executors.contact import ContactConfig, ContactModel
 from pushwiper.surfaces import Cylinder, Plane
 
 QUIET = dict(noise_std_n=0.0, torque_noise_std_nm=0.0, sensor_tau_s=0.0, sensor_delay_s=0.0)

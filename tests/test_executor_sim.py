@@ -7,10 +7,9 @@ import pytest
 
 pytest.importorskip("pymunk")
 
-from pushwiper.executors.sim import SimExecutor
-
 from pushwiper import aspi
 from pushwiper.errors import TrajectoryRefused, UnknownNameError
+from pushwiper.executors.sim import SimExecutor
 from pushwiper.planar import PlanarPath
 from pushwiper.sim import StainEnv
 from pushwiper.stroke import Stroke

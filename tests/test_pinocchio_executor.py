@@ -10,15 +10,14 @@ import pytest
 
 pytest.importorskip("pinocchio")
 
+from pushwiper import aspi
+from pushwiper.errors import TrajectoryRefused
 from pushwiper.executors.pinocchio import (
     PinocchioExecutor,
     cell_capture_pose,
     trapezoid_joint_move,
 )
 from pushwiper.executors.surface_view import SurfaceView, is_identity_view
-
-from pushwiper import aspi
-from pushwiper.errors import TrajectoryRefused
 from pushwiper.frames import CaptureFrame
 from pushwiper.stroke import Stroke
 from pushwiper.surfaces import Cylinder, Plane

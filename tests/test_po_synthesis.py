@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+
 from pushwiper.baselines.po_synthesis import (
     COLOR_END,
     COLOR_STAIN,
@@ -23,7 +24,6 @@ from pushwiper.baselines.po_synthesis import (
     synthesise_sweep,
     synthesise_sweep_path,
 )
-
 from pushwiper.errors import InvalidInputError, InvalidTypeError, NothingToClean
 from pushwiper.frames import CaptureFrame
 from pushwiper.stroke import SPONGE, Stroke

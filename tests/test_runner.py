@@ -262,7 +262,6 @@ def test_report_command_prints_the_summary_and_writes_pictures(tmp_path, capsys)
 def _sim_episode(run_dir=None, seed=4):
     pytest.importorskip("pymunk")
     from pushwiper.executors.sim import SimExecutor
-
     from pushwiper.expert import ExpertPlanner
 
     ex = SimExecutor(seed=seed, layout="simple", material="ketchup")

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from pushwiper.baselines.full_cover import FullCoverPlanner, arched, boustrophedon
 from shapely.geometry import box
 
+from pushwiper.baselines.full_cover import FullCoverPlanner, arched, boustrophedon
 from pushwiper.errors import InvalidInputError, NothingToClean
 from pushwiper.executor import Observation
 from pushwiper.frames import CaptureFrame, default_capture_pose

@@ -14,10 +14,10 @@ import pytest
 from fake_rtde import FakeUR7e
 from hypothesis import given
 from hypothesis import strategies as st
-from pushwiper.executors.ur7e import UR7eConfig, UR7eExecutor
 
 from pushwiper.camera import StillCamera
 from pushwiper.errors import ExecutionFault
+from pushwiper.executors.ur7e import UR7eConfig, UR7eExecutor
 from pushwiper.frames import CaptureFrame, default_capture_pose
 from pushwiper.stroke import resample_polyline
 from pushwiper.teleop import (

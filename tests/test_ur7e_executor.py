@@ -15,9 +15,9 @@ import pytest
 from fake_rtde import MOTION_METHODS, FakeUR7e, InjectedFault
 from hypothesis import given
 from hypothesis import strategies as st
-from pushwiper.executors.ur7e import UR7eConfig, UR7eExecutor, check_trajectory_limits
 
 from pushwiper.errors import ExecutionFault, InvalidInputError, TrajectoryRefused
+from pushwiper.executors.ur7e import UR7eConfig, UR7eExecutor, check_trajectory_limits
 from pushwiper.trajectory import PoseTrajectory
 
 DOWN_QUAT = (1.0, 0.0, 0.0, 0.0)  # tool z = base -z, tool x = base x (x, y, z, w)

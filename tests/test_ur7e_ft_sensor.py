@@ -10,6 +10,9 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
+
+from pushwiper.errors import ExecutionFault, InvalidInputError
 from pushwiper.executors.ft_sensor import (
     KWR75_REQUEST,
     FTSensor,
@@ -25,9 +28,6 @@ from pushwiper.executors.ur7e_math import (
     pose_to_matrix,
     rotvec_to_matrix,
 )
-from scipy.spatial.transform import Rotation
-
-from pushwiper.errors import ExecutionFault, InvalidInputError
 
 finite = st.floats(-500.0, 500.0, allow_nan=False)
 wrenches = st.lists(finite, min_size=6, max_size=6).map(np.array)

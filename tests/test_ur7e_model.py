@@ -11,9 +11,8 @@ from hypothesis import strategies as st
 
 pytest.importorskip("pinocchio")
 
-from pushwiper.executors.ur7e_model import UR7eConfig, UR7eModel
-
 from pushwiper.errors import InvalidInputError, TrajectoryRefused
+from pushwiper.executors.ur7e_model import UR7eConfig, UR7eModel
 
 # Universal Robots' published UR5e DH table (= UR7e), typed in again on purpose.
 D = [0.1625, 0.0, 0.0, 0.1333, 0.0997, 0.0996]
