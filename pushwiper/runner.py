@@ -240,23 +240,48 @@ def _scrape(obs: Observation, surface, stations=None) -> object:
     return postprocess.scrape(obs.T_base_cap, surface=surface, stations=stations)
 
 
-def residue_sites(obs: Observation, min_area_px: int) -> list[tuple[float, float]]:
-    """Capture-plane centroids [m] of every stain region of at least ``min_area_px``
-    pixels, largest first: the residue piles the post-processing phase dabs."""
+def residue_sites(
+    obs: Observation, min_area_px: int = 10, max_sites: int = 24
+) -> list[tuple[float, float]]:
+    """Capture-plane dab sites [m] that cover the residue with the sponge face, largest
+    residue first.
+
+    Greedy cover: dab the centroid of the largest remaining stain region (or, if the
+    centroid misses a ring-shaped region, its median pixel), strike every stain pixel
+    under that sponge face (yaw 0) from the to-do set, repeat until no region of
+    ``min_area_px`` pixels is left or ``max_sites`` sites are chosen.
+    """
     import cv2
 
-    m = obs.mask.astype(np.uint8)
-    _, _, stats, centroids = cv2.connectedComponentsWithStats(m, connectivity=8)
-    order = 1 + np.argsort(-stats[1:, cv2.CC_STAT_AREA], kind="stable")
-    keep = [k for k in order if stats[k, cv2.CC_STAT_AREA] >= max(1, min_area_px)]
-    if not keep:
-        return []
-    xy = obs.frame.pixels_to_metres(centroids[keep])
-    return [(float(x), float(y)) for x, y in xy]
+    from pushwiper.stroke import SPONGE
+
+    todo = obs.mask.astype(np.uint8).copy()
+    hu = SPONGE.length_m / 2.0 / obs.frame.sx  # half footprint along columns [px]
+    hv = SPONGE.width_m / 2.0 / obs.frame.sy  # half footprint along rows [px]
+    h, w = todo.shape
+    sites: list[tuple[float, float]] = []
+    while len(sites) < max_sites:
+        n, labels, stats, centroids = cv2.connectedComponentsWithStats(todo, connectivity=8)
+        if n <= 1:
+            break
+        k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+        if stats[k, cv2.CC_STAT_AREA] < max(1, min_area_px):
+            break
+        u, v = centroids[k]
+        if labels[round(v), round(u)] != k:  # centroid outside the region
+            rows, cols = np.nonzero(labels == k)
+            i = np.argsort(rows * w + cols)[rows.size // 2]
+            u, v = float(cols[i]), float(rows[i])
+        u0, u1 = int(max(0, np.floor(u - hu))), int(min(w, np.ceil(u + hu) + 1))
+        v0, v1 = int(max(0, np.floor(v - hv))), int(min(h, np.ceil(v + hv) + 1))
+        todo[v0:v1, u0:u1] = 0
+        xy = obs.frame.pixels_to_metres(np.array([[u, v]]))[0]
+        sites.append((float(xy[0]), float(xy[1])))
+    return sites
 
 
-def _post_process(executor, obs, surface, q_th_px, dab_rounds, fail, log) -> Observation:
-    """The post-processing phase: dab every residue pile (scraping the sponge after each
+def _post_process(executor, obs, surface, dab_rounds, fail, log) -> Observation:
+    """The post-processing phase: dab the residue piles (scraping the sponge after each
     dab) for up to ``dab_rounds`` rounds while a round still lowers the stain area, then
     rinse, squeeze and the final full-coverage wipe with a clean sponge.
 
@@ -279,7 +304,7 @@ def _post_process(executor, obs, surface, q_th_px, dab_rounds, fail, log) -> Obs
 
     pixels = int(np.count_nonzero(obs.mask))
     for _ in range(dab_rounds):
-        sites = residue_sites(obs, q_th_px)
+        sites = residue_sites(obs)
         if not sites:
             break
         for xy in sites:
@@ -326,9 +351,10 @@ def clean(
         time_budget_s: executor seconds available to the gathering phase; a stroke whose
             trajectory would end past it is not started (the paper's matched budget).
         post_process: run the post-processing phase afterwards.
-        dab_rounds: rounds of dabbing every residue pile of >= ``q_th_px`` pixels (a
-            scrape after each dab) before rinse, squeeze and the final wipe; a round
-            that lowers the stain area by less than 5 % ends the dabbing.
+        dab_rounds: rounds of dabbing that cover the residue with the sponge face
+            (:func:`residue_sites`; a scrape after each dab) before rinse, squeeze and
+            the final wipe; a round that lowers the stain area by less than 5 % ends the
+            dabbing.
         run_dir: folder to log every step into (must not hold a run yet); None = no log.
         aspi_config: :class:`pushwiper.aspi.ASPIConfig` for the stroke trajectories.
         surface: the surface ASPI maps strokes onto; None = the executor's ``surface``
@@ -500,7 +526,7 @@ def clean(
     t_gather = float(executor.elapsed_s)
     post_obs = None
     if post_process:
-        post_obs = _post_process(executor, obs, surf, q_th_px, dab_rounds, _fail, log)
+        post_obs = _post_process(executor, obs, surf, dab_rounds, _fail, log)
     result = _result(stop, post_obs, t_gather)
     if log is not None:
         log.finish(result)

@@ -297,8 +297,8 @@ def test_seeded_sim_episode_is_deterministic_and_fully_logged(tmp_path):
 
 
 def test_dabbing_residue_piles_before_the_final_wipe_stops_it_smearing():
-    """A final full-coverage wipe over un-lifted ketchup smears it (measured CS -234 on
-    this case); dabbing every pile first (a scrape after each dab) lifts it (CS +51.6)."""
+    """A final full-coverage wipe over un-lifted ketchup smears it (measured CS -233.9 on
+    this case); dabbing the residue first (a scrape after each dab) lifts it (CS 100.0)."""
     from pushwiper.executors.sim import SimExecutor
     from pushwiper.planning import make_planner
 
@@ -308,7 +308,7 @@ def test_dabbing_residue_piles_before_the_final_wipe_stops_it_smearing():
         r = clean(ex, make_planner("expert", seed=1), max_strokes=0, dab_rounds=rounds)
         cs[rounds] = r.cs_after_post
     assert cs[0] < -100.0, cs
-    assert cs[3] > 30.0, cs
+    assert cs[3] > 80.0, cs
 
 
 def test_dab_rounds_is_validated():
@@ -318,3 +318,31 @@ def test_dab_rounds_is_validated():
     ex = SimExecutor(seed=1, layout="simple", material="ketchup")
     with pytest.raises(ValueError, match="dab_rounds"):
         clean(ex, make_planner("expert", seed=1), dab_rounds=-1)
+
+
+def test_residue_sites_cover_every_stain_region_with_the_sponge_face():
+    from pushwiper.runner import residue_sites
+    from pushwiper.stroke import sponge_corners
+
+    frame = CaptureFrame.orthographic((480, 640), (0.5, 0.4))
+    mask = np.zeros((480, 640), bool)
+    mask[50:70, 60:90] = True  # a small region
+    mask[300:420, 400:600] = True  # a pile larger than the sponge face (140 x 84 px)
+    mask[200:203, 300:303] = True  # 9 px: below min_area_px, left alone
+    obs = Observation(mask, default_capture_pose(), frame, 0.0)
+    sites = residue_sites(obs, min_area_px=10)
+    rows, cols = np.mgrid[0:480, 0:640]
+    under = np.zeros_like(mask)
+    for x, y in sites:  # brute force: rasterise every yaw-0 sponge face
+        c = frame.metres_to_pixels(sponge_corners(x, y, 0.0))
+        under |= (
+            (cols >= c[:, 0].min() - 1)
+            & (cols <= c[:, 0].max() + 1)
+            & (rows >= c[:, 1].min() - 1)
+            & (rows <= c[:, 1].max() + 1)
+        )
+    big = mask.copy()
+    big[200:203, 300:303] = False
+    assert np.all(under[big]), "a stain pixel of a dabbed region is left uncovered"
+    assert not under[200:203, 300:303].any()
+    assert 2 <= len(sites) <= 12, sites  # greedy: 10 measured (4 would tile the pile)
