@@ -7,7 +7,7 @@ scraped, and so on until fewer than 100 stain pixels remain (or the stroke cap);
 the post-processing primitives (dab, scrape, rinse, squeeze, final wipe).
 
 Writes ``OUTPUT_DIR/run`` (every mask, stroke and report; ``pushwiper report`` reads it),
-``OUTPUT_DIR/demo.gif`` (or ``.mp4``) and prints the cleaning score before and after
+``OUTPUT_DIR/demo.mp4`` (or a ``.gif``) and prints the cleaning score before and after
 post-processing.
 """
 
@@ -38,7 +38,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--output_dir", default="runs/demo")
     parser.add_argument(
         "--video",
-        default="demo.gif",
+        default="demo.mp4",
         help="video file name inside --output_dir (.gif or .mp4); '' = none",
     )
     parser.add_argument("--fps", type=float, default=6.0, help="video frames per simulated second")
