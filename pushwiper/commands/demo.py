@@ -6,9 +6,9 @@ it into a 100 Hz trajectory, the pymunk proxy executes it pressed at 20 N, the s
 scraped, and so on until fewer than 100 stain pixels remain (or the stroke cap); then
 the post-processing primitives (dab, scrape, rinse, squeeze, final wipe).
 
-Writes ``OUTPUT_DIR/run`` (every mask, stroke and report; ``pushwiper report`` reads it),
-``OUTPUT_DIR/demo.mp4`` (or a ``.gif``) and prints the cleaning score before and after
-post-processing.
+Writes ``OUTPUT_DIR/run_...`` (every mask, stroke and report; ``pushwiper report`` reads
+it), a video ``OUTPUT_DIR/run_....mp4`` (or ``.gif``) beside it, and prints the cleaning
+score before and after post-processing.  Earlier runs are never overwritten.
 """
 
 from __future__ import annotations
@@ -38,8 +38,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--output_dir", default="runs/demo")
     parser.add_argument(
         "--video",
-        default="demo.mp4",
-        help="video file name inside --output_dir (.gif or .mp4); '' = none",
+        choices=("mp4", "gif", "none"),
+        default="mp4",
+        help="video of the run, written beside its run folder as RUN_NAME.mp4 / .gif",
     )
     parser.add_argument("--fps", type=float, default=6.0, help="video frames per simulated second")
 
@@ -67,9 +68,9 @@ def run(args: argparse.Namespace) -> int:
     planner = make_planner(args.planner, **kwargs)
 
     writer = None
-    if args.video:
+    if args.video != "none":
         out.mkdir(parents=True, exist_ok=True)
-        writer = VideoWriter(out / args.video, fps=10.0)
+        writer = VideoWriter(out / f"{run_dir.name}.{args.video}", fps=10.0)
         executor.env.start_recording(writer.add, fps=args.fps)
     t0 = time.perf_counter()
     try:
