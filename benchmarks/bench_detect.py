@@ -12,24 +12,12 @@ pymunk proxy's camera render (needs the ``sim`` extra).
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
-from collections.abc import Callable
 
 import numpy as np
+from _timing import median_ms  # benchmarks/ is on sys.path when run as a script
 
 from pushwiper.mask import calibrate_detector, detect_stain, rule_votes
 from pushwiper.mask_synth import render_clean_table, render_scene
-
-
-def median_ms(fn: Callable[[], object], repeats: int) -> float:
-    fn()  # warm-up
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return 1e3 * statistics.median(times)
 
 
 def recall_precision(mask: np.ndarray, truth: np.ndarray) -> tuple[float, float]:

@@ -12,26 +12,14 @@ reference line times the hull of *all* stain pixels (what the row-extreme reduct
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
-from collections.abc import Callable
 
 import cv2
 import numpy as np
+from _timing import median_ms  # benchmarks/ is on sys.path when run as a script
 
 from pushwiper.frames import CaptureFrame
 from pushwiper.mask_synth import render_scene
 from pushwiper.objective import aggregation_cost, components, diameter
-
-
-def median_ms(fn: Callable[[], object], repeats: int) -> float:
-    fn()  # warm-up
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return 1e3 * statistics.median(times)
 
 
 def masks() -> dict[str, np.ndarray]:

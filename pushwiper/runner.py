@@ -220,20 +220,6 @@ def _name_of(obj: object) -> str:
     return n if isinstance(n, str) else type(obj).__name__
 
 
-def pile_xy(obs: Observation) -> tuple[float, float] | None:
-    """Capture-plane centroid [m] of the largest stain region (the gathered pile), or
-    None when the mask is clean."""
-    import cv2
-
-    m = obs.mask.astype(np.uint8)
-    n, _, stats, centroids = cv2.connectedComponentsWithStats(m, connectivity=8)
-    if n <= 1:
-        return None
-    k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-    xy = obs.frame.pixels_to_metres(centroids[k : k + 1])[0]
-    return float(xy[0]), float(xy[1])
-
-
 def _scrape(obs: Observation, surface, stations=None) -> object:
     from pushwiper import postprocess
 
@@ -533,4 +519,4 @@ def clean(
     return result
 
 
-__all__ = ["STOP_REASONS", "CleaningResult", "clean", "default_score", "pile_xy", "residue_sites"]
+__all__ = ["STOP_REASONS", "CleaningResult", "clean", "default_score", "residue_sites"]
