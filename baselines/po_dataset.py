@@ -20,6 +20,7 @@ import os
 
 from pushwiper.baselines.po_synthesis import SweepConfig, synthesise_sweep
 from pushwiper.errors import InvalidInputError, NothingToClean
+from pushwiper.frames import view_from_height
 
 logger = logging.getLogger(__name__)
 
@@ -73,12 +74,14 @@ def build_po_dataset(
                         f"episode {ep['key']}: mask shape {mask.shape} does not match the "
                         f"dataset frame {writer_frame.image_shape}"
                     )
+                # the mask was seen from p_cap's height: synthesise in that view's metres
+                view = view_from_height(writer_frame, float(state[2]))
                 try:
-                    stroke = synthesise_sweep(mask, writer_frame, config)
+                    stroke = synthesise_sweep(mask, view, config)
                 except NothingToClean:
                     skipped += 1
                     continue
-                writer.add(mask, state, stroke.actions)
+                writer.add(mask, state, stroke.actions, frame=view)
                 written += 1
             writer.end_episode(source=str(demo_root), source_key=ep["key"])
             if bar:

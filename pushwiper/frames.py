@@ -276,10 +276,96 @@ def transform_to_ur_pose(T: np.ndarray) -> np.ndarray:
     return np.concatenate((T[:3, 3], Rotation.from_matrix(T[:3, :3]).as_rotvec()))
 
 
-def default_capture_pose(height_m: float = 0.45) -> np.ndarray:
+#: Height [m] above the table of the default capture pose; the proxy's ``work_area_m``
+#: is the view from this height.
+DEFAULT_CAPTURE_HEIGHT_M = 0.45
+
+
+def default_capture_pose(height_m: float = DEFAULT_CAPTURE_HEIGHT_M) -> np.ndarray:
     """``T_base_cap`` of a camera ``height_m`` above a table plane z = 0, looking down.
 
     Capture z = base -z (towards the table), capture x = base x, capture y = base -y.
     """
-    R = np.diag([1.0, -1.0, -1.0])
-    return transform_from(np.array([0.45, 0.0, positive(height_m, "height_m")]), R)
+    return capture_pose(height_m=height_m)
+
+
+def capture_pose(
+    x_m: float = 0.45,
+    y_m: float = 0.0,
+    height_m: float = DEFAULT_CAPTURE_HEIGHT_M,
+    yaw_rad: float = 0.0,
+) -> np.ndarray:
+    """``T_base_cap`` of a camera at base ``(x_m, y_m, height_m)`` looking straight down
+    at the table plane z = 0, its x axis turned by ``yaw_rad`` about base z.
+
+    ``yaw_rad = 0`` is :func:`default_capture_pose`'s orientation (capture x = base x,
+    capture y = base -y, capture z = base -z).
+    """
+    for v, name in ((x_m, "x_m"), (y_m, "y_m"), (yaw_rad, "yaw_rad")):
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+            raise InvalidTypeError(f"{name} must be a number, got {type(v).__name__}")
+        if not np.isfinite(v):
+            raise InvalidInputError(f"{name} must be finite, got {v}")
+    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
+    Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    R = Rz @ np.diag([1.0, -1.0, -1.0])
+    return transform_from(np.array([float(x_m), float(y_m), positive(height_m, "height_m")]), R)
+
+
+def capture_height(T_base_cap: np.ndarray, name: str = "T_base_cap") -> float:
+    """Height [m] above the table plane z = 0 of a capture pose that looks straight down.
+
+    Raises InvalidInputError when the camera's z axis is not base -z (within 1e-6) or
+    the camera is not above the table."""
+    T = as_transform(T_base_cap, name)
+    z_axis = T[:3, 2]
+    if abs(z_axis[0]) > 1e-6 or abs(z_axis[1]) > 1e-6 or z_axis[2] > -1.0 + 1e-6:
+        raise InvalidInputError(
+            f"{name} must look straight down at the table (its z axis = base -z), "
+            f"got z axis {np.round(z_axis, 6).tolist()}"
+        )
+    h = float(T[2, 3])
+    if not h > 0.0:
+        raise InvalidInputError(f"{name} must be above the table plane z = 0, got z = {h} m")
+    return h
+
+
+def view_from_height(frame: CaptureFrame, height_m: float) -> CaptureFrame:
+    """``frame`` (the view from :data:`DEFAULT_CAPTURE_HEIGHT_M`) seen from ``height_m``.
+
+    A camera looking straight down sees a footprint proportional to its height (pinhole):
+    metres per pixel scale by ``height_m / DEFAULT_CAPTURE_HEIGHT_M``, the principal
+    point stays.  The stain proxy's view of a capture pose (``StainEnv.reset``)."""
+    k = positive(height_m, "height_m") / DEFAULT_CAPTURE_HEIGHT_M
+    if k == 1.0:
+        return frame
+    return CaptureFrame(frame.image_shape, frame.sx * k, frame.sy * k, frame.cx, frame.cy)
+
+
+def map_actions(actions: np.ndarray, src: CaptureFrame, dst: CaptureFrame) -> np.ndarray:
+    """Actions ``(..., 3)`` = (x [m], y [m], yaw [rad]) in ``src`` -> the same pixels in ``dst``.
+
+    Positions keep their pixel coordinates; a yaw keeps its direction in pixels (it
+    changes only when the two frames scale x and y differently).  Both frames must have
+    the same ``image_shape`` (resize one with :meth:`CaptureFrame.resized` first).
+    """
+    if not isinstance(src, CaptureFrame) or not isinstance(dst, CaptureFrame):
+        raise InvalidTypeError("src and dst must be CaptureFrames")
+    if src.image_shape != dst.image_shape:
+        raise InvalidInputError(
+            f"src and dst must share image_shape, got {src.image_shape} and {dst.image_shape}"
+        )
+    a = np.asarray(actions, dtype=float)
+    if a.ndim < 1 or a.shape[-1] != 3:
+        raise InvalidInputError(f"actions must have shape (..., 3), got {a.shape}")
+    if src == dst:
+        return a.copy()
+    kx, ky = dst.sx / src.sx, dst.sy / src.sy
+    out = np.empty_like(a)
+    out[..., 0] = (a[..., 0] / src.sx + src.cx - dst.cx) * dst.sx
+    out[..., 1] = (a[..., 1] / src.sy + src.cy - dst.cy) * dst.sy
+    out[..., 2] = a[..., 2]
+    if kx != ky:  # turn each yaw by its change in direction, keeping it unwrapped
+        turned = np.arctan2(np.sin(a[..., 2]) * ky, np.cos(a[..., 2]) * kx)
+        out[..., 2] += (turned - a[..., 2] + np.pi) % (2.0 * np.pi) - np.pi
+    return out

@@ -16,17 +16,23 @@ the material, as a person pushes; touching down on the stain is post-processing'
   ``sides`` directions that compact it into its centroid, and one push that carries it
   toward the mass centre of the whole stain;
 * ``policy_samples`` strokes of the shipped diffusion policy (one sample per seed), if
-  torch is installed.
+  torch is installed (default 0: the demonstrations of ``pushwiper collect --teacher
+  lookahead`` must not depend on an earlier checkpoint).
 
 Score of a simulated state: ``stain_px / stain_px_now + j_weight * J / J_now`` (J = D +
 lambda K of :mod:`pushwiper.objective` with K counted as the detector would), lower is
-better; a line is an improvement when its score is below ``1 - min_gain``.
+better; a line is an improvement when its score is below ``1 - min_gain``.  A state in
+which the stop rule holds (fewer than ``q_th_px`` stain pixels at ``q_th_shape``, as
+the runner counts them) ends its line: the runner stops gathering there, so it is scored
+as it stands and not expanded; the teacher values a line by the state at the stop, and
+prefers one more push that leaves a smaller pile to crossing the threshold early with a
+larger one.
 
 Cost: one step simulates about ``n_candidates x (1 + (depth - 1) x width)`` strokes,
-each a clone plus a push + scrape.  Measured at the defaults (width 3, depth 2) on the
-idle 2-core machine, median over 4 cases: 1.8 s per step (56 simulated strokes) without
-policy samples, 2.7 s (66) with the 8 default ones: a demonstrator for data collection
-and evaluation, not a real-time planner.
+each a clone plus a push + scrape.  Measured at the defaults (width 3, depth 2, no
+policy samples) on the 2-core machine, median over 16 held-out cases: see
+docs/policy.md ("The look-ahead teacher"): about 1-2 s per step, a demonstrator for
+data collection and evaluation, not a real-time planner.
 
 It plans in the proxy only: bind it to the episode it plans for with :meth:`bind` (the
 evaluation harness does this with the sim executor's environment).
@@ -73,7 +79,7 @@ class TeacherConfig:
     expert_candidates: int = 8
     sides: int = 4
     min_region_px: int = 40
-    policy_samples: int = 8
+    policy_samples: int = 0
     j_weight: float = 0.25
     min_gain: float = 0.01
     lead_gap_m: float = 0.01
@@ -110,6 +116,7 @@ class _Node:
     env: object
     first: Stroke | None
     score: float
+    terminal: bool = False  # the stop rule ends the gathering here: not expanded
 
 
 class LookaheadTeacher:
@@ -177,9 +184,13 @@ class LookaheadTeacher:
             if not children:
                 break
             children.sort(key=lambda n: n.score)
-            beam = children[: cfg.width]
-            if best is None or beam[0].score < best.score:
-                best = beam[0]
+            if best is None or children[0].score < best.score:
+                best = children[0]
+            # a line that reaches the stop rule ends there: the runner stops gathering,
+            # so what counts is the state at the stop, not what further pushes would do
+            beam = [c for c in children if not c.terminal][: cfg.width]
+            if not beam:
+                break
         self.stats["steps"] += 1
         if best is None or best.score > 1.0 - cfg.min_gain:
             raise NothingToClean(
@@ -304,7 +315,8 @@ class LookaheadTeacher:
         m = twin.mask()
         n = int(info["stain_pixels"])
         j = aggregation_cost(m, frame=twin.frame, min_area=self.config.min_region_px) if n else 0.0
-        return _Node(twin, None, n / max(n0, 1) + self.config.j_weight * j / j0)
+        terminal = bool(info["stop_pixels"] < twin.config.q_th_px)
+        return _Node(twin, None, n / max(n0, 1) + self.config.j_weight * j / j0, terminal)
 
 
 def _start_overlap(stroke: Stroke, mask: np.ndarray, frame) -> float:

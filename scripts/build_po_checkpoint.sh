@@ -5,9 +5,8 @@
 # 2. the PO dataset: for every demo push, the global sweep synthesised for the *same*
 #    mask by the pygame synthesis tool (python -m pushwiper.baselines.po_dataset),
 # 3. the same diffusion policy and trainer as Push-Wiper (pushwiper train), with the
-#    same flags as the Push-Wiper checkpoint (batch 64, seed 0, CPU) except the step
-#    count: PO_STEPS=400 fits the 10-minute budget on the shared 2-core CPU (Push-Wiper
-#    used 2000; set PO_STEPS=2000 for an exact match),
+#    same flags and step count as the Push-Wiper checkpoint (2000 steps, batch 64,
+#    seed 0, CPU, one thread),
 # 4. the EMA weights + config copied into the package.
 #
 # Deterministic for the seeds below on the same machine and library versions.
@@ -18,13 +17,14 @@ cd "$(dirname "$0")/.."
 PY=${PY:-python}
 DEMO=${DEMO:-outputs/pushwiper_dp/demos}  # the demos of scripts/reproduce_checkpoint.sh
 WORK=${WORK:-outputs/po_build}
-PO_STEPS=${PO_STEPS:-400}
+PO_STEPS=${PO_STEPS:-2000}
 SEED=${SEED:-0}
 THREADS=${THREADS:-1}
 DEST=pushwiper/checkpoints/po_dp
 
 if [ ! -f "$DEMO/meta/info.json" ]; then
-  "$PY" -m pushwiper.cli collect --output_dir "$DEMO" --tasks 150 --seed "$SEED" --max_strokes 6 --no_progress
+  echo "no demonstrations in $DEMO: run scripts/reproduce_checkpoint.sh first" >&2
+  exit 1
 fi
 "$PY" -m pushwiper.baselines.po_dataset "$DEMO" "$WORK/dataset" --no_progress
 "$PY" -m pushwiper.cli train --dataset.root "$WORK/dataset" --output_dir "$WORK/train" \

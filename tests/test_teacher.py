@@ -116,10 +116,22 @@ def test_collect_records_demonstrations_of_the_lookahead_teacher(tmp_path):
     ds = DemoDataset(tmp_path / "d")
     actions = ds.arrays().actions[0].reshape(-1, 3)
     # the recorded push is the teacher's first push on that task's episode
-    task = protocol_tasks(1, 0)[0]
+    task = protocol_tasks(1, 0, vary_capture=True)[0]
+    assert task.capture is not None and task.capture[2] != 0.45  # a capture pose of its own
     env = StainEnv()
-    env.reset(seed=task.seed, options={"layout": task.layout, "material": task.material})
-    expected = LookaheadTeacher(env, seed=task.seed).plan().actions
-    np.testing.assert_allclose(actions, expected, atol=1e-6)
+    env.reset(
+        seed=task.seed,
+        options={
+            "layout": task.layout,
+            "material": task.material,
+            "capture_pose": task.capture_pose(),
+        },
+    )
+    planned = LookaheadTeacher(env, TeacherConfig(policy_samples=0), seed=task.seed).plan()
+    # stored at the same pixels, in metres of the dataset's (default-height) frame
+    k = 0.45 / task.capture[2]
+    np.testing.assert_allclose(actions[:, :2], planned.actions[:, :2] * k, atol=1e-6)
+    np.testing.assert_allclose(actions[:, 2], planned.actions[:, 2], atol=1e-6)
+    np.testing.assert_allclose(ds.arrays().states[0][2], task.capture[2], atol=1e-6)
     with pytest.raises(InvalidInputError, match="teacher"):
         collect(tmp_path / "e", tasks=1, progress=False, teacher="oracle")

@@ -39,6 +39,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="demonstrator: the scripted expert, or the look-ahead teacher (beam search in "
         "copies of the proxy; ~2-3 s per push on 2 cores, use --jobs 2)",
     )
+    parser.add_argument(
+        "--capture",
+        choices=("varied", "fixed"),
+        default="varied",
+        help="capture pose per task: drawn from the reachable cell (p_cap then carries "
+        "the view's scale to the policy) or the default pose for every task",
+    )
     parser.add_argument("--no_progress", action="store_true", help="no progress bar")
 
 
@@ -51,9 +58,10 @@ def _episode(args: tuple):
 
     task, max_strokes, teacher = args
     if teacher == "lookahead":
-        from pushwiper.teacher import LookaheadTeacher
+        from pushwiper.teacher import LookaheadTeacher, TeacherConfig
 
-        planner = LookaheadTeacher(seed=task.seed)  # bound to the task's episode
+        # no policy samples: the demonstrations must not depend on an earlier checkpoint
+        planner = LookaheadTeacher(config=TeacherConfig(policy_samples=0), seed=task.seed)
     else:
         from pushwiper.expert import ExpertPlanner
 
@@ -70,10 +78,13 @@ def collect(
     max_strokes: int = 6,
     progress=True,
     teacher: str = "expert",
+    capture: str = "varied",
 ) -> dict:
     """Run a demonstrator (``teacher``: "expert" or "lookahead") on the protocol tasks and
     write the dataset; returns totals.  Both are deterministic per task, so a resumed
-    run re-collects an unfinished task exactly."""
+    run re-collects an unfinished task exactly.  ``capture``: "varied" draws each task's
+    capture pose from :data:`~pushwiper.policy.closed_loop.CAPTURE_RANGES`, "fixed" keeps
+    the default one."""
     from pushwiper.errors import InvalidInputError
     from pushwiper.policy.closed_loop import protocol_tasks
     from pushwiper.policy.dataset import DemoWriter
@@ -81,6 +92,8 @@ def collect(
 
     if teacher not in TEACHERS:
         raise InvalidInputError(f"teacher must be one of {TEACHERS}, got {teacher!r}")
+    if capture not in ("varied", "fixed"):
+        raise InvalidInputError(f"capture must be 'varied' or 'fixed', got {capture!r}")
     if tasks < 1 or jobs < 1 or max_strokes < 1:
         raise InvalidInputError(
             f"tasks, jobs and max_strokes must be >= 1, got {tasks}, {jobs}, {max_strokes}"
@@ -89,7 +102,11 @@ def collect(
     writer = DemoWriter(
         output_dir, frame=SimConfig().frame, robot_type="pushwiper_proxy", on_partial="discard"
     )
-    todo = [t for t in protocol_tasks(tasks, seed) if not writer.has_episode(t.key)]
+    todo = [
+        t
+        for t in protocol_tasks(tasks, seed, vary_capture=capture == "varied")
+        if not writer.has_episode(t.key)
+    ]
     bar = None
     if progress:
         from tqdm import tqdm
@@ -109,7 +126,7 @@ def collect(
             t = res.task
             writer.begin_episode(t.key, material=t.material, layout=t.layout, seed=t.seed)
             for m, a in zip(res.masks, res.actions, strict=True):
-                writer.add(m, res.p_cap, a)
+                writer.add(m, res.p_cap, a, frame=res.frame)
             writer.end_episode(
                 cs=res.cs,
                 initial_pixels=res.initial_pixels,
@@ -165,6 +182,7 @@ def run(args: argparse.Namespace) -> int:
             max_strokes=args.max_strokes,
             progress=not args.no_progress,
             teacher=args.teacher,
+            capture=args.capture,
         )
         log.info("collected", extra={"data": totals})
     print(

@@ -16,21 +16,48 @@ from pushwiper.errors import NothingToClean
 MATERIALS = ("ketchup", "peanut_butter")
 
 
+#: Ranges the capture pose is drawn from with ``vary_capture``: base x [m], base y [m],
+#: height above the table [m], yaw about base z [rad].  Inside the UR7e cell the
+#: Pinocchio executor's reach study covers (docs/executors.md); the height moves the
+#: view +-9 % around the default 0.45 m.
+CAPTURE_RANGES: dict[str, tuple[float, float]] = {
+    "x_m": (0.40, 0.50),
+    "y_m": (-0.05, 0.05),
+    "height_m": (0.41, 0.49),
+    "yaw_rad": (-0.35, 0.35),
+}
+
+
 @dataclass(frozen=True)
 class Task:
-    """One cleaning task: ``key`` is stable across runs (used to resume)."""
+    """One cleaning task: ``key`` is stable across runs (used to resume).
+
+    ``capture`` = (x [m], y [m], height [m], yaw [rad]) of the capture pose
+    (:func:`pushwiper.frames.capture_pose`); None: the default pose."""
 
     key: str
     material: str
     layout: str
     seed: int
+    capture: tuple[float, float, float, float] | None = None
+
+    def capture_pose(self) -> np.ndarray:
+        """4x4 ``T_base_cap`` of the task."""
+        from pushwiper.frames import capture_pose, default_capture_pose
+
+        return default_capture_pose() if self.capture is None else capture_pose(*self.capture)
 
 
-def protocol_tasks(n_tasks: int = 150, seed: int = 0, materials=MATERIALS) -> list[Task]:
+def protocol_tasks(
+    n_tasks: int = 150, seed: int = 0, materials=MATERIALS, *, vary_capture: bool = False
+) -> list[Task]:
     """The paper's task mix for ``n_tasks``: split evenly over ``materials``, a third simple.
 
     ``n_tasks=150`` gives 75 + 75 tasks, each 25 simple + 50 complex.  Task seeds are
     ``seed * 100_000 + i`` so disjoint ``seed`` values give held-out layouts.
+    ``vary_capture`` draws each task's capture pose uniformly from
+    :data:`CAPTURE_RANGES` (seeded by the task seed), so that p_cap, the policy's state,
+    carries information: its height sets the metric size of a mask pixel.
     """
     tasks = []
     per = [
@@ -42,7 +69,12 @@ def protocol_tasks(n_tasks: int = 150, seed: int = 0, materials=MATERIALS) -> li
         n_simple = round(n / 3)
         for j in range(n):
             layout = "simple" if j < n_simple else "complex"
-            tasks.append(Task(f"{mat}/{layout}/{i:04d}", mat, layout, seed * 100_000 + i))
+            task_seed = seed * 100_000 + i
+            capture = None
+            if vary_capture:
+                rng = np.random.default_rng([task_seed, 0xCA9])
+                capture = tuple(float(rng.uniform(*r)) for r in CAPTURE_RANGES.values())
+            tasks.append(Task(f"{mat}/{layout}/{i:04d}", mat, layout, task_seed, capture))
             i += 1
     return tasks
 
@@ -55,6 +87,7 @@ class EpisodeResult:
     masks: list[np.ndarray] = field(default_factory=list)  # mask each stroke was planned from
     actions: list[np.ndarray] = field(default_factory=list)  # (16, 3) per stroke
     p_cap: np.ndarray | None = None
+    frame: object = None  # the CaptureFrame the actions are in (the capture pose's view)
     initial_pixels: int = 0
     final_pixels: int = 0
     cs: float = 0.0
@@ -81,10 +114,18 @@ def run_episode(
     from pushwiper.teacher import LookaheadTeacher
 
     env = StainEnv(sim_config or SimConfig())
-    _, info = env.reset(seed=task.seed, options={"layout": task.layout, "material": task.material})
+    options = {"layout": task.layout, "material": task.material}
+    if task.capture is not None:
+        options["capture_pose"] = task.capture_pose()
+    _, info = env.reset(seed=task.seed, options=options)
     if isinstance(planner, LookaheadTeacher):  # it plans in copies of this episode
         planner.bind(env)
-    res = EpisodeResult(task, initial_pixels=int(info["stain_pixels"]), p_cap=env.T_base_cap.copy())
+    res = EpisodeResult(
+        task,
+        initial_pixels=int(info["stain_pixels"]),
+        p_cap=env.T_base_cap.copy(),
+        frame=env.frame,
+    )
     q_th = env.config.q_th_px
     stop = "max_strokes"
     pixels = res.initial_pixels

@@ -66,7 +66,7 @@ import numpy as np
 from pushwiper._io import atomic_write_bytes, atomic_write_json, read_json_object
 from pushwiper._validate import as_array, as_mask
 from pushwiper.errors import InvalidInputError, PushWiperError
-from pushwiper.frames import CaptureFrame, pose_to_vector
+from pushwiper.frames import CaptureFrame, map_actions, pose_to_vector
 from pushwiper.stroke import N_ACTIONS
 
 logger = logging.getLogger(__name__)
@@ -466,6 +466,7 @@ class DemoWriter:
         mask: np.ndarray,
         p_cap: np.ndarray,
         actions: np.ndarray,
+        frame: CaptureFrame | None = None,
     ) -> int:
         """Record one push: the mask it was planned from, p_cap and the (16, 3) stroke.
 
@@ -473,6 +474,10 @@ class DemoWriter:
             mask: bool (H, W) of the writer's frame shape, True = stain.
             p_cap: (4, 4) ``T_base_cap`` or its (7,) ``(x, y, z, qx, qy, qz, qw)``.
             actions: (16, 3) x [m], y [m], dtheta [rad] in the capture frame.
+            frame: the frame ``actions`` are in when it is not the dataset's (a capture
+                pose seen from another height): they are stored at the same pixels in
+                metres of the dataset's frame (:func:`pushwiper.frames.map_actions`);
+                the scale comes back from p_cap when the policy plans.
 
         Returns the push index within the episode.  The push is on disk (16 rows) when
         it returns.
@@ -486,7 +491,12 @@ class DemoWriter:
             raise InvalidInputError(
                 f"mask shape {m.shape} does not match the dataset frame {self.frame.image_shape}"
             )
-        a = as_array(actions, "actions", shape=(N_ACTIONS, 3)).astype(np.float32)
+        a = as_array(actions, "actions", shape=(N_ACTIONS, 3))
+        if frame is not None:
+            if not isinstance(frame, CaptureFrame):
+                raise InvalidInputError(f"frame must be a CaptureFrame, got {type(frame).__name__}")
+            a = map_actions(a, frame, self.frame)
+        a = a.astype(np.float32)
         state = _p_cap_vector(p_cap).astype(np.float32).tolist()
         push = len(self._rows) // N_ACTIONS
         small = {"bytes": encode_png(resize_mask(m, self.image_shape)), "path": None}

@@ -26,7 +26,13 @@ import numpy as np
 
 from pushwiper._validate import as_array, as_mask, seed_value
 from pushwiper.errors import InvalidInputError, NothingToClean
-from pushwiper.frames import DEFAULT_WORK_AREA_M, CaptureFrame, default_capture_pose, pose_to_vector
+from pushwiper.frames import (
+    DEFAULT_WORK_AREA_M,
+    CaptureFrame,
+    default_capture_pose,
+    map_actions,
+    pose_to_vector,
+)
 from pushwiper.stroke import Stroke
 
 #: A sample whose first sponge face covers more stain than this fraction is ranked last.
@@ -172,12 +178,14 @@ class Planner:
         if not m96.any():  # a stain smaller than half a policy pixel: keep any coverage
             m96 = resize_mask(m, tuple(self.config.image_shape), threshold=0.0)
         actions = self.sample(m96, state, int(num_samples), seed)  # (K, 16, 3), training frame
+        f96 = frame.resized(tuple(self.config.image_shape))
+        actions = map_actions(actions, self.train_frame96, f96)  # same pixels, frame's metres
         best = 0
         scores = None
         if num_samples > 1:
-            scores = self.score(m96, actions)
+            scores = self.score(m96, actions, f96)
             best = int(np.argmin(scores))
-        out = self._to_frame(actions[best], frame)
+        out = actions[best]
         meta = {
             "planner": "policy",
             "checkpoint": str(self.checkpoint_dir),
@@ -249,22 +257,26 @@ class Planner:
             y = x.cpu().numpy().astype(np.float64)
         return self.meta.action_normalizer.unnormalize(y)
 
-    def score(self, mask96: np.ndarray, actions: np.ndarray) -> np.ndarray:
-        """(K,) ranking cost of candidate strokes (training frame, policy-resolution mask).
+    def score(
+        self, mask96: np.ndarray, actions: np.ndarray, frame96: CaptureFrame | None = None
+    ) -> np.ndarray:
+        """(K,) ranking cost of candidate strokes on the policy-resolution mask.
 
-        The predicted J [m] after the push (:func:`pushwiper.expert.predict_push`), plus 1
-        for a stroke whose first sponge face covers more than ``MAX_START_OVERLAP`` of
-        stain (it would not start outside the stain): such a stroke wins only if every
-        sample does so.
+        ``actions`` are in metres of ``frame96`` (the capture frame at the policy's
+        resolution; None: the training frame).  The cost is the predicted J [m] after the
+        push (:func:`pushwiper.expert.predict_push`), plus 1 for a stroke whose first
+        sponge face covers more than ``MAX_START_OVERLAP`` of stain (it would not start
+        outside the stain): such a stroke wins only if every sample does so.
         """
         from pushwiper.expert import predict_push, rasterize_footprints
         from pushwiper.objective import aggregation_cost
 
+        f96 = self.train_frame96 if frame96 is None else frame96
         out = np.empty(len(actions))
         for i, a in enumerate(actions):
-            pred = predict_push(mask96, a, self.train_frame96)
-            j = aggregation_cost(pred, frame=self.train_frame96) if pred.any() else 0.0
-            first = rasterize_footprints(a[:1], self.train_frame96, swept=False)
+            pred = predict_push(mask96, a, f96)
+            j = aggregation_cost(pred, frame=f96) if pred.any() else 0.0
+            first = rasterize_footprints(a[:1], f96, swept=False)
             overlap = (first & mask96).sum() / max(1, first.sum())
             out[i] = j + (1.0 if overlap > MAX_START_OVERLAP else 0.0)
         return out
@@ -277,17 +289,6 @@ class Planner:
         if arr.shape == (4, 4):
             return pose_to_vector(arr)
         return as_array(arr, "p_cap", shape=(7,))
-
-    def _to_frame(self, actions: np.ndarray, frame: CaptureFrame) -> np.ndarray:
-        """Training-frame metres -> metres of ``frame`` through the 96 x 96 pixel grid."""
-        f96 = frame.resized(tuple(self.config.image_shape))
-        t96 = self.train_frame96
-        if f96 == t96:
-            return actions
-        xy = f96.pixels_to_metres(t96.metres_to_pixels(actions[:, :2]))
-        k = np.array([f96.sx / t96.sx, f96.sy / t96.sy])
-        axis = np.column_stack((np.cos(actions[:, 2]), np.sin(actions[:, 2]))) * k
-        return np.column_stack((xy, np.arctan2(axis[:, 1], axis[:, 0])))
 
 
 def _check_num_samples(num_samples: object) -> None:

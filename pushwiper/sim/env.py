@@ -25,7 +25,13 @@ import numpy as np
 
 from pushwiper._validate import seed_value
 from pushwiper.errors import InvalidInputError, InvalidTypeError, TrajectoryRefused
-from pushwiper.frames import CaptureFrame, default_capture_pose
+from pushwiper.frames import (
+    DEFAULT_CAPTURE_HEIGHT_M,
+    CaptureFrame,
+    as_transform,
+    capture_height,
+    default_capture_pose,
+)
 from pushwiper.planar import PlanarPath
 from pushwiper.sim.config import SimConfig
 from pushwiper.sim.layouts import resolve_layout
@@ -36,6 +42,18 @@ from pushwiper.stroke import Stroke
 MAX_SUBSTEP_M = 0.002
 #: Longest path one execute_path simulates [s] (a stroke takes seconds).
 MAX_PATH_S = 3600.0
+
+
+def _view_from(config: SimConfig, height_m: float) -> SimConfig:
+    """``config`` as seen from a capture ``height_m`` above the table (``work_area_m``
+    scaled by ``height_m / DEFAULT_CAPTURE_HEIGHT_M``); the default height keeps it."""
+    import dataclasses
+
+    if height_m == DEFAULT_CAPTURE_HEIGHT_M:
+        return config
+    k = height_m / DEFAULT_CAPTURE_HEIGHT_M
+    wx, wy = config.work_area_m
+    return dataclasses.replace(config, work_area_m=(wx * k, wy * k))
 
 
 def downsample_mask(mask: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
@@ -60,6 +78,8 @@ class StainEnv:
         if not isinstance(config, SimConfig):
             raise InvalidTypeError(f"config must be a SimConfig, got {type(config).__name__}")
         self.config = config
+        #: the configuration as given; ``config`` is its view from the episode's capture pose
+        self.base_config = config
         self.frame: CaptureFrame = config.frame
         self.T_base_cap: np.ndarray = default_capture_pose()
         self.np_random = np.random.default_rng()
@@ -87,19 +107,30 @@ class StainEnv:
         Args:
             seed: seeds ``np_random`` (layout draw); the same seed gives the same episode.
             options: ``{"layout": "simple" | "complex" | "solid" | bool mask | PNG path,
-                "material": name or Material}`` (defaults: "simple", "ketchup").  A rigid
-                material with a layout kind name gets the five-disk solid layout.
+                "material": name or Material, "capture_pose": 4x4 T_base_cap}``
+                (defaults: "simple", "ketchup", :func:`~pushwiper.frames.default_capture_pose`).
+                A rigid material with a layout kind name gets the five-disk solid layout.
+                The capture pose must look straight down at the table (z = 0); its
+                height h scales the view like a pinhole camera's: the image covers
+                ``work_area_m * h / DEFAULT_CAPTURE_HEIGHT_M`` (``config`` and ``frame``
+                become that view, ``base_config`` keeps the one given), so the same
+                mask is a larger stain seen from higher up.
         """
         from pushwiper.sim.world import World
 
         if seed is not None:
             self.np_random = np.random.default_rng(seed_value(seed))
         options = dict(options or {})
-        unknown = set(options) - {"layout", "material"}
+        unknown = set(options) - {"layout", "material", "capture_pose"}
         if unknown:
             raise InvalidInputError(
-                f"unknown reset option(s) {sorted(unknown)}; known: layout, material"
+                f"unknown reset option(s) {sorted(unknown)}; known: layout, material, capture_pose"
             )
+        T_cap = options.get("capture_pose")
+        T_cap = default_capture_pose() if T_cap is None else as_transform(T_cap, "capture_pose")
+        self.config = _view_from(self.base_config, capture_height(T_cap, "capture_pose"))
+        self.frame = self.config.frame
+        self.T_base_cap = T_cap.copy()
         material = get_material(options.get("material", "ketchup"))
         layout = options.get("layout", "simple")
         if material.rigid and isinstance(layout, str) and layout in ("simple", "complex"):
