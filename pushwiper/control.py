@@ -37,8 +37,11 @@ command that would not be finite; faults latch until the next ``reset``.
 
 Speed: the step reads each input once (``struct`` unpack of a C-contiguous float64 pose,
 ``tolist`` otherwise), works on Python floats with the per-interval reference
-differences precomputed by ``reset``, and writes the command's first three rows with one
-``struct.pack_into``: no array is created per step.
+differences precomputed by ``reset``, reads phases and statuses from module constants
+(an ``Enum`` class attribute costs ~8x a global), computes the TRACK reference inline
+(no call) and writes the command's first three rows with one ``struct.pack_into``: no
+array is created per step.  ``tests/test_control_reference.py`` holds it to a plain
+numpy version of the same law to 1e-12.
 """
 
 from __future__ import annotations
@@ -72,6 +75,9 @@ FAULT_REASONS = (
     "no_contact",
     "start_too_far",
 )
+_SHAPE_T = (4, 4)
+_SHAPE_W = (6,)
+_isfinite = math.isfinite
 
 
 class ControlStatus(enum.Enum):
@@ -91,6 +97,13 @@ class Phase(enum.Enum):
     RETRACT = "retract"
     DONE = "done"
     FAULT = "fault"
+
+
+# module constants for step(): an Enum member read as a global costs ~1/8 of Phase.X
+_APPROACH, _CONTACT, _TRACK = Phase.APPROACH, Phase.CONTACT, Phase.TRACK
+_RETRACT, _DONE, _FAULT = Phase.RETRACT, Phase.DONE, Phase.FAULT
+_ST_WORKING, _ST_FINISHED = ControlStatus.WORKING, ControlStatus.FINISHED
+_ST_FAULT = ControlStatus.FAULT
 
 
 @dataclass(frozen=True)
@@ -233,26 +246,36 @@ class HybridController:
         self._a21, self._a22 = float(Ad[1, 0]), float(Ad[1, 1])
         self._b1, self._b2 = float(Bd[0]), float(Bd[1])
         self._alpha = cfg.filter_alpha()
-        self._adm = (self._a11, self._a12, self._a21, self._a22, self._b1, self._b2)
         self.command = np.eye(4)
         self._cmd = self.command.reshape(16)  # a view: writes go into ``command``
         self._seg: list[tuple[float, ...]] = []
         self._last: tuple[float, ...] = ()
+        # step() reads these as attributes / one tuple (cheaper than the config's fields)
         self._params = (
             cfg.force_setpoint_n,
             cfg.max_force_n,
             cfg.contact_threshold_n,
             cfg.stale_after_s,
             cfg.dt_s,
+            self._alpha,
+        )
+        # admittance: A_d, B_d, then the bounds on |x'| and |x|
+        self._adm = (
+            self._a11,
+            self._a12,
+            self._a21,
+            self._a22,
+            self._b1,
+            self._b2,
             cfg.max_adm_vel_mps,
             cfg.max_adm_disp_m,
-            cfg.approach_speed_mps,
-            cfg.retract_speed_mps,
-            cfg.settle_tolerance_n,
-            cfg.settle_time_s,
-            cfg.contact_timeout_s,
-            cfg.contact_lost_after_s,
         )
+        self._approach_v = cfg.approach_speed_mps
+        self._retract_v = cfg.retract_speed_mps
+        self._settle_tol = cfg.settle_tolerance_n
+        self._settle_s = cfg.settle_time_s
+        self._contact_timeout = cfg.contact_timeout_s
+        self._lost_s = cfg.contact_lost_after_s
         self._times: list[float] = []
         self._pos: list[tuple[float, float, float]] = []
         self._quat: list[tuple[float, float, float, float]] = []
@@ -302,6 +325,8 @@ class HybridController:
             for k in range(len(tt) - 1)
         ]
         self._last = (*pp[-1], *qq[-1])
+        self._t_end = tt[-1]  # TRACK ends at this trajectory time [s]
+        self._last_i = len(tt) - 2  # index of the last interval
         self._clear()
         self.phase = Phase.APPROACH
         self._set_reference(0, 0.0)
@@ -326,14 +351,16 @@ class HybridController:
             t: controller clock [s], strictly increasing.
             wrench_time_s: timestamp of the wrench sample [s] (None = ``t``).
         """
-        # the whole step in one frame (no inner call): anything unexpected is a fault
+        # The whole step in one frame (no inner call on the TRACK path), on Python floats;
+        # enum members are read from module constants (a class attribute of an Enum costs
+        # ~10x a global).  Anything unexpected is a fault (see the except clause).
         try:
             phase = self.phase
-            if phase is Phase.FAULT:
-                return ControlStatus.FAULT
-            if phase is Phase.DONE:
-                return ControlStatus.FINISHED
-            if T_base_tcp.shape != (4, 4) or wrench_tool.shape != (6,):  # (no .shape: see except)
+            if phase is _FAULT:
+                return _ST_FAULT
+            if phase is _DONE:
+                return _ST_FINISHED
+            if T_base_tcp.shape != _SHAPE_T or wrench_tool.shape != _SHAPE_W:
                 return self._fault("bad_input", _SHAPE_MESSAGE)
             # one read of each input (Python floats from here on: no per-step arrays)
             try:  # a C-contiguous float64 array: its buffer in one call
@@ -341,21 +368,23 @@ class HybridController:
                     raise TypeError
                 vals = _UNPACK16(T_base_tcp)
             except (TypeError, ValueError, BufferError, struct.error):
-                vals = tuple(T_base_tcp.ravel().tolist())
-            if vals[12:] != _LAST_ROW:
+                vals = T_base_tcp.ravel().tolist()
+            r00, r01, r02, px, r10, r11, r12, py, r20, r21, r22, pz, l0, l1, l2, l3 = vals
+            if l3 != 1.0 or l0 != 0.0 or l1 != 0.0 or l2 != 0.0:  # NaN fails too
                 return self._non_rigid(T_base_tcp)
-            r00, r01, r02, px, r10, r11, r12, py, r20, r21, r22, pz = vals[:12]
-            del vals
-            wl = wrench_tool.tolist()
-            fz = -wl[2]
+            # (dropping the floats not needed further keeps the float free list short:
+            # test_step_allocates_nothing counts what it holds)
+            del vals, l0, l1, l2, l3
+            w0, w1, w2, w3, w4, w5 = wrench_tool.tolist()
             try:
                 t = float(t)
                 tw = t if wrench_time_s is None else float(wrench_time_s)
             except (TypeError, ValueError):
                 return self._fault("bad_input", "t and wrench_time_s must be numbers")
-            if not math.isfinite(px + py + pz + sum(wl) + t + tw):
+            if not _isfinite(px + py + pz + (w0 + w1 + w2 + w3 + w4 + w5) + t + tw):
                 return self._fault("nan_input", "NaN or inf in the measured pose, wrench or time")
-            del wl
+            fz = -w2
+            del w0, w1, w2, w3, w4, w5
             # rigid pose: x, y orthonormal, z = x cross y (so det = +1), last row (0, 0, 0, 1);
             # a NaN anywhere in the rotation fails the comparison too
             e = r00 * r00 + r10 * r10 + r20 * r20 - 1.0
@@ -372,23 +401,9 @@ class HybridController:
             res += e * e
             if not res <= RIGID_TOL2:
                 return self._non_rigid(T_base_tcp)
-            (
-                fdes,
-                fmax,
-                thresh,
-                stale,
-                dt,
-                vadm,
-                dadm,
-                approach_v,
-                retract_v,
-                settle_tol,
-                settle_s,
-                contact_timeout,
-                lost_s,
-            ) = self._params
-            t_prev = self.time_s
+            fdes, fmax, thresh, stale, dt, alpha = self._params
             if self._started:
+                t_prev = self.time_s
                 if t <= t_prev:
                     return self._fault("time_regression", f"t = {t} <= previous t = {t_prev}")
                 if t - t_prev > stale:
@@ -400,12 +415,13 @@ class HybridController:
             self.time_s = t
             self.force_z_n = fz
             ff = self.force_z_filtered_n
-            ff += self._alpha * (fz - ff)
+            ff += alpha * (fz - ff)
             self.force_z_filtered_n = ff
             if fz > fmax:
                 return self._fault("over_force", f"contact force {fz:.1f} N > {fmax} N")
 
-            x, v = self.adm_offset_m, self.adm_velocity_mps
+            x = self.adm_offset_m
+            v = self.adm_velocity_mps
             if not self._started:
                 self._t_phase = t
                 # start offset of the measured pose from the first reference pose
@@ -423,37 +439,38 @@ class HybridController:
                         f"across tool z from the first reference pose (limit {lim} m)",
                     )
                 x = along
-                v = approach_v
+                v = self._approach_v
                 self._started = True
 
-            if phase is Phase.TRACK or phase is Phase.CONTACT:
-                pass
-            elif phase is Phase.APPROACH:
+            if phase is _APPROACH:
                 if ff > thresh:
-                    phase = self._enter(Phase.CONTACT, t)
+                    phase = self._enter(_CONTACT, t)
                 else:
+                    approach_v = self._approach_v
                     x += approach_v * dt
                     v = approach_v
+                    dadm = self._adm[7]
                     if x > dadm:
                         return self._fault(
                             "no_contact",
                             f"no contact within {dadm} m beyond the reference surface",
                         )
-            if phase is Phase.TRACK or phase is Phase.CONTACT:
+            if phase is _TRACK or phase is _CONTACT:
                 # contact-loss watchdog on the filtered force
                 if ff < thresh:
-                    if self._t_low != self._t_low:  # NaN: first cycle below the threshold
+                    t_low = self._t_low
+                    if t_low != t_low:  # NaN: first cycle below the threshold
                         self._t_low = t
-                    elif t - self._t_low > lost_s:
+                    elif t - t_low > self._lost_s:
                         return self._fault(
                             "contact_lost",
-                            f"force below {thresh} N for {t - self._t_low:.3f} s",
+                            f"force below {thresh} N for {t - t_low:.3f} s",
                         )
                 elif self._t_low == self._t_low:
                     self._t_low = math.nan
                 # admittance update (exact ZOH), then saturation with anti-windup
                 u = fdes - ff
-                a11, a12, a21, a22, b1, b2 = self._adm
+                a11, a12, a21, a22, b1, b2, vadm, dadm = self._adm
                 xn = a11 * x + a12 * v + b1 * u
                 vn = a21 * x + a22 * v + b2 * u
                 if vn > vadm:
@@ -465,52 +482,94 @@ class HybridController:
                 elif xn < -dadm:
                     xn, vn = -dadm, max(vn, 0.0)
                 x, v = xn, vn
-                if phase is Phase.TRACK:
+                if phase is _TRACK:
                     tau = t - self._t_track0
-                    times = self._times
-                    if tau >= times[-1]:
+                    if tau >= self._t_end:
+                        times = self._times
                         self._set_reference(len(times) - 1, times[-1])
-                        phase = self._enter(Phase.RETRACT, t)
+                        phase = self._enter(_RETRACT, t)
                         self._x_retract_end = min(x, 0.0) - self.config.retract_height_m
                     else:
+                        # the reference at tau (lerp + nlerp in the interval holding tau),
+                        # inlined from _set_reference (same arithmetic, same order); TRACK
+                        # leaves _ref_p / _ref_R stale (only RETRACT reads them next, after
+                        # setting them itself)
                         i = self.trajectory_index
-                        last = len(times) - 2
+                        times = self._times
+                        last = self._last_i
                         while i < last and times[i + 1] <= tau:
                             i += 1
-                        self._set_reference(i, tau)
+                        self.trajectory_index = i
+                        self.trajectory_time_s = tau
+                        t0, inv, sx, sy, sz, dpx, dpy, dpz, qx, qy, qz, qw, dqx, dqy, dqz, dqw = (
+                            self._seg[i]
+                        )
+                        h = (tau - t0) * inv
+                        h = 0.0 if h < 0.0 else (1.0 if h > 1.0 else h)
+                        sx = sx + h * dpx
+                        sy = sy + h * dpy
+                        sz = sz + h * dpz
+                        qx += h * dqx
+                        qy += h * dqy
+                        qz += h * dqz
+                        qw += h * dqw
+                        s = 2.0 / (qx * qx + qy * qy + qz * qz + qw * qw)
+                        xs, ys, zs = qx * s, qy * s, qz * s
+                        q00 = 1.0 - (qy * ys + qz * zs)
+                        q01 = qx * ys - qw * zs
+                        q02 = qx * zs + qw * ys
+                        q10 = qx * ys + qw * zs
+                        q11 = 1.0 - (qx * xs + qz * zs)
+                        q12 = qy * zs - qw * xs
+                        q20 = qx * zs - qw * ys
+                        q21 = qy * zs + qw * xs
+                        q22 = 1.0 - (qx * xs + qy * ys)
+                        # command: s_cmd = s_traj + x R_E e_z (see below)
+                        cx, cy, cz = sx + x * r02, sy + x * r12, sz + x * r22
+                        if not _isfinite(cx + cy + cz + v):
+                            return self._fault(
+                                "bad_input", "the command is not finite (input out of range)"
+                            )
+                        self.adm_offset_m = x
+                        self.adm_velocity_mps = v
+                        _PACK12(
+                            self._cmd, 0, q00, q01, q02, cx, q10, q11, q12, cy, q20, q21, q22, cz
+                        )
+                        return _ST_WORKING
                 else:  # CONTACT
-                    if abs(ff - fdes) <= settle_tol:
+                    if abs(ff - fdes) <= self._settle_tol:
                         if self._t_settled != self._t_settled:
                             self._t_settled = t
-                        if t - self._t_settled >= settle_s:
-                            phase = self._enter(Phase.TRACK, t)
+                        if t - self._t_settled >= self._settle_s:
+                            phase = self._enter(_TRACK, t)
                             self._t_track0 = t
                     else:
                         self._t_settled = math.nan
-                    if phase is Phase.CONTACT and t - self._t_phase >= contact_timeout:
-                        phase = self._enter(Phase.TRACK, t)
+                    if phase is _CONTACT and t - self._t_phase >= self._contact_timeout:
+                        phase = self._enter(_TRACK, t)
                         self._t_track0 = t
-                    if phase is Phase.TRACK:
+                    if phase is _TRACK:
                         self._set_reference(0, 0.0)
-            elif phase is Phase.RETRACT:
+            elif phase is _RETRACT:
+                retract_v = self._retract_v
                 x -= retract_v * dt
                 v = -retract_v
                 if x <= self._x_retract_end:
                     x, v = self._x_retract_end, 0.0
-                    phase = Phase.DONE
+                    phase = _DONE
 
             # command: s_cmd = s_E + R_E (ds_track + ds_adm) = s_traj + x R_E e_z (rigid R_E)
             sx, sy, sz = self._ref_p
             cx, cy, cz = sx + x * r02, sy + x * r12, sz + x * r22
-            if not math.isfinite(cx + cy + cz + v):
+            if not _isfinite(cx + cy + cz + v):
                 return self._fault("bad_input", "the command is not finite (input out of range)")
             self.adm_offset_m, self.adm_velocity_mps = x, v
             q00, q01, q02, q10, q11, q12, q20, q21, q22 = self._ref_R
             _PACK12(self._cmd, 0, q00, q01, q02, cx, q10, q11, q12, cy, q20, q21, q22, cz)
             self.phase = phase
-            if phase is Phase.DONE:
-                return ControlStatus.FINISHED
-            return ControlStatus.WORKING
+            if phase is _DONE:
+                return _ST_FINISHED
+            return _ST_WORKING
         except Exception as exc:  # never raise in the loop
             if not (isinstance(T_base_tcp, np.ndarray) and isinstance(wrench_tool, np.ndarray)):
                 return self._fault("bad_input", _SHAPE_MESSAGE)
@@ -534,15 +593,6 @@ class HybridController:
         self._t_settled = math.nan
         self._t_low = math.nan
         return phase
-
-    def _advance(self, tau: float) -> None:
-        """Move ``trajectory_index`` forward to the sample interval holding ``tau``."""
-        times = self._times
-        i = self.trajectory_index
-        last = len(times) - 2
-        while i < last and times[i + 1] <= tau:
-            i += 1
-        self._set_reference(i, tau)
 
     def _set_reference(self, i: int, tau: float) -> None:
         """Reference pose at trajectory time ``tau`` in interval ``i`` (lerp + nlerp):
