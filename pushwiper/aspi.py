@@ -196,8 +196,8 @@ class TrapezoidProfile:
     def _sorted(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``__call__`` for increasing ``t`` in [0, T]: the same formulas, by slices."""
         a, ta, vp, T, L = self.a_max, self._ta, self._vp, self._T, self.length_m
-        i1 = int(np.searchsorted(t, ta, side="left"))  # t < ta: accelerating
-        i2 = max(i1, int(np.searchsorted(t, T - ta, side="right")))  # T - t < ta: braking
+        i1 = int(t.searchsorted(ta, side="left"))  # t < ta: accelerating
+        i2 = max(i1, int(t.searchsorted(T - ta, side="right")))  # T - t < ta: braking
         s = np.empty_like(t)
         v = np.empty_like(t)
         ts = t[:i1]
@@ -209,6 +209,21 @@ class TrapezoidProfile:
         s[i2:] = L - 0.5 * a * td * td
         v[i2:] = a * td
         return np.minimum(s, L, out=s), v
+
+    @classmethod
+    def _trusted(cls, length_m: float, v_max: float, a_max: float) -> TrapezoidProfile:
+        """The profile for arguments a producer has already checked (positive, finite
+        floats): the same fields, without re-validating (hot path of ASPI)."""
+        obj = object.__new__(cls)
+        object.__setattr__(obj, "length_m", length_m)
+        object.__setattr__(obj, "v_max", v_max)
+        object.__setattr__(obj, "a_max", a_max)
+        ta = min(v_max / a_max, math.sqrt(length_m / a_max))
+        vp = a_max * ta
+        object.__setattr__(obj, "_ta", ta)
+        object.__setattr__(obj, "_vp", vp)
+        object.__setattr__(obj, "_T", 2.0 * ta + (length_m - vp * ta) / vp)
+        return obj
 
     def time_at(self, s: np.ndarray) -> np.ndarray:
         """Inverse of s(t): the time [s] at which arc length ``s`` is reached."""
@@ -626,12 +641,34 @@ def concatenate(parts: list[PoseTrajectory], tol_m: float = 1e-6) -> PoseTraject
 
 _DEFAULT_CONFIG = ASPIConfig()  # frozen: shared by the calls without a config
 _DEFAULT_PLANES: dict[bytes, Plane] = {}
+#: bytes of float64 (4, 4) capture poses that passed ``as_transform`` (the capture pose
+#: rarely changes between strokes: it is validated once, not on every call)
+_VALID_POSES: set[bytes] = set()
 
 
-def _default_plane(T: np.ndarray) -> Plane:
-    """:func:`~pushwiper.surfaces._default_surface` of ``T``, cached (a Plane is immutable;
-    the capture pose rarely changes between strokes)."""
+def _capture_pose(T_base_cap: object) -> tuple[np.ndarray, bytes]:
+    """``as_transform(T_base_cap)`` and its bytes, the validation cached by value."""
+    if (
+        type(T_base_cap) is np.ndarray
+        and T_base_cap.dtype == np.float64
+        and T_base_cap.shape == (4, 4)
+    ):
+        key = T_base_cap.tobytes()
+        if key in _VALID_POSES:
+            return T_base_cap, key  # what as_transform returns for such an array
+    T = as_transform(T_base_cap, "T_base_cap")
     key = T.tobytes()
+    if len(_VALID_POSES) >= 64:
+        _VALID_POSES.clear()
+    _VALID_POSES.add(key)
+    return T, key
+
+
+def _default_plane(T: np.ndarray, key: bytes | None = None) -> Plane:
+    """:func:`~pushwiper.surfaces._default_surface` of ``T``, cached (a Plane is immutable;
+    the capture pose rarely changes between strokes).  ``key``: ``T.tobytes()``."""
+    if key is None:
+        key = T.tobytes()
     plane = _DEFAULT_PLANES.get(key)
     if plane is None:
         if len(_DEFAULT_PLANES) >= 16:
@@ -652,7 +689,7 @@ def _speed_ratio(pos: np.ndarray, t: np.ndarray, v_max: float) -> float:
 
 def _speed_ratio_c(w: np.ndarray, t: np.ndarray, v_max: float) -> float:
     """:func:`_speed_ratio` of (N,) complex chart points."""
-    return float(np.max(np.abs(w[1:] - w[:-1]) / (t[1:] - t[:-1]))) / v_max
+    return float((np.abs(w[1:] - w[:-1]) / (t[1:] - t[:-1])).max()) / v_max
 
 
 class _Retry:
@@ -791,12 +828,13 @@ def _quat_of_axes(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> tuple[float, .
 _PLANE_GEOMETRY: dict[tuple[int, bytes], tuple] = {}
 
 
-def _plane_geometry(T: np.ndarray, surf: Plane) -> tuple | None:
+def _plane_geometry(T: np.ndarray, surf: Plane, T_key: bytes | None = None) -> tuple | None:
     """Constants of the capture pose ``T`` and the plane, cached per (plane, T): ray hits
     ``o + x X + y Y + tau d`` with ``tau = tau0 - x xn - y yn``, in the chart ``c + x A +
     y B`` (complex), capture axes in the chart, the chart axes E (2, 3), the plane's point
-    and normal and the quaternion of the frame (u, v, -n).  None: rays miss the plane."""
-    key = (id(surf), T.tobytes())
+    and normal and the quaternion of the frame (u, v, -n) and the (2, 3) read-only pair
+    of normals ASPI returns.  None: rays miss the plane.  ``T_key``: ``T.tobytes()``."""
+    key = (id(surf), T.tobytes() if T_key is None else T_key)
     hit = _PLANE_GEOMETRY.get(key)
     if hit is not None and hit[0] is surf:
         return hit[1]
@@ -823,6 +861,7 @@ def _plane_geometry(T: np.ndarray, surf: Plane) -> tuple | None:
         p0,
         n,
         _quat_of_axes(e1, e2, -n),
+        _read_only(np.stack((n, n))),
     )
     if len(_PLANE_GEOMETRY) >= 16:
         _PLANE_GEOMETRY.clear()
@@ -830,20 +869,31 @@ def _plane_geometry(T: np.ndarray, surf: Plane) -> tuple | None:
     return geo
 
 
+def _read_only(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
+
+
 def _time_at_sorted(prof, s: np.ndarray) -> np.ndarray:
-    """``prof.time_at(s)`` for increasing ``s`` (trapezoid: by slices, same formulas)."""
+    """``prof.time_at(s)`` for increasing finite ``s`` (trapezoid: the same formulas per
+    element in Python floats, for the few waypoint nodes; IEEE ``sqrt``, ``+ - * /`` give
+    the same bits as numpy's)."""
     if not isinstance(prof, TrapezoidProfile):
         return prof.time_at(s)
     a, ta, vp, T, L = prof.a_max, prof._ta, prof._vp, prof._T, prof.length_m
-    s = _clip(s, 0.0, L)
     s_a = 0.5 * a * ta * ta
-    i1 = int(np.searchsorted(s, s_a, side="left"))  # s < s_a: accelerating
-    i2 = max(i1, int(np.searchsorted(s, L - s_a, side="right")))  # s > L - s_a: braking
-    out = np.empty_like(s)
-    out[:i1] = np.sqrt(2.0 * s[:i1] / a)
-    out[i1:i2] = ta + (s[i1:i2] - s_a) / vp
-    out[i2:] = T - np.sqrt(np.maximum(2.0 * (L - s[i2:]) / a, 0.0))
-    return out
+    s_b = L - s_a
+    sqrt = math.sqrt
+    out = []
+    for si in s.tolist():
+        si = min(max(si, 0.0), L)
+        if si < s_a:  # accelerating
+            out.append(sqrt(2.0 * si / a))
+        elif si <= s_b:  # cruising
+            out.append(ta + (si - s_a) / vp)
+        else:  # braking
+            out.append(T - sqrt(max(2.0 * (L - si) / a, 0.0)))
+    return np.array(out)
 
 
 def _gtsv(*args):
@@ -854,23 +904,25 @@ def _gtsv(*args):
     return dgtsv(*args)
 
 
-def _planar_fast(a: np.ndarray, T: np.ndarray, surf: Plane, cfg: ASPIConfig):
+def _planar_fast(
+    a: np.ndarray, T: np.ndarray, surf: Plane, cfg: ASPIConfig, T_key: bytes | None = None
+):
     """The planar fast path (module docstring); None where the general path must run
     (fewer than 4 distinct waypoints, a ray missing the plane, an undefined yaw: the
     general path raises the proper error for the last two).
 
     Chart points are complex numbers ``w = u + i v`` [m] of the plane's (u, v) axes."""
-    geo = _plane_geometry(T, surf)
+    geo = _plane_geometry(T, surf, T_key)
     if geo is None:
         return None
-    xn, yn, tau0, c, A, B, Xe, Ye, E, p0, n, q0 = geo
+    xn, yn, tau0, c, A, B, Xe, Ye, E, p0, _, q0, nn = geo
     x, y = a[:, 0], a[:, 1]
     if (x * xn + y * yn).max() > tau0:  # some ray meets the plane behind its origin
         return None
     W = c + x * A + y * B  # (n,) waypoints in the chart
     g = np.exp(1j * a[:, 2])  # reference x axis cos + i sin in the capture frame
     g = g.real * Xe + g.imag * Ye  # ... in the chart
-    if np.any(np.abs(g) < 1e-6):
+    if (np.abs(g) < 1e-6).any():
         return None
     phi = np.angle(g)  # (n,) tool x angle in the chart
 
@@ -886,7 +938,9 @@ def _planar_fast(a: np.ndarray, T: np.ndarray, surf: Plane, cfg: ASPIConfig):
         return None
 
     # -- not-a-knot cubic through W, chord-length parameter (= make_splprep(s=0, k=3)) ---
-    u_knots = np.concatenate(([0.0], np.cumsum(h)))
+    u_knots = np.empty(m)
+    u_knots[0] = 0.0
+    np.cumsum(h, out=u_knots[1:])
     u_knots /= u_knots[-1]
     dx = u_knots[1:] - u_knots[:-1]
     slope = dW / dx
@@ -908,8 +962,8 @@ def _planar_fast(a: np.ndarray, T: np.ndarray, surf: Plane, cfg: ASPIConfig):
     # span polynomials in the local t in [0, 1]: c0 + c1 t + c2 t^2 + c3 t^3, each (m-1,)
     c2 = 3.0 * dW - 2.0 * Sd0 - Sd1
     c3 = -2.0 * dW + Sd0 + Sd1
-    coef = np.empty((m - 1, 4), dtype=complex)  # per span: c0, c1, c2, c3
-    coef[:, 0], coef[:, 1], coef[:, 2], coef[:, 3] = W[:-1], Sd0, c2, c3
+    coef = np.empty((4, m - 1), dtype=complex)  # rows c0, c1, c2, c3; a column per span
+    coef[0], coef[1], coef[2], coef[3] = W[:-1], Sd0, c2, c3
     d1c, d2c, d3c = (Sd0 / dx)[:, None], (2.0 * c2 / dx)[:, None], (3.0 * c3 / dx)[:, None]
 
     retry = _Retry(cfg.v_max_mps, cfg.dense_per_span, 0.0)
@@ -934,38 +988,64 @@ def _planar_fast(a: np.ndarray, T: np.ndarray, surf: Plane, cfg: ASPIConfig):
             if not sp.min() > 0.0:  # a stop of the spline: zero-length table pieces
                 raise InvalidInputError("the fitted path has a zero-length piece; check the stroke")
             du_ds = 1.0 / speed_d
-        prof = _profile(L, retry.v_lim, cfg.a_max_mps2, cfg)
+            # per table interval k, what the samples in it need, gathered per sample in
+            # one take each: the Hermite map u(s) (knot s, width, u, and the Horner
+            # coefficients of _hermite_at, same arithmetic) and the span's knot, width and
+            # polynomial (rows c0..c3)
+            nseg = ud.size - 1
+            span = np.arange(nseg) // per_span  # the span holding table interval k
+            herm = np.empty((8, nseg))
+            hk, m0 = herm[1], herm[3]
+            herm[0] = sd[:-1]
+            np.subtract(sd[1:], sd[:-1], out=hk)
+            herm[2] = ud[:-1]
+            np.multiply(hk, du_ds[:-1], out=m0)
+            m1 = hk * du_ds[1:]
+            dy = ud[1:] - ud[:-1]
+            herm[4] = (m0 + m1) - 2.0 * dy
+            herm[5] = 3.0 * dy - 2.0 * m0 - m1
+            herm[6] = u_knots[span]
+            herm[7] = dx[span]
+            coef_k = coef.take(span, axis=1)  # (4, nseg)
+        if cfg.profile == "trapezoid":  # L > 0 (checked above), v_lim > 0, a_max valid
+            prof = TrapezoidProfile._trusted(L, retry.v_lim, cfg.a_max_mps2)
+        else:
+            prof = _profile(L, retry.v_lim, cfg.a_max_mps2, cfg)
         check_sample_count(prof.duration, cfg.rate_hz, "v_max_mps")
         t = sample_times(prof.duration, cfg.rate_hz)
         s, sdot = prof._sorted(t) if type(prof) is TrapezoidProfile else prof(t)
-        ii = np.searchsorted(sd, s, side="right")  # s >= 0 = sd[0]: ii >= 1
+        ii = sd.searchsorted(s, side="right")  # s >= 0 = sd[0]: ii >= 1
         ii -= 1
         np.minimum(ii, sd.size - 2, out=ii)
-        u = _hermite_at(ii, s, sd, ud, du_ds)
-        j = ii // per_span  # the span holding table interval ii
-        cj = coef[j]  # (N, 4)
-        tl = (u - u_knots[j]) / dx[j]
-        pw = ((cj[:, 3] * tl + cj[:, 2]) * tl + cj[:, 1]) * tl + cj[:, 0]  # (N,) chart
+        s0, hs, u0, m0s, c3s, c2s, uk, dxs = herm.take(ii, axis=1)  # (8, N)
+        tt = (s - s0) / hs
+        u = ((c3s * tt + c2s) * tt + m0s) * tt + u0  # _hermite_at(ii, s, sd, ud, du_ds)
+        cj = coef_k.take(ii, axis=1)  # (4, N)
+        tl = (u - uk) / dxs
+        pw = ((cj[3] * tl + cj[2]) * tl + cj[1]) * tl + cj[0]  # (N,) chart
         if retry.done(_speed_ratio_c(pw, t, cfg.v_max_mps)):
             break
-    tw = (3.0 * cj[:, 3] * tl + 2.0 * cj[:, 2]) * tl + cj[:, 1]  # tangent in the chart
+    tw = (3.0 * cj[3] * tl + 2.0 * cj[2]) * tl + cj[1]  # tangent in the chart
     tw *= sdot / np.abs(tw)
     pos = p0 + pw.view(float).reshape(-1, 2) @ E
     vel = tw.view(float).reshape(-1, 2) @ E
 
     # -- orientation: R0 Rz(phi(t)), phi linear in time between the waypoints' times -----
-    t_key = _time_at_sorted(prof, sd[np.arange(m) * per_span])
+    t_key = _time_at_sorted(prof, sd[::per_span])  # the waypoints' nodes (_clip copies)
     t_key[0], t_key[-1] = 0.0, prof.duration
     dphi = phi[1:] - phi[:-1]
     dphi = (dphi + math.pi) % (2.0 * math.pi) - math.pi  # shortest arc, as Slerp
-    phi_c = np.concatenate(([phi[0]], phi[0] + np.cumsum(dphi)))
+    phi_c = np.empty(m)
+    phi_c[0] = phi[0]
+    np.cumsum(dphi, out=phi_c[1:])
+    phi_c[1:] += phi[0]
     qx, qy, qz, qw = q0
     if qw * math.cos(0.5 * phi[0]) - qz * math.sin(0.5 * phi[0]) < 0.0:
         qx, qy, qz, qw = -qx, -qy, -qz, -qw  # first sample with w >= 0, as matrix_to_quat
     # q0 (x) (0, 0, sin(phi/2), cos(phi/2)) as one product of [cos, sin] (N, 2) by (2, 4)
     cs = np.exp(0.5j * np.interp(t, t_key, phi_c)).view(float).reshape(-1, 2)
     quat = cs @ np.array(((qx, qy, qz, qw), (qy, -qx, qw, -qz)))
-    return t, pos, quat, vel, np.stack((n, n))  # the normal at the first and last sample
+    return t, pos, quat, vel, nn  # the normal at the first and last sample (read-only)
 
 
 def interpolate(
@@ -997,10 +1077,11 @@ def interpolate(
     cfg = _DEFAULT_CONFIG if config is None else config
     if not isinstance(cfg, ASPIConfig):
         raise InvalidTypeError(f"config must be an ASPIConfig, got {type(cfg).__name__}")
-    T = as_transform(T_base_cap, "T_base_cap")
-    surf = _default_plane(T) if surface is None else surface
+    T, T_key = _capture_pose(T_base_cap)
+    surf = _default_plane(T, T_key) if surface is None else surface
     actions = _actions_of(stroke)
-    out = _planar_fast(actions, T, surf, cfg) if type(surf) is Plane and _FAST[0] else None
+    fast = type(surf) is Plane and _FAST[0]
+    out = _planar_fast(actions, T, surf, cfg, T_key) if fast else None
     if out is None:
         t, pos, quat, vel, nrm = _general(actions, T, surf, cfg)
         main = PoseTrajectory(t, pos, quat, vel)

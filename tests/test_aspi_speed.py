@@ -169,3 +169,34 @@ def test_time_and_size_bounds_are_checked_before_work():
             aspi.ASPIConfig(**{field: value})
     with pytest.raises(InvalidInputError, match="rate_hz"):
         aspi.hold(np.zeros(3), np.eye(3), 1.0, rate_hz=1e9)
+
+
+def test_waypoint_times_equal_the_profiles_inverse_bit_for_bit():
+    """The scalar inverse used for the waypoints' key times = ``TrapezoidProfile.time_at``
+    (numpy) exactly, in all three phases and for a triangular profile."""
+    for length, v, a in ((0.3, 0.06, 0.25), (0.004, 0.06, 0.25), (1.7, 0.1, 0.05)):
+        prof = aspi.TrapezoidProfile(length, v, a)
+        s = np.sort(np.concatenate((np.linspace(0.0, length, 97), [length * 0.5])))
+        np.testing.assert_array_equal(aspi._time_at_sorted(prof, s), prof.time_at(s))
+        trusted = aspi.TrapezoidProfile._trusted(length, v, a)
+        assert (trusted.t_acc, trusted.v_peak, trusted.duration) == (
+            prof.t_acc,
+            prof.v_peak,
+            prof.duration,
+        )
+
+
+def test_capture_pose_is_validated_once_and_bad_poses_never_pass():
+    """The validation cache is keyed by value: a pose that fails ``as_transform`` fails
+    every call; an equal pose (another array) reuses the check and gives the same poses."""
+    bad = T_CAP.copy()
+    bad[:3, :3] *= 1.01
+    for _ in range(2):
+        with pytest.raises(InvalidInputError, match="T_base_cap"):
+            aspi.interpolate(smooth_stroke(), bad)
+    a = aspi.interpolate(smooth_stroke(), T_CAP)
+    b = aspi.interpolate(smooth_stroke(), T_CAP.copy())
+    c = aspi.interpolate(smooth_stroke(), T_CAP.tolist())  # not an array: validated again
+    for x in (b, c):
+        np.testing.assert_array_equal(x.positions, a.positions)
+        np.testing.assert_array_equal(x.quaternions, a.quaternions)
