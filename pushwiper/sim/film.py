@@ -36,8 +36,11 @@ class FilmGrid:
 
     def cell_of(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(rows, cols) int indices of the cells holding points (N, 2) [m] (clipped to the grid)."""
-        c = np.clip(((xy[:, 0] - self.x0) / self.dx).astype(np.int64), 0, self.shape[1] - 1)
-        r = np.clip(((xy[:, 1] - self.y0) / self.dy).astype(np.int64), 0, self.shape[0] - 1)
+        # (np.clip's wrapper costs more than the work for the few points of a tick)
+        c = ((xy[:, 0] - self.x0) / self.dx).astype(np.int64)
+        r = ((xy[:, 1] - self.y0) / self.dy).astype(np.int64)
+        np.minimum(np.maximum(c, 0, out=c), self.shape[1] - 1, out=c)
+        np.minimum(np.maximum(r, 0, out=r), self.shape[0] - 1, out=r)
         return r, c
 
 

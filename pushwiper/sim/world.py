@@ -40,6 +40,21 @@ from pushwiper.sim.materials import Material
 
 _BLOB = 1
 _SPONGE = 2
+#: Switch of the direct removal of retired blobs (tests turn it off to compare with
+#: pymunk's ``Space.remove``); used only where :func:`_space_internals_ok` holds.
+_DIRECT_REMOVE = [True]
+
+
+def _space_internals_ok(space) -> bool:
+    """Whether a pymunk ``Space`` keeps the bookkeeping :meth:`World._kill` and
+    :meth:`World._build_space` update directly (pymunk 7.x: ``_bodies``/``_shapes``
+    dicts, the ``_bodies_to_check`` set, the ``_locked`` flag); else the public API."""
+    return (
+        isinstance(getattr(space, "_bodies", None), dict)
+        and isinstance(getattr(space, "_shapes", None), dict)
+        and isinstance(getattr(space, "_bodies_to_check", None), set)
+        and getattr(space, "_locked", None) is False
+    )
 
 
 class World:
@@ -94,6 +109,7 @@ class World:
         self._tick_travel = 0.0
         self._tick_time = 0.0
         self._spread_time = 0.0
+        self._fc_memo: tuple | None = None
         self._build_blobs(mask)
         self._build_space()
         self.initial = self.total_volume()
@@ -227,6 +243,11 @@ class World:
             added.append(c)
         if added:
             space.add(*added)
+        self._direct = _DIRECT_REMOVE[0] and _space_internals_ok(space)
+        if self._direct:
+            # pymunk re-checks every added body (mass, moment) in the next step(), ~2.5 us
+            # each from Python: these were built with mass > 0 and an infinite moment
+            space._bodies_to_check.difference_update(added[::2])
         ids = np.array([self.bodies[i].id for i in slots.tolist()], dtype=np.uintp)
         order = np.argsort(ids, kind="stable")
         self._sorted_ids = ids[order]
@@ -314,12 +335,35 @@ class World:
         self.pos[self._order[self._order_valid]] = f[self._order_valid]
 
     def _kill(self, slots: np.ndarray) -> None:
-        """Remove retired blobs (merged or dissolved) from the space."""
+        """Remove retired blobs (merged or dissolved) from the space.
+
+        Direct path (``self._direct``): the same Chipmunk calls in the same order as
+        ``Space.remove(body, shape)`` (body, then shape) and the same updates of pymunk's
+        dicts, without its per-object Python dispatch (~3x the C work).  Outside a step
+        nothing is left pending for pymunk's ``step()``, so the hot C step stays in use.
+        """
+        alive = self.alive
+        if not self._direct:
+            for i in slots.tolist():
+                if alive[i]:
+                    self.space.remove(self.bodies[i], self.shapes[i])
+                    alive[i] = False
+            self._order_dirty = True
+            return
+        space, ptr, lib = self.space, self._space_ptr, self._lib
+        bodies, shapes = space._bodies, space._shapes
+        to_check = space._bodies_to_check
         for i in slots.tolist():
-            if self.alive[i]:
-                self.space.remove(self.bodies[i], self.shapes[i])
-                self.alive[i] = False
-        self._order_dirty = True
+            if alive[i]:
+                b, c = self.bodies[i], self.shapes[i]
+                b._space = None  # Space._remove_body
+                to_check.discard(b)
+                lib.cpSpaceRemoveBody(ptr, b._body)
+                del bodies[b]
+                c._space = None  # Space._remove_shape
+                lib.cpSpaceRemoveShape(ptr, c._shape)
+                del shapes[c]
+                alive[i] = False
 
     def _sync_radius(self, slots: np.ndarray) -> None:
         """Resize pymunk circles and masses of changed blobs (only if off by > 2 %)."""
@@ -386,7 +430,25 @@ class World:
             self._order_dirty = True
 
     def _face_cells(self, pose, direction: np.ndarray | None):
-        """Film cells under the sponge face at ``pose`` (x, y, yaw), moving along ``direction``."""
+        """Film cells under the sponge face at ``pose`` (x, y, yaw), moving along ``direction``.
+
+        A pure function of the pose and direction (the grid is fixed): the last result is
+        kept, as a tick asks twice (spill, then pick-up/smear).  Callers only read it.
+        """
+        key = (
+            float(pose[0]),
+            float(pose[1]),
+            float(pose[2]),
+            None if direction is None else (float(direction[0]), float(direction[1])),
+        )
+        memo = self._fc_memo
+        if memo is not None and memo[0] == key:
+            return memo[1]
+        fc = self._face_cells_uncached(pose, direction)
+        self._fc_memo = (key, fc)
+        return fc
+
+    def _face_cells_uncached(self, pose, direction: np.ndarray | None):
         return filmops.face_cells(
             self.grid,
             self._xc,
@@ -825,7 +887,7 @@ class World:
         tree = cKDTree(pts)
         # small-small pairs in one query; the few big piles are queried one by one (a
         # single radius sized for the biggest pile would list O(n^2) pairs)
-        r_small = float(np.percentile(rc, 90))
+        r_small = _percentile_linear(rc, 0.9)  # = float(np.percentile(rc, 90)), cheaper
         pair_list = [tree.query_pairs(2.1 * r_small + 1e-4, output_type="ndarray")]
         for i in np.nonzero(rc > r_small)[0].tolist():
             nb = np.asarray(
@@ -994,6 +1056,24 @@ def rasterise_ellipses(out: np.ndarray, uv: np.ndarray, ax: np.ndarray, ay: np.n
         rows = (np.arange(r0, r1 + 1) - v) / b
         inside = rows[:, None] ** 2 + cols[None, :] ** 2 <= 1.0
         out[r0 : r1 + 1, c0 : c1 + 1] |= inside.view(np.uint8)
+
+
+def _percentile_linear(a: np.ndarray, q: float) -> float:
+    """``float(np.quantile(a, q))`` of a finite 1-D array (numpy's default "linear"
+    method, the same arithmetic: virtual index ``(n - 1) q``, lerp with the ``t >= 0.5``
+    form) from a partition instead of numpy's general machinery."""
+    n = a.size
+    v = (n - 1) * q
+    if v >= n - 1:
+        return float(a.max())
+    k = math.floor(v)
+    part = np.partition(a, (k, k + 1))
+    lo, hi = float(part[k]), float(part[k + 1])
+    g = v - k
+    diff = hi - lo
+    if g >= 0.5:
+        return hi - diff * (1 - g)
+    return lo + diff * g
 
 
 def _connected_labels(m: int, pairs: np.ndarray) -> tuple[int, np.ndarray]:
