@@ -6,7 +6,10 @@
   beforehand) with 500, 1000 and 2000 blob particles: wall and CPU time of
   ``execute_path`` and physics steps per second, for two layouts: a solid slab the
   sponge bulldozes completely (worst case: every particle is pushed and merged) and the
-  same number of separate blobs scattered over the whole image (a speckled spill);
+  same number of separate blobs scattered over the whole image (a speckled spill).
+  Each is timed interleaved with its in-run baseline, a bare pymunk loop over the same
+  bodies and substeps (the sponge's velocity set and Chipmunk's step called directly,
+  no material rules), and printed with the ratio (CPU time, so load waits don't count);
 * ``reset`` time of a complex layout;
 * a 10-stroke episode (scripted inward pushes with a scrape after each, ASPI included);
 * ``StainEnv.clone()`` against one stroke (``step``: push + scrape) from the same state,
@@ -66,30 +69,77 @@ def stroke_path(duration_s: float = 3.0):
     return s, path
 
 
+def substeps(env, path) -> list[tuple[float, float, float, float]]:
+    """The ``(x, y, yaw, dt)`` physics substeps ``execute_path`` drives for ``path``
+    (recorded from one run on ``env``'s freshly reset world)."""
+    w = env.world
+    calls: list[tuple[float, float, float, float]] = []
+    step = w.step
+
+    def recording(x: float, y: float, a: float, h: float) -> None:
+        calls.append((x, y, a, h))
+        step(x, y, a, h)
+
+    w.step = recording  # an instance attribute shadows the method for this run only
+    try:
+        env.execute_path(path)
+    finally:
+        del w.step
+    return calls
+
+
+def bare_pymunk(env, path, steps: list[tuple[float, float, float, float]]) -> None:
+    """The baseline: ``env``'s freshly reset bodies, the sponge added at the path's first
+    pose, then per substep its velocity set and ``cpSpaceStep``: ``World.step`` without
+    the material rules (no tick, no merge, no film)."""
+    w = env.world
+    x0, y0, a0 = float(path.xy[0, 0]), float(path.xy[0, 1]), float(path.yaw[0])
+    w.space.add(w.sponge, w.sponge_shape)
+    w.sponge.position = (x0, y0)
+    w.sponge.angle = a0
+    w.space.reindex_shapes_for_body(w.sponge)
+    lib, body, ptr = w._lib, w.sponge._body, w._space_ptr
+    for x, y, a, h in steps:
+        lib.cpBodySetVelocity(body, ((x - x0) / h, (y - y0) / h))
+        lib.cpBodySetAngularVelocity(body, (a - a0) / h)
+        lib.cpSpaceStep(ptr, h)
+        x0, y0, a0 = x, y, a
+
+
 def bench_stroke(
     n: int, repeats: int, material: str, layout=particle_mask
-) -> tuple[float, float, int, float, float]:
+) -> tuple[float, float, int, float, float, float]:
+    """(wall s, steps/s, particles, path s, CPU s, baseline CPU s): medians over
+    ``repeats`` interleaved pairs of (stroke, bare pymunk loop), each from a fresh reset."""
     from pushwiper.sim import StainEnv
 
     _, path = stroke_path()
-    times, rates, cpu = [], [], []
+    times, rates, cpu, base = [], [], [], []
     env = StainEnv()
-    count = 0
-    for _ in range(repeats):
-        env.reset(seed=0, options={"layout": layout(n), "material": material})
-        count = env.world.n
-        t0, c0 = time.perf_counter(), time.process_time()
-        rep = env.execute_path(path)
-        dt = time.perf_counter() - t0
-        cpu.append(time.process_time() - c0)
-        times.append(dt)
-        rates.append(rep["steps"] / dt)
+    options = {"layout": layout(n), "material": material}
+    env.reset(seed=0, options=options)
+    count = env.world.n
+    steps = substeps(env, path)
+    for r in range(repeats):
+        for which in ("stroke", "bare") if r % 2 == 0 else ("bare", "stroke"):
+            env.reset(seed=0, options=options)
+            t0, c0 = time.perf_counter(), time.process_time()
+            if which == "stroke":
+                rep = env.execute_path(path)
+                dt = time.perf_counter() - t0
+                cpu.append(time.process_time() - c0)
+                times.append(dt)
+                rates.append(rep["steps"] / dt)
+            else:
+                bare_pymunk(env, path, steps)
+                base.append(time.process_time() - c0)
     return (
         statistics.median(times),
         statistics.median(rates),
         count,
         path.duration,
         statistics.median(cpu),
+        statistics.median(base),
     )
 
 
@@ -177,11 +227,12 @@ def main(argv: list[str] | None = None) -> int:
     print(f"ASPI interpolation of the 16-waypoint stroke: {aspi_ms:.1f} ms (mean)")
     for label, layout in (("solid slab, all pushed", particle_mask), ("scattered", scattered_mask)):
         for n in (500, 1000, 2000):
-            wall, rate, count, dur, cpu = bench_stroke(n, args.repeats, args.material, layout)
+            wall, rate, count, dur, cpu, base = bench_stroke(n, args.repeats, args.material, layout)
             flag = "  (target <= 50 ms)" if n == 1000 else ""
             print(
                 f"stroke {dur:.2f} s sim, {count} particles ({label}): median {wall * 1e3:.1f} ms "
-                f"wall ({cpu * 1e3:.1f} ms CPU), {rate:.0f} physics steps/s{flag}"
+                f"wall ({cpu * 1e3:.1f} ms CPU) = {cpu / base:.2f}x a bare pymunk loop "
+                f"({base * 1e3:.1f} ms CPU), {rate:.0f} physics steps/s{flag}"
             )
     print(f"reset (complex layout): median {bench_reset(args.repeats) * 1e3:.1f} ms")
     wall, sim_t, blobs, cpu = bench_episode(max(3, args.repeats // 2), args.material)
