@@ -72,14 +72,20 @@ def deposit(
     for k in np.unique(half).tolist():
         sel = np.nonzero(half == k)[0] if half.size > 1 else np.zeros(1, np.int64)
         orr, occ = _offsets(k)
-        rr = r0[sel, None] + orr[None, :]
-        cc = c0[sel, None] + occ[None, :]
-        inside = (rr >= 0) & (rr < rows_n) & (cc >= 0) & (cc < cols_n)
-        n_in = inside.sum(axis=1)
-        w = np.where(inside, (volume[sel] / n_in)[:, None], 0.0)
-        flat = np.minimum(np.maximum(rr, 0), rows_n - 1) * cols_n + np.minimum(
-            np.maximum(cc, 0), cols_n - 1
-        )
+        rs, cs = r0[sel], c0[sel]
+        # squares inside the grid (most): flat index r * cols + c, all (2k + 1)^2 cells
+        flat = (rs * cols_n + cs)[:, None] + (orr * cols_n + occ)[None, :]
+        w = np.repeat(volume[sel] / orr.size, orr.size).reshape(flat.shape)
+        edge = np.nonzero((rs < k) | (rs >= rows_n - k) | (cs < k) | (cs >= cols_n - k))[0]
+        if edge.size:  # clipped squares: the cells left share the volume, the rest get 0
+            rr = rs[edge, None] + orr[None, :]
+            cc = cs[edge, None] + occ[None, :]
+            inside = (rr >= 0) & (rr < rows_n) & (cc >= 0) & (cc < cols_n)
+            n_in = inside.sum(axis=1)
+            w[edge] = np.where(inside, (volume[sel[edge]] / n_in)[:, None], 0.0)
+            flat[edge] = np.minimum(np.maximum(rr, 0), rows_n - 1) * cols_n + np.minimum(
+                np.maximum(cc, 0), cols_n - 1
+            )
         flat_all.append(flat.ravel())
         w_all.append(w.ravel())
     flat = flat_all[0] if len(flat_all) == 1 else np.concatenate(flat_all)
@@ -138,7 +144,7 @@ def face_cells(
     shift = 8
     pts = np.round(np.column_stack((u, v)) * (1 << shift)).astype(np.int32)
     cv2.fillConvexPoly(win, pts, 1, cv2.LINE_8, shift)
-    rr, cc = np.nonzero(win)
+    rr, cc = np.nonzero(win.view(bool))  # (0/1 bytes; numpy's bool nonzero is faster)
     along = None
     extent = extent_perp = 0.0
     if direction is not None:

@@ -28,6 +28,7 @@ Volumes are m^3.  The rules (docs/sim.md, DESIGN.md "The stain proxy"):
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -353,14 +354,15 @@ class World:
         space, ptr, lib = self.space, self._space_ptr, self._lib
         bodies, shapes = space._bodies, space._shapes
         to_check = space._bodies_to_check
+        setattr_ = object.__setattr__  # (pymunk's typing mixin only forwards to it)
         for i in slots.tolist():
             if alive[i]:
                 b, c = self.bodies[i], self.shapes[i]
-                b._space = None  # Space._remove_body
+                setattr_(b, "_space", None)  # Space._remove_body
                 to_check.discard(b)
                 lib.cpSpaceRemoveBody(ptr, b._body)
                 del bodies[b]
-                c._space = None  # Space._remove_shape
+                setattr_(c, "_space", None)  # Space._remove_shape
                 lib.cpSpaceRemoveShape(ptr, c._shape)
                 del shapes[c]
                 alive[i] = False
@@ -889,12 +891,16 @@ class World:
         # single radius sized for the biggest pile would list O(n^2) pairs)
         r_small = _percentile_linear(rc, 0.9)  # = float(np.percentile(rc, 90)), cheaper
         pair_list = [tree.query_pairs(2.1 * r_small + 1e-4, output_type="ndarray")]
-        for i in np.nonzero(rc > r_small)[0].tolist():
-            nb = np.asarray(
-                tree.query_ball_point(pts[i], 1.05 * (rc[i] + rc.max()) + 1e-4), np.int64
-            )
-            nb = nb[nb != i]
-            pair_list.append(np.column_stack((np.minimum(nb, i), np.maximum(nb, i))))
+        # (pairs may repeat and come in any order: the groups below do not depend on it)
+        big = np.nonzero(rc > r_small)[0]
+        if big.size:
+            hits = tree.query_ball_point(pts[big], 1.05 * (rc[big] + rc.max()) + 1e-4)
+            counts = [len(h) for h in hits]
+            nb = np.fromiter(itertools.chain.from_iterable(hits), np.int64, sum(counts))
+            own = np.repeat(big, counts)
+            ok = nb != own
+            nb, own = nb[ok], own[ok]
+            pair_list.append(np.column_stack((np.minimum(nb, own), np.maximum(nb, own))))
         pairs = np.concatenate(pair_list).reshape(-1, 2)
         if pairs.size == 0:
             return False
