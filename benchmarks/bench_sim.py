@@ -143,6 +143,42 @@ def bench_stroke(
     )
 
 
+class _TimedLib:
+    """Chipmunk's ``lib`` with ``cpSpaceStep`` timed (CPU clock); the rest passes through."""
+
+    def __init__(self, lib) -> None:
+        self._lib = lib
+        self.cpu_s = 0.0
+
+    def __getattr__(self, name: str):
+        return getattr(self._lib, name)
+
+    def cpSpaceStep(self, space, dt: float) -> None:
+        c0 = time.process_time()
+        self._lib.cpSpaceStep(space, dt)
+        self.cpu_s += time.process_time() - c0
+
+
+def c_step_share(n: int, repeats: int, material: str, layout=particle_mask) -> tuple[float, float]:
+    """(stroke CPU s, of which Chipmunk's step CPU s): medians; the world's own C step
+    calls timed (a step that follows an add/remove goes through pymunk's ``Space.step``
+    and is not counted: the first of the stroke)."""
+    from pushwiper.sim import StainEnv
+
+    _, path = stroke_path()
+    env = StainEnv()
+    total, c_step = [], []
+    for _ in range(repeats):
+        env.reset(seed=0, options={"layout": layout(n), "material": material})
+        timed = _TimedLib(env.world._lib)
+        env.world._lib = timed
+        c0 = time.process_time()
+        env.execute_path(path)
+        total.append(time.process_time() - c0)
+        c_step.append(timed.cpu_s)
+    return statistics.median(total), statistics.median(c_step)
+
+
 def bench_reset(repeats: int) -> float:
     from pushwiper.sim import StainEnv
 
@@ -234,6 +270,12 @@ def main(argv: list[str] | None = None) -> int:
                 f"wall ({cpu * 1e3:.1f} ms CPU) = {cpu / base:.2f}x a bare pymunk loop "
                 f"({base * 1e3:.1f} ms CPU), {rate:.0f} physics steps/s{flag}"
             )
+    total, c_step = c_step_share(1000, args.repeats, args.material)
+    print(
+        f"  slab 1000, where the time goes: {total * 1e3:.1f} ms CPU, of which pymunk's C step "
+        f"{c_step * 1e3:.1f} ms ({c_step / total:.0%}), material rules + driver "
+        f"{(total - c_step) * 1e3:.1f} ms"
+    )
     print(f"reset (complex layout): median {bench_reset(args.repeats) * 1e3:.1f} ms")
     wall, sim_t, blobs, cpu = bench_episode(max(3, args.repeats // 2), args.material)
     print(
