@@ -1,12 +1,15 @@
-"""Closed loop in the proxy: diffusion policy vs the scripted expert on held-out seeds.
+"""Closed loop in the proxy: the diffusion policy vs its teacher on held-out seeds.
 
-Run:  python benchmarks/bench_plan_closed_loop.py [--per_cell 10] [--seed 1] [--max_strokes 6]
-      [--num_samples 8] [--checkpoint DIR]
+Run:  python benchmarks/bench_plan_closed_loop.py [--per_cell 8] [--seed 1]
+      [--max_strokes 12] [--num_samples 8] [--teacher lookahead|expert]
+      [--capture fixed|varied] [--checkpoint DIR] [--jobs 2]
 
 Each planner runs perceive -> plan -> push -> scrape until the stain is below q_th
-(100 px) or ``max_strokes`` pushes, on the same tasks: ketchup and peanut butter,
-simple and complex layouts, task seeds ``seed * 100000 + i`` (the shipped checkpoint's
-demos use seed 0, so seed >= 1 is held out).  Prints mean CS per cell and the gap.
+(100 px on the 96 x 96 map, the stop rule), the planner finds nothing to improve, or
+``max_strokes`` pushes, on the same tasks: ketchup and peanut butter, simple and
+complex layouts, task seeds ``seed * 100000 + 1000 c + i`` (the shipped checkpoint's
+demonstrations use seed block 0, so seed >= 1 is held out).  Prints mean CS per cell,
+the gap, the median strokes and how often the stop rule was reached.
 """
 
 from __future__ import annotations
@@ -17,66 +20,126 @@ import time
 
 from _timing import machine_line  # benchmarks/ is on sys.path as a script
 
+CELLS = [(m, lay) for m in ("ketchup", "peanut_butter") for lay in ("simple", "complex")]
 
-def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--per_cell", type=int, default=10, help="tasks per material x layout cell")
-    p.add_argument("--seed", type=int, default=1, help="held-out task seed block")
-    p.add_argument("--max_strokes", type=int, default=6)
-    p.add_argument("--num_samples", type=int, default=8, help="policy samples per plan")
-    p.add_argument("--checkpoint", default=None)
-    args = p.parse_args()
 
+def _one(job: tuple) -> tuple:
+    name, task, args = job
     import torch
 
     torch.set_num_threads(1)
-    print(machine_line())
-    from pushwiper.expert import ExpertPlanner
-    from pushwiper.policy.closed_loop import Task, run_episode
+    from pushwiper.policy.closed_loop import run_episode
+
+    if name == "teacher":
+        if args.teacher == "expert":
+            from pushwiper.expert import ExpertPlanner
+
+            planner = ExpertPlanner(seed=task.seed)
+        else:
+            from pushwiper.teacher import LookaheadTeacher
+
+            planner = LookaheadTeacher(seed=task.seed)  # the demonstrator's settings
+    else:
+
+        planner = _policy(args.checkpoint, task.seed, args.num_samples)
+    r = run_episode(task, planner, max_strokes=args.max_strokes)
+    return name, task, r.cs, len(r.actions), r.stop_reason, r.plan_seconds
+
+
+_POLICIES: dict = {}
+
+
+def _policy(checkpoint, seed: int, num_samples: int):
     from pushwiper.policy.planner import Planner
 
-    policy = Planner(args.checkpoint, seed=args.seed, num_samples=args.num_samples)
-    cells = [(m, lay) for m in ("ketchup", "peanut_butter") for lay in ("simple", "complex")]
-    rows = []
-    t0 = time.perf_counter()
-    plan_times = []
-    for mat, lay in cells:
-        cs = {"expert": [], "policy": []}
+    if checkpoint not in _POLICIES:
+        _POLICIES[checkpoint] = Planner(checkpoint, num_samples=num_samples)
+    p = _POLICIES[checkpoint]
+    p.reset(seed)
+    return p
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--per_cell", type=int, default=8, help="tasks per material x layout cell")
+    p.add_argument("--seed", type=int, default=1, help="held-out task seed block")
+    p.add_argument("--max_strokes", type=int, default=12)
+    p.add_argument("--num_samples", type=int, default=8, help="policy samples per plan")
+    p.add_argument("--teacher", choices=("lookahead", "expert"), default="lookahead")
+    p.add_argument("--capture", choices=("fixed", "varied"), default="fixed")
+    p.add_argument("--checkpoint", default=None)
+    p.add_argument("--jobs", type=int, default=1, help="worker processes")
+    args = p.parse_args()
+
+    print(machine_line())
+    from pushwiper.policy.closed_loop import CAPTURE_RANGES, Task
+
+    rng_tasks = []
+    for c, (mat, lay) in enumerate(CELLS):
         for i in range(args.per_cell):
-            task = Task(
-                f"{mat}/{lay}/{i}",
-                mat,
-                lay,
-                args.seed * 100_000 + 1000 * cells.index((mat, lay)) + i,
-            )
-            for name in ("expert", "policy"):
-                planner = ExpertPlanner(seed=task.seed) if name == "expert" else policy
-                r = run_episode(task, planner, max_strokes=args.max_strokes)
-                cs[name].append(r.cs)
-                if name == "policy":
-                    plan_times += r.plan_seconds
-        rows.append((mat, lay, cs))
-        print(
-            f"{mat:14s} {lay:8s} expert {statistics.mean(cs['expert']):7.1f}  "
-            f"policy {statistics.mean(cs['policy']):7.1f}",
-            flush=True,
-        )
-    print()
+            seed = args.seed * 100_000 + 1000 * c + i
+            capture = None
+            if args.capture == "varied":
+                import numpy as np
+
+                rng = np.random.default_rng([seed, 0xCA9])
+                capture = tuple(float(rng.uniform(*r)) for r in CAPTURE_RANGES.values())
+            rng_tasks.append(Task(f"{mat}/{lay}/{i}", mat, lay, seed, capture))
+    jobs = [(name, t, args) for t in rng_tasks for name in ("teacher", "policy")]
+    t0 = time.perf_counter()
+    if args.jobs > 1:
+        import multiprocessing as mp
+
+        with mp.get_context("spawn").Pool(args.jobs) as pool:
+            results = pool.map(_one, jobs, chunksize=1)
+    else:
+        results = [_one(j) for j in jobs]
+    wall = time.perf_counter() - t0
+
+    label = {"teacher": f"teacher ({args.teacher})", "policy": f"policy K={args.num_samples}"}
     print(
-        f"| material | layout | n | expert CS | policy CS (K={args.num_samples}) | policy - expert |"
+        f"\n| material | layout | n | {label['teacher']} CS | {label['policy']} CS | "
+        "policy - teacher | strokes teacher / policy (median) | stop rule reached t / p |"
     )
-    print("|---|---|---|---|---|---|")
-    for mat, lay, cs in rows:
-        e, q = statistics.mean(cs["expert"]), statistics.mean(cs["policy"])
-        se = statistics.stdev(cs["expert"]) if len(cs["expert"]) > 1 else 0.0
-        sq = statistics.stdev(cs["policy"]) if len(cs["policy"]) > 1 else 0.0
+    print("|---|---|---|---|---|---|---|---|")
+    plan_times = {"teacher": [], "policy": []}
+    summary = {}
+    for mat, lay in CELLS:
+        per = {
+            n: [r for r in results if r[0] == n and r[1].material == mat and r[1].layout == lay]
+            for n in ("teacher", "policy")
+        }
+        cs = {n: [r[2] for r in v] for n, v in per.items()}
+        st = {n: statistics.median([r[3] for r in v]) for n, v in per.items()}
+        q = {n: sum(r[4] == "q_th" for r in v) for n, v in per.items()}
+        for n, v in per.items():
+            for r in v:
+                plan_times[n] += r[5]
+        e, y = statistics.mean(cs["teacher"]), statistics.mean(cs["policy"])
+        se = statistics.stdev(cs["teacher"]) if len(cs["teacher"]) > 1 else 0.0
+        sy = statistics.stdev(cs["policy"]) if len(cs["policy"]) > 1 else 0.0
+        summary[(mat, lay)] = (e, y)
         print(
-            f"| {mat} | {lay} | {len(cs['expert'])} | {e:.1f} ± {se:.1f} | {q:.1f} ± {sq:.1f} | {q - e:+.1f} |"
+            f"| {mat} | {lay} | {len(cs['teacher'])} | {e:.1f} ± {se:.1f} | {y:.1f} ± {sy:.1f} "
+            f"| {y - e:+.1f} | {st['teacher']:.1f} / {st['policy']:.1f} "
+            f"| {q['teacher']}/{len(cs['teacher'])} / {q['policy']}/{len(cs['policy'])} |"
+        )
+    for mat in ("ketchup", "peanut_butter"):
+        rows = [r for r in results if r[1].material == mat]
+        t = [r[2] for r in rows if r[0] == "teacher"]
+        y = [r[2] for r in rows if r[0] == "policy"]
+        ts = [r[3] for r in rows if r[0] == "teacher"]
+        ys = [r[3] for r in rows if r[0] == "policy"]
+        print(
+            f"{mat}: teacher {statistics.mean(t):.1f}, policy {statistics.mean(y):.1f} "
+            f"({statistics.mean(y) - statistics.mean(t):+.1f}); median strokes "
+            f"{statistics.median(ts):.1f} / {statistics.median(ys):.1f}"
         )
     print(
-        f"\nmax_strokes {args.max_strokes}, held-out seed block {args.seed}, "
-        f"policy plan median {statistics.median(plan_times) * 1e3:.0f} ms, "
-        f"total {time.perf_counter() - t0:.0f} s"
+        f"\nmax_strokes {args.max_strokes}, held-out seed block {args.seed}, capture "
+        f"{args.capture}, plan median teacher {statistics.median(plan_times['teacher']):.2f} s, "
+        f"policy {statistics.median(plan_times['policy']) * 1e3:.0f} ms, "
+        f"{args.jobs} job(s), total {wall:.0f} s"
     )
 
 

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Rebuild the shipped diffusion-policy checkpoint from nothing (CPU, 2 cores):
-#   1. collect the look-ahead teacher's demonstrations in the stain proxy (300 tasks of
-#      the paper's mix, each from its own capture pose; ~15 min at --jobs 2)
+#   1. collect the look-ahead teacher's demonstrations in the stain proxy (150 tasks of
+#      the paper's mix, each from its own capture pose; ~20 min at --jobs 2 on a loaded machine)
 #   2. train the policy (6x augmentation, EMA weights; ~12 min at one thread)
 #   3. copy the checkpoint into the package
 # Usage: scripts/reproduce_checkpoint.sh [WORK_DIR]   (default: outputs/pushwiper_dp)
@@ -12,7 +12,7 @@ PY=${PYTHON:-python}
 JOBS=${JOBS:-2}
 HERE=$(cd "$(dirname "$0")/.." && pwd)
 
-"$PY" -m pushwiper.cli collect --output_dir "$WORK/demos" --tasks 300 --seed 0 --max_strokes 12 \
+"$PY" -m pushwiper.cli collect --output_dir "$WORK/demos" --tasks 150 --seed 0 --max_strokes 12 \
     --teacher lookahead --capture varied --jobs "$JOBS" --no_progress
 "$PY" -m pushwiper.cli train --dataset.root "$WORK/demos" --output_dir "$WORK/train" \
     --steps 2000 --batch_size 64 --seed 0 --policy.device cpu --num_threads 1 --no_progress

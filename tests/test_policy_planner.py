@@ -134,3 +134,34 @@ def test_checkpoint_errors(tmp_path):
         Planner(shape)
     with pytest.raises(CheckpointError, match=r"config\.json is missing"):
         Planner(tmp_path / "nothing")
+
+
+def test_responds_to_the_capture_pose_each_stroke_correct_in_its_frame(planner):
+    """p_cap carries the view's scale: the same mask seen from 0.41 m and from 0.49 m is
+    a smaller and a larger stain, and the sponge covers more or fewer of its pixels.  With
+    the same noise the policy plans different strokes in pixels for the two poses (a
+    policy blind to p_cap would plan the very same pixels), and each stroke, executed in
+    the proxy seen from its own pose, starts at the stain's edge and gathers it."""
+    pytest.importorskip("pymunk")
+    from pushwiper.frames import capture_pose, view_from_height
+    from pushwiper.sim import StainEnv
+
+    # the demonstrations vary the capture pose: x, y, z and the yaw (qx, qy of a camera
+    # looking down; qz = qw = 0) are not constant
+    assert not planner.meta.state_normalizer.constant[:5].any()
+    for seed in range(4):
+        m = layout(seed)
+        pixels = []
+        for h in (0.41, 0.49):
+            T = capture_pose(height_m=h)
+            f = view_from_height(FRAME, h)
+            s = planner.plan_mask(m, T, f, seed=seed)
+            pixels.append(f.metres_to_pixels(s.actions[:, :2]))
+            env = StainEnv()
+            env.reset(seed=0, options={"layout": m, "material": "ketchup", "capture_pose": T})
+            assert env.frame.sx == pytest.approx(f.sx)
+            first = rasterize_footprints(s.actions[:1], env.frame, swept=False)
+            assert (first & m).sum() <= 0.25 * first.sum()  # lowered at the edge in its frame
+            *_, info = env.step(s)
+            assert info["stain_pixels"] < m.sum()  # and it gathers
+        assert np.abs(pixels[0] - pixels[1]).max() > 2.0, f"seed {seed}: p_cap ignored"

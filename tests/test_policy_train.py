@@ -77,6 +77,9 @@ def test_two_epoch_smoke_run_end_to_end(tmp_path):
     ckpt = res.checkpoint_dir
     meta = json.loads((ckpt / "config.json").read_text())
     assert meta["format_version"] == 1 and "torch" in meta["versions"]
+    # nothing of the training machine: no absolute path anywhere in the config
+    text = (ckpt / "config.json").read_text()
+    assert str(tmp_path) not in text and meta["training"]["dataset"] == "demos"
     assert (
         meta["normalizer"]["observation.state"]["min"]
         == meta["normalizer"]["observation.state"]["max"]

@@ -274,7 +274,9 @@ def train(
                         "val_loss": vloss,
                         "wall_time_s": seconds,
                         "num_train_samples": int(n),
-                        "dataset": str(ds.root),
+                        # the folder's name, not its path: nothing of the machine
+                        "dataset": ds.root.resolve().name,
+                        "dataset_episodes": len(ds.episodes),
                         "dataset_frames": len(arrays),
                         "device": device,
                     },
