@@ -40,7 +40,6 @@ def _one(job: tuple) -> tuple:
 
             planner = LookaheadTeacher(seed=task.seed)  # the demonstrator's settings
     else:
-
         planner = _policy(args.checkpoint, task.seed, args.num_samples)
     r = run_episode(task, planner, max_strokes=args.max_strokes)
     return name, task, r.cs, len(r.actions), r.stop_reason, r.plan_seconds
