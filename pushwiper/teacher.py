@@ -19,9 +19,11 @@ the material, as a person pushes; touching down on the stain is post-processing'
   torch is installed (default 0: the demonstrations of ``pushwiper collect --teacher
   lookahead`` must not depend on an earlier checkpoint).
 
-Score of a simulated state: ``stain_px / stain_px_now + j_weight * J / J_now`` (J = D +
-lambda K of :mod:`pushwiper.objective` with K counted as the detector would), lower is
-better; a line is an improvement when its score is below ``1 - min_gain``.  A state in
+Score of a simulated state: ``(stain_px / stain_px_now + j_weight * J / J_now) / (1 +
+j_weight)`` (J = D + lambda K of :mod:`pushwiper.objective` with K counted as the
+detector would), lower is better and 1 for an unchanged state; a line is an improvement
+when its score is below ``1 - min_gain``.  (Solid pieces keep their pixels: for them
+only J moves the score.)  A state in
 which the stop rule holds (fewer than ``q_th_px`` stain pixels at ``q_th_shape``, as
 the runner counts them) ends its line: the runner stops gathering there, so it is scored
 as it stands and not expanded; the teacher values a line by the state at the stop, and
@@ -316,7 +318,8 @@ class LookaheadTeacher:
         n = int(info["stain_pixels"])
         j = aggregation_cost(m, frame=twin.frame, min_area=self.config.min_region_px) if n else 0.0
         terminal = bool(info["stop_pixels"] < twin.config.q_th_px)
-        return _Node(twin, None, n / max(n0, 1) + self.config.j_weight * j / j0, terminal)
+        w = self.config.j_weight
+        return _Node(twin, None, (n / max(n0, 1) + w * j / j0) / (1.0 + w), terminal)
 
 
 def _start_overlap(stroke: Stroke, mask: np.ndarray, frame) -> float:

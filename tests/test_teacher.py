@@ -35,7 +35,7 @@ def test_greedy_teacher_plays_the_best_simulated_candidate():
         twin.step(c)
         m = twin.mask()
         j = aggregation_cost(m, frame=env.frame, min_area=40) if m.any() else 0.0
-        scores.append(m.sum() / n0 + FAST.j_weight * j / j0)
+        scores.append((m.sum() / n0 + FAST.j_weight * j / j0) / (1 + FAST.j_weight))
     chosen = teacher.plan(env.observation())
     best = cands[int(np.argmin(scores))]
     np.testing.assert_array_equal(chosen.actions, best.actions)
