@@ -93,9 +93,12 @@ def test_plan_stroke_defaults_any_size_and_frames(planner):
     a = plan_stroke(m, seed=3, policy=planner).actions
     b = plan_stroke(m, seed=3, policy=planner).actions
     np.testing.assert_array_equal(a, b)  # seeded
+    # a 120 x 160 mask and its 4x nearest upsampling to 480 x 640 see the same stain over
+    # the same 0.50 x 0.40 m (the default frame): the same 96 x 96 map, the same stroke
     small = cv2.resize(m.astype(np.uint8), (160, 120), interpolation=cv2.INTER_AREA) > 0
-    s = plan_stroke(small, seed=3, policy=planner)  # default frame: same 0.50 x 0.40 m area
-    np.testing.assert_allclose(s.actions[:, :2], a[:, :2], atol=0.02)
+    big4 = np.kron(small, np.ones((4, 4), bool))
+    s = plan_stroke(small, seed=3, policy=planner)
+    np.testing.assert_allclose(s.actions, plan_stroke(big4, seed=3, policy=planner).actions)
     # a frame twice as large in metres gives twice the metres
     big = CaptureFrame.orthographic((480, 640), (1.0, 0.8))
     s2 = plan_stroke(m, frame=big, seed=3, policy=planner)

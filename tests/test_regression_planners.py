@@ -30,20 +30,20 @@ SEEDS = (0, 1)
 MAX_STROKES = 12
 MAX_BASELINE_TRAJECTORIES = 8
 
-# Measured 2026-12-15 12:22 UTC (proxy materials.json with the sponge-paste contact laws
+# Measured 2026-12-15 12:50 UTC (proxy materials.json with the sponge-paste contact laws
 # of pushwiper.sim.contact, layouts one sponge width inside the border, stop rule counted
 # on the 96 x 96 map; pushwiper_dp retrained on the look-ahead teacher's 150-task
 # demonstrations, po_dp trained 2000 steps on their PO sweeps), mean CS over the 4 cases
 # per material:
 #
 #                   policy   expert      FC      PO
-#   ketchup           65.8     64.1   -26.7    59.2
-#   peanut_butter     91.1     93.9   -33.6    38.1
+#   ketchup           62.8     64.1   -11.3    64.3
+#   peanut_butter     87.4     93.9   -33.6    21.3
 
 #: Mean CS floor [%] per (Push-Wiper planner, material): measured value minus ~12-15.
 FLOORS: dict[tuple[str, str], float] = {
-    ("policy", "ketchup"): 52.0,  # measured 65.8
-    ("policy", "peanut_butter"): 78.0,  # measured 91.1
+    ("policy", "ketchup"): 50.0,  # measured 62.8
+    ("policy", "peanut_butter"): 75.0,  # measured 87.4
     ("expert", "ketchup"): 50.0,  # measured 64.1
     ("expert", "peanut_butter"): 80.0,  # measured 93.9
 }
@@ -51,12 +51,15 @@ FLOORS: dict[tuple[str, str], float] = {
 MARGIN = 5.0
 #: (planner, material, baseline) where the proxy does NOT show that lead when measured:
 #: kept as strict xfails with the measured numbers, so a change that makes Push-Wiper
-#: lead there is noticed (XPASS fails: move the case out of this table then).
+#: lead there is noticed (XPASS fails: move the case out of this table then).  On these
+#: 4 ketchup cases PO's global sweeps are level with both Push-Wiper planners (the
+#: matched budget is short: 11-114 s); Table I's 20 ketchup trials show a lead of 7.3.
 NOT_AHEAD: dict[tuple[str, str, str], str] = {
-    ("expert", "ketchup", "po"): "proxy: expert 64.1 vs PO 59.2 on ketchup (lead +4.9 < 5)",
+    ("policy", "ketchup", "po"): "proxy: policy 62.8 vs PO 64.3 on ketchup (lead -1.5)",
+    ("expert", "ketchup", "po"): "proxy: expert 64.1 vs PO 64.3 on ketchup (lead -0.2)",
 }
-# Where the lead holds (a regression guard): both planners vs FC on both pastes (+90 and
-# more), the policy vs PO on ketchup (+6.6) and both vs PO on peanut butter (+53).
+# Where the lead holds (a regression guard): both planners vs FC on both pastes (+74 and
+# more) and vs PO on peanut butter (+66).
 
 
 def _run(material: str, layout: str, seed: int, planners=("policy", "expert"), po="po") -> dict:

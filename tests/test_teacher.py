@@ -135,3 +135,30 @@ def test_collect_records_demonstrations_of_the_lookahead_teacher(tmp_path):
     np.testing.assert_allclose(ds.arrays().states[0][2], task.capture[2], atol=1e-6)
     with pytest.raises(InvalidInputError, match="teacher"):
         collect(tmp_path / "e", tasks=1, progress=False, teacher="oracle")
+
+
+def test_an_unchanged_state_scores_one_and_solids_are_gathered():
+    """The score is normalised so a push that touches nothing scores 1 (not played:
+    above 1 - min_gain).  Solid pieces keep their pixels, so only J can improve: the
+    teacher still finds the push that brings the disks closer."""
+    from pushwiper.expert import straight_stroke
+    from pushwiper.objective import aggregation_cost
+
+    m = np.zeros((480, 640), bool)
+    m[100:140, 100:140] = True
+    env = StainEnv()
+    env.reset(seed=0, options={"layout": m, "material": "peanut_butter"})
+    teacher = LookaheadTeacher(env, FAST)
+    far = straight_stroke(
+        np.array([0.12, 0.10]), np.array([0.18, 0.10]), 16, env.frame.bounds_m, yaw=0.0
+    )
+    node = teacher._simulate(env, far, teacher._reference(env.mask()))
+    assert node.score == pytest.approx(1.0, abs=1e-12)
+
+    solid = _env(seed=5, layout="solid", material="solid")
+    j0 = aggregation_cost(solid.mask(), frame=solid.frame, min_area=40)
+    px0 = int(solid.mask().sum())
+    stroke = LookaheadTeacher(solid, TeacherConfig(), seed=0).plan()
+    *_, info = solid.step(stroke)
+    j1 = aggregation_cost(solid.mask(), frame=solid.frame, min_area=40)
+    assert j1 < 0.99 * j0 and abs(info["stain_pixels"] - px0) <= 0.02 * px0
