@@ -114,7 +114,6 @@ def test_from_pose_trajectory_rejects_bad_capture_pose() -> None:
 
 
 def test_from_stroke_follows_the_actions() -> None:
-    pytest.importorskip("pushwiper.aspi")
     a = np.column_stack((np.linspace(-0.1, 0.1, 16), np.zeros(16), np.zeros(16)))
     path = PlanarPath.from_stroke(Stroke(a))
     assert np.all(np.diff(path.times) > 0)

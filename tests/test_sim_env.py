@@ -45,7 +45,6 @@ def test_mask_any_resolution_and_observation():
 
 
 def test_step_with_a_stroke_through_aspi():
-    pytest.importorskip("pushwiper.aspi")
     env = StainEnv()
     env.reset(seed=0, options={"layout": "simple"})
     xs = np.linspace(-0.15, 0.1, 16)
