@@ -209,6 +209,8 @@ class PinocchioExecutor:
     """
 
     name = "pinocchio"
+    #: the default station layout (:class:`~pushwiper.postprocess.StationConfig`)
+    stations = None
 
     def __init__(
         self,

@@ -72,6 +72,8 @@ class SimExecutor:
     """
 
     name = "sim"
+    #: the proxy's primitives happen in the env (no stations): the default layout
+    stations = None
 
     def __init__(
         self,

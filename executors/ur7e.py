@@ -480,6 +480,8 @@ class UR7eExecutor:
     """
 
     name = "ur7e"
+    #: the stain lies on the plane facing the camera (ASPI's default surface)
+    surface = None
 
     def __init__(
         self,
@@ -681,7 +683,7 @@ class UR7eExecutor:
     def execute(self, trajectory: PoseTrajectory) -> ExecutionReport:
         """Run a pushing trajectory under the hybrid controller (refused before motion if unsafe)."""
         self._check_latch()
-        plan = self.plan(trajectory)
+        plan = self.plan_motion(trajectory)
         if self.config.dry_run:
             self._log("[dry run] planned motion (nothing is sent):\n" + plan.describe())
             return ExecutionReport(message="dry run: nothing moved", extra={"plan": plan})
@@ -710,12 +712,12 @@ class UR7eExecutor:
             lift = float(getattr(self.controller.config, "retract_height_m", 0.0))
             plans, start = [], None
             for c in pieces:
-                plans.append(self.plan(c, start))
+                plans.append(self.plan_motion(c, start))
                 start = transform_to_ur_pose(
                     _offset_along_tool_z(ur_pose_to_transform(plans[-1].last_pose), -lift)
                 )
         else:
-            plans = [self.plan(traj)]
+            plans = [self.plan_motion(traj)]
         if self.config.dry_run:
             text = "\n".join(p.describe() for p in plans)
             self._log(f"[dry run] planned {kind}, {len(plans)} piece(s) (nothing is sent):\n{text}")
@@ -775,7 +777,7 @@ class UR7eExecutor:
         self._latched = None
 
     # -- planning and checks (no motion) ---------------------------------------------
-    def plan(self, traj: PoseTrajectory, start_pose: np.ndarray | None = None) -> MotionPlan:
+    def plan_motion(self, traj: PoseTrajectory, start_pose: np.ndarray | None = None) -> MotionPlan:
         """Check ``traj`` against every limit and describe the motion; raises before motion.
 
         Checks: frame, workspace box and speed limits of the samples

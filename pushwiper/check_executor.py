@@ -4,8 +4,8 @@ Like Gymnasium's ``check_env``: a third party writing an executor plugin runs
 ``check_executor(MyExecutor())`` and learns at once what its class gets wrong.  The
 checks only use the :class:`~pushwiper.executor.Executor` protocol:
 
-1. ``protocol``: the object has ``name``, ``observe``, ``execute``, ``run_primitive``,
-   ``elapsed_s`` and ``close``;
+1. ``protocol``: the object has every member of the protocol (``name``, ``surface``,
+   ``stations``, ``observe``, ``execute``, ``run_primitive``, ``elapsed_s``, ``close``);
 2. ``observe``: returns an :class:`~pushwiper.executor.Observation` with a bool 2-D mask,
    a rigid 4x4 capture pose, a frame of the mask's shape and a finite time;
 3. ``execute``: a short stroke near the centre of the view, interpolated by ASPI, returns a
@@ -14,7 +14,7 @@ checks only use the :class:`~pushwiper.executor.Executor` protocol:
 4. ``refuse``: a trajectory far outside any workspace raises
    :class:`~pushwiper.errors.TrajectoryRefused` *before motion*: ``elapsed_s`` and the
    observed mask are unchanged;
-5. ``primitive``: a scrape primitive runs, returns a valid report and advances ``elapsed_s``.
+5. ``primitive``: a scrape primitive (at the executor's ``stations``) runs, returns a valid report and advances ``elapsed_s``.
 
 The checks change the executor's state (they execute a stroke); run them on a fresh one.
 """
@@ -26,7 +26,7 @@ import math
 import numpy as np
 
 from pushwiper.errors import PushWiperError, TrajectoryRefused
-from pushwiper.executor import ExecutionReport, Observation
+from pushwiper.executor import ExecutionReport, Observation, missing_members
 from pushwiper.frames import CaptureFrame
 from pushwiper.trajectory import PoseTrajectory
 
@@ -130,8 +130,8 @@ def check_executor(executor: object, *, surface=None, aspi_config=None) -> list[
 
     Args:
         executor: the executor to check (its state changes: use a fresh one).
-        surface: surface for ASPI; None = the executor's ``surface`` attribute if any,
-            else the plane facing the camera.
+        surface: surface for ASPI; None = the executor's ``surface`` (None there too =
+            the plane facing the camera).
         aspi_config: :class:`pushwiper.aspi.ASPIConfig` for the probe stroke.
 
     Raises:
@@ -140,10 +140,10 @@ def check_executor(executor: object, *, surface=None, aspi_config=None) -> list[
     from pushwiper import aspi, postprocess
 
     passed: list[str] = []
-    for attr in ("observe", "execute", "run_primitive", "close"):
-        if not callable(getattr(executor, attr, None)):
-            _fail("protocol", f"{type(executor).__name__} has no method {attr}()")
-    if not isinstance(getattr(executor, "name", None), str):
+    missing = missing_members(executor)
+    if missing:
+        _fail("protocol", f"{type(executor).__name__} lacks {', '.join(missing)}")
+    if not isinstance(executor.name, str):
         _fail("protocol", f"{type(executor).__name__}.name must be a str")
     t = executor.elapsed_s
     if not math.isfinite(float(t)):
@@ -153,7 +153,7 @@ def check_executor(executor: object, *, surface=None, aspi_config=None) -> list[
     obs = check_observation(executor.observe())
     passed.append("observe")
 
-    surf = surface if surface is not None else getattr(executor, "surface", None)
+    surf = surface if surface is not None else executor.surface
     traj = aspi.interpolate(probe_stroke(obs.frame), obs.T_base_cap, surf, aspi_config)
     t0 = float(executor.elapsed_s)
     try:
@@ -185,7 +185,7 @@ def check_executor(executor: object, *, surface=None, aspi_config=None) -> list[
     passed.append("refuse")
 
     t2 = float(executor.elapsed_s)
-    prim = postprocess.scrape(obs.T_base_cap, surface=surf)
+    prim = postprocess.scrape(obs.T_base_cap, surface=surf, stations=executor.stations)
     check_report(executor.run_primitive(prim), "primitive")
     if not float(executor.elapsed_s) > t2:
         _fail(

@@ -9,12 +9,16 @@ only knows this protocol.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
 
 from pushwiper.frames import CaptureFrame
 from pushwiper.trajectory import PoseTrajectory
+
+if TYPE_CHECKING:
+    from pushwiper.postprocess import Primitive, StationConfig
+    from pushwiper.surfaces import Surface
 
 
 @dataclass(frozen=True)
@@ -73,17 +77,52 @@ class Executor(Protocol):
     post-processing primitive (:class:`pushwiper.postprocess.Primitive`): scrape, dab,
     rinse, squeeze, final wipe.  ``elapsed_s`` is the executor's clock (simulated
     seconds for the proxy).
+
+    The runner (:func:`pushwiper.runner.clean`) reads every member declared here and
+    nothing else: ``name`` for the run folder, ``surface`` for ASPI (None = the plane
+    facing the camera) and ``stations`` for the scrape and the other station
+    primitives (None = the default :class:`~pushwiper.postprocess.StationConfig`).
     """
 
     name: str
+    surface: Surface | None
+    stations: StationConfig | None
 
     def observe(self) -> Observation: ...
 
     def execute(self, trajectory: PoseTrajectory) -> ExecutionReport: ...
 
-    def run_primitive(self, primitive) -> ExecutionReport: ...
+    def run_primitive(self, primitive: Primitive) -> ExecutionReport: ...
 
     @property
     def elapsed_s(self) -> float: ...
 
     def close(self) -> None: ...
+
+
+#: every member of :class:`Executor`, in the order the protocol declares them
+EXECUTOR_MEMBERS = (
+    "name",
+    "surface",
+    "stations",
+    "observe",
+    "execute",
+    "run_primitive",
+    "elapsed_s",
+    "close",
+)
+_METHODS = ("observe", "execute", "run_primitive", "close")
+
+
+def missing_members(executor: object) -> list[str]:
+    """The :class:`Executor` members ``executor`` lacks (methods must be callable)."""
+    missing = []
+    for member in EXECUTOR_MEMBERS:
+        try:
+            value = getattr(executor, member)
+        except AttributeError:
+            missing.append(member)
+            continue
+        if member in _METHODS and not callable(value):
+            missing.append(member)
+    return missing

@@ -34,7 +34,7 @@ from pushwiper.errors import (
     NothingToClean,
     TrajectoryRefused,
 )
-from pushwiper.executor import ExecutionReport, Executor, Observation
+from pushwiper.executor import ExecutionReport, Executor, Observation, missing_members
 from pushwiper.run_report import MASK_DIR, REPORT_DIR, RUN_FILE, RUN_FORMAT, STROKE_DIR, step_name
 from pushwiper.stroke import Stroke
 
@@ -287,7 +287,7 @@ def _post_process(executor, obs, surface, dab_rounds, fail, log) -> Observation:
     from pushwiper import postprocess
 
     done: list[dict] = []
-    kw = {"stations": getattr(executor, "stations", None)}
+    kw = {"stations": executor.stations}
 
     def run(prim) -> None:
         try:
@@ -412,11 +412,14 @@ def clean(
         raise InvalidTypeError(
             f"planner must have a plan(obs) method, got {type(planner).__name__}"
         )
-    for attr in ("observe", "execute", "run_primitive"):
-        if not callable(getattr(executor, attr, None)):
-            raise InvalidTypeError(f"executor must have {attr}(), got {type(executor).__name__}")
+    missing = missing_members(executor)
+    if missing:
+        raise InvalidTypeError(
+            f"executor must implement the Executor protocol; {type(executor).__name__} "
+            f"lacks {', '.join(missing)}"
+        )
     score_fn = score or default_score
-    surf = surface if surface is not None else getattr(executor, "surface", None)
+    surf = surface if surface is not None else executor.surface
     wall0 = time.perf_counter()
 
     obs = executor.observe()
@@ -430,7 +433,7 @@ def clean(
         log = _RunLog(
             Path(run_dir),
             {
-                "executor": _name_of(executor),
+                "executor": executor.name,
                 "planner": _name_of(planner),
                 "settings": {
                     "q_th_px": int(q_th_px),
@@ -539,7 +542,7 @@ def clean(
                 stop = "fault"
                 break
             if scrape_after_stroke:
-                executor.run_primitive(_scrape(obs, surf, getattr(executor, "stations", None)))
+                executor.run_primitive(_scrape(obs, surf, executor.stations))
             obs = executor.observe()
             n = int(np.count_nonzero(obs.mask))
             pixels.append(n)

@@ -34,6 +34,8 @@ class ScriptedExecutor:
     """
 
     name = "scripted"
+    surface = None
+    stations = None
 
     def __init__(self, n0: int, script: list[tuple[float, int]]):
         self.frame = CaptureFrame.orthographic((48, 64), (0.5, 0.4))
@@ -291,7 +293,6 @@ def test_jobs_1_and_2_give_identical_results():
 
 def test_evaluate_writes_all_outputs(tmp_path):
     pytest.importorskip("pymunk")
-    pytest.importorskip("pushwiper.sim", reason="proxy not built").StainEnv  # noqa: B018
     cfg = _tiny(1)
     cfg = EvalConfig.quick(
         tables=("main",),

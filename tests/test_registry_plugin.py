@@ -5,8 +5,9 @@ The test writes a tiny distribution (a module plus a ``.dist-info`` with
 of a plugin package leaves in site-packages, and checks that the registry lists and
 loads it and that it passes the shipped conformance suite.  Then every executor
 registered in this installation that can be built here without arguments is checked too
-(a real-robot executor needs a host and is skipped; sim and pinocchio are also checked
-directly in their own test files).
+(a real-robot executor needs a host: it is checked on its ``fake()`` arm when it has one,
+as ``UR7eExecutor.fake()`` is; sim and pinocchio are also checked directly in their own
+test files).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import inspect
 import sys
 import textwrap
 
+import numpy as np
 import pytest
 
 from pushwiper.check_executor import ExecutorCheckError, check_executor
@@ -35,6 +37,8 @@ PLUGIN_SOURCE = textwrap.dedent(
 
     class DummyExecutor:
         name = "dummy"
+        surface = None
+        stations = None
 
         def __init__(self, reach_m=1.0):
             self.reach_m = reach_m
@@ -117,6 +121,27 @@ def test_check_executor_catches_a_plugin_that_moves_before_refusing(plugin_on_pa
         check_executor(ex)
 
 
+def _fake_ur7e(factory):
+    """``UR7eExecutor.fake()`` with a still camera seeing one red blob (the fake's clock)."""
+    from pushwiper.camera import StillCamera
+    from pushwiper.executors.ur7e_fake import FakeUR7e
+    from pushwiper.frames import CaptureFrame
+
+    img = np.full((48, 64, 3), 200, np.uint8)
+    img[20:30, 20:40] = (30, 30, 200)
+    cell = FakeUR7e()
+    return factory.fake(
+        cell=cell,
+        camera=StillCamera(img, clock=cell.clock),
+        frame=CaptureFrame.pinhole((48, 64), 60.0, 60.0, 31.5, 23.5, 0.45),
+        detector=lambda im: im[:, :, 2].astype(int) > im[:, :, 0].astype(int) + 50,
+    )
+
+
+#: real-robot executors, checked on their fake arms (no host needed)
+_FAKE_ARMS = {"ur7e": _fake_ur7e}
+
+
 def _constructible(name: str):
     try:
         factory = load_executor(name)
@@ -127,6 +152,8 @@ def _constructible(name: str):
         for p in inspect.signature(factory).parameters.values()
         if p.default is p.empty and p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)
     ]
+    if name in _FAKE_ARMS:  # a real-robot executor is checked on its fake arm
+        return _FAKE_ARMS[name](factory)
     if required:
         pytest.skip(f"executor {name!r} needs arguments to be built: {', '.join(required)}")
     try:
@@ -139,6 +166,8 @@ def _constructible(name: str):
 def test_every_registered_executor_that_can_be_built_here_conforms(name):
     ex = _constructible(name)
     try:
+        # an executor is never mistaken for a planner (StrokePlanner.plan(obs))
+        assert not hasattr(ex, "plan")
         assert check_executor(ex) == ["protocol", "observe", "execute", "refuse", "primitive"]
     finally:
         ex.close()

@@ -10,6 +10,7 @@ import pytest
 from pushwiper.errors import (
     ExecutionFault,
     InvalidInputError,
+    InvalidTypeError,
     NothingToClean,
     PushWiperError,
     TrajectoryRefused,
@@ -29,6 +30,8 @@ class WipeFake:
     """
 
     name = "wipe-fake"
+    surface = None
+    stations = None
 
     def __init__(self, mask, *, fault_at=None, raise_at=None, half_px=6):
         self.frame = CaptureFrame.orthographic(mask.shape, (0.5, 0.4))
@@ -223,6 +226,16 @@ def test_an_execution_fault_is_raised_and_the_run_folder_closed(tmp_path):
         )
     meta = json.loads((tmp_path / "f" / "run.json").read_text())
     assert meta["status"] == "fault" and meta["events"][-1]["reason"] == "connection_lost"
+
+
+def test_an_executor_missing_a_protocol_member_is_named():
+    class Bare:  # the three methods the runner once probed for, nothing else
+        def observe(self): ...
+        def execute(self, trajectory): ...
+        def run_primitive(self, primitive): ...
+
+    with pytest.raises(InvalidTypeError, match="Bare lacks name, surface, stations, elapsed_s"):
+        clean(Bare(), ColumnPlanner(), post_process=False)
 
 
 def test_bad_arguments_and_empty_stains_are_refused(tmp_path):
