@@ -25,8 +25,6 @@ from pushwiper.frames import CaptureFrame
 from pushwiper.stroke import N_ACTIONS, SPONGE, SpongeSize, Stroke
 from pushwiper.trajectory import PoseTrajectory
 
-__version__ = "0.1.0"
-
 __all__ = [
     "N_ACTIONS",
     "SPONGE",
@@ -52,6 +50,11 @@ _LAZY = {"plan_stroke": "pushwiper.policy.planner", "Planner": "pushwiper.policy
 
 
 def __getattr__(name: str) -> Any:
+    if name == "__version__":  # one source: the package metadata (pushwiper._version)
+        from pushwiper._version import package_version
+
+        globals()["__version__"] = version = package_version()
+        return version
     if name in _LAZY:
         import importlib
 

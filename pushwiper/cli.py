@@ -54,14 +54,9 @@ def _one_line(text: object) -> str:
 
 def _version() -> str:
     """The installed package's version (its metadata: one source, pyproject.toml)."""
-    from importlib.metadata import PackageNotFoundError, version
+    from pushwiper._version import package_version
 
-    try:
-        return version("pushwiper")
-    except PackageNotFoundError:  # a source tree that is not installed
-        from pushwiper import __version__
-
-        return __version__
+    return package_version()
 
 
 def build_parser() -> argparse.ArgumentParser:
