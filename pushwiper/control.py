@@ -53,6 +53,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pushwiper import paper
 from pushwiper._validate import positive
 from pushwiper.errors import InvalidInputError, InvalidTypeError
 from pushwiper.trajectory import PoseTrajectory
@@ -134,8 +135,8 @@ class ControllerConfig:
         fault_backoff_m: on a fault the command is the measured pose lifted by this [m].
     """
 
-    force_setpoint_n: float = 20.0
-    rate_hz: float = 100.0
+    force_setpoint_n: float = paper.FORCE_SETPOINT_N
+    rate_hz: float = paper.CONTROL_RATE_HZ
     mass_kg: float = 2.0
     damping_nspm: float = 600.0
     stiffness_npm: float = 0.0

@@ -30,19 +30,13 @@ import numpy as np
 from pushwiper._validate import positive
 from pushwiper.errors import InvalidInputError
 from pushwiper.frames import CaptureFrame, default_capture_pose
+from pushwiper.paper import CURVED_TRIALS_PER_MATERIAL, FORCE_SETPOINT_N, Q_TH_PX, TABLE_II_CURVED
 
 SURFACE_KINDS = ("convex", "concave")
 #: Also accepted by :func:`curved_surface` / :func:`curved_table`: the flat control case.
 CONTROL_KINDS = ("plane",)
 #: The paper's Table II (CS mean +- std), for side-by-side printing.
-PAPER_CURVED = {
-    ("convex", "ketchup"): (95.27, 0.77),
-    ("convex", "peanut_butter"): (87.63, 8.31),
-    ("convex", "avg"): (91.45, 6.86),
-    ("concave", "ketchup"): (94.75, 2.86),
-    ("concave", "peanut_butter"): (92.10, 2.58),
-    ("concave", "avg"): (93.42, 2.93),
-}
+PAPER_CURVED = TABLE_II_CURVED
 
 
 def curved_surface(kind: str, radius_m: float = 0.5, T_base_cap: np.ndarray | None = None):
@@ -172,7 +166,8 @@ def trial_statistics(reports) -> dict[str, float]:
         if settled.size == 0 or not settled.any():
             continue
         f_err.append(
-            np.asarray(r.extra["true_force_n"])[settled] - r.extra.get("force_setpoint_n", 20.0)
+            np.asarray(r.extra["true_force_n"])[settled]
+            - r.extra.get("force_setpoint_n", FORCE_SETPOINT_N)
         )
         align.append(np.asarray(r.extra["normal_alignment_rad"])[settled])
     if not f_err:
@@ -198,7 +193,7 @@ def run_trial(
     layout: str = "complex",
     radius_m: float = 0.5,
     max_strokes: int = 25,
-    q_th_px: int = 100,
+    q_th_px: int = Q_TH_PX,
     post_process: bool = False,
     run_dir: str | Path | None = None,
 ):
@@ -233,14 +228,14 @@ def curved_table(
     *,
     surfaces: tuple[str, ...] = SURFACE_KINDS,
     materials: tuple[str, ...] = ("ketchup", "peanut_butter"),
-    trials: int = 5,
+    trials: int = CURVED_TRIALS_PER_MATERIAL,
     layout: str = "complex",
     planner: str = "policy",
     planner_kwargs: dict | None = None,
     seed: int = 0,
     radius_m: float = 0.5,
     max_strokes: int = 25,
-    q_th_px: int = 100,
+    q_th_px: int = Q_TH_PX,
     post_process: bool = False,
     run_root: str | Path | None = None,
     progress=None,

@@ -34,54 +34,17 @@ from pathlib import Path
 import numpy as np
 
 from pushwiper.errors import InvalidInputError, UnknownNameError
+from pushwiper.paper import PAPER, Q_TH_PX, RUNTIME_S
+from pushwiper.sim.materials import TRAINING_MATERIALS
 
 logger = logging.getLogger(__name__)
 
 TABLES = ("main", "unseen", "post", "curved")
 MAIN_METHODS = ("fc", "po", "push_wiper")
 METHOD_LABELS = {"fc": "Full-Cover (FC)", "po": "PushAll-Onetime (PO)", "push_wiper": "Push-Wiper"}
-TRAINING_MATERIALS = ("ketchup", "peanut_butter")
 LAYOUTS = ("simple", "complex")
 UNSEEN_MATERIALS = ("solid", "liquid", "pepper_sauce", "oyster_sauce")
 CVS_MATERIALS = ("pepper_sauce", "oyster_sauce")
-
-#: The paper's real-robot numbers (mean, std over trials), for side-by-side printing.
-PAPER = {
-    "main": {
-        ("fc", "ketchup", "simple"): (54.24, 20.98),
-        ("fc", "ketchup", "complex"): (53.77, 11.99),
-        ("fc", "ketchup", "avg"): (53.99, 18.13),
-        ("fc", "peanut_butter", "simple"): (16.46, 31.41),
-        ("fc", "peanut_butter", "complex"): (6.11, 38.45),
-        ("fc", "peanut_butter", "avg"): (11.28, 34.58),
-        ("fc", "overall", "avg"): (32.64, 34.76),
-        ("po", "ketchup", "simple"): (55.33, 17.88),
-        ("po", "ketchup", "complex"): (60.75, 6.60),
-        ("po", "ketchup", "avg"): (58.04, 13.54),
-        ("po", "peanut_butter", "simple"): (38.41, 16.13),
-        ("po", "peanut_butter", "complex"): (25.58, 12.90),
-        ("po", "peanut_butter", "avg"): (31.99, 15.67),
-        ("po", "overall", "avg"): (44.98, 19.44),
-        ("push_wiper", "ketchup", "simple"): (90.43, 4.79),
-        ("push_wiper", "ketchup", "complex"): (94.18, 3.16),
-        ("push_wiper", "ketchup", "avg"): (92.30, 4.73),
-        ("push_wiper", "peanut_butter", "simple"): (85.79, 9.69),
-        ("push_wiper", "peanut_butter", "complex"): (89.13, 4.88),
-        ("push_wiper", "peanut_butter", "avg"): (87.46, 7.66),
-        ("push_wiper", "overall", "avg"): (89.88, 6.80),
-    },
-    "unseen": {"solid": (100.0, 0.0), "liquid": (92.62, 7.43), "cvs": (94.42, 3.80)},
-    "post": {"ketchup": (93.76, 100.0), "peanut_butter": (85.12, 98.51), "avg": (89.44, 99.25)},
-    "curved": {
-        ("convex", "ketchup"): (95.27, 0.77),
-        ("convex", "peanut_butter"): (87.63, 8.31),
-        ("convex", "avg"): (91.45, 6.86),
-        ("concave", "ketchup"): (94.75, 2.86),
-        ("concave", "peanut_butter"): (92.10, 2.58),
-        ("concave", "avg"): (93.42, 2.93),
-    },
-    "runtime_s": 130.0,
-}
 
 
 @dataclass(frozen=True)
@@ -119,7 +82,7 @@ class EvalConfig:
     jobs: int = 1
     max_strokes: int = 25
     max_baseline_trajectories: int = 60
-    q_th_px: int = 100
+    q_th_px: int = Q_TH_PX
     push_wiper: str = "policy"
     po: str = "po"
     fc: str = "fc"
@@ -338,11 +301,11 @@ def run_episode(
     material: str,
     budget_s: float | None = None,
     max_strokes: int = 25,
-    q_th_px: int = 100,
+    q_th_px: int = Q_TH_PX,
     keep_masks: bool = False,
     post: bool = False,
     method: str = "",
-    horizon_s: float = 130.0,
+    horizon_s: float = RUNTIME_S,
     q_th_shape: tuple[int, int] | None = (96, 96),
 ) -> tuple[Episode, dict]:
     """Run the re-observe -> plan -> execute -> scrape loop (:func:`pushwiper.runner.clean`).
@@ -751,10 +714,10 @@ def markdown_tables(summary: dict, config: EvalConfig, curved: dict | None = Non
             )
         lines += [
             "",
-            "### CS at 130 simulated seconds (every method, the same clock)",
+            f"### CS at {RUNTIME_S:.0f} simulated seconds (every method, the same clock)",
             "",
-            "The paper's mean Push-Wiper run time is 130 s. Each method's CS at its last "
-            "stopping point within 130 s (a baseline: its best one).",
+            f"The paper's mean Push-Wiper run time is {RUNTIME_S:.0f} s. Each method's CS at "
+            f"its last stopping point within {RUNTIME_S:.0f} s (a baseline: its best one).",
             "",
             "| Method | Ketchup simple | Ketchup complex | Ketchup avg | PB simple | PB complex | PB avg | Overall |",
             "|---|---|---|---|---|---|---|---|",
@@ -767,7 +730,8 @@ def markdown_tables(summary: dict, config: EvalConfig, curved: dict | None = Non
             "### Time and strokes per trial (proxy, simulated seconds)",
             "",
             "Push-Wiper's time is its completion time T (the baselines' budget); a baseline's "
-            "time is that of its last trajectory within T. Paper: Push-Wiper ~130 s per trial.",
+            f"time is that of its last trajectory within T. Paper: Push-Wiper ~{RUNTIME_S:.0f} s "
+            "per trial.",
             "",
             "| Method | Material | Layout | sim time [s] | strokes | completed (area < q_th at 96 x 96) | wall [s] |",
             "|---|---|---|---|---|---|---|",

@@ -25,6 +25,7 @@ from typing import Literal
 
 import numpy as np
 
+from pushwiper import paper
 from pushwiper._validate import as_mask, in_range
 from pushwiper.errors import InvalidInputError, InvalidTypeError
 from pushwiper.objective import components
@@ -33,7 +34,7 @@ ColourSpace = Literal["hsv", "lab", "gray"]
 _CHANNELS = {"hsv": 3, "lab": 3, "gray": 1}
 _HUE_MAX = 179
 #: The paper's area threshold between simple and complex layouts (fraction of the image).
-SIMPLE_AREA_FRACTION = 0.20
+SIMPLE_AREA_FRACTION = paper.SIMPLE_AREA_FRACTION
 #: Format version of :meth:`DetectorConfig.to_dict`.
 DETECTOR_FORMAT = 1
 

@@ -16,8 +16,10 @@ from __future__ import annotations
 
 import numpy as np
 
-#: Stop gathering when fewer stain pixels remain (paper: 100).
-Q_TH_PX = 100
+from pushwiper import paper
+
+#: Stop gathering when fewer stain pixels remain (:data:`pushwiper.paper.Q_TH_PX`: 100).
+Q_TH_PX = paper.Q_TH_PX
 #: (H, W) of the map the stop rule counts on: the policy's observation map.
 Q_TH_SHAPE: tuple[int, int] = (96, 96)
 

@@ -16,9 +16,8 @@ import numpy as np
 
 from pushwiper._validate import as_array, count, positive, wrap_angle
 from pushwiper.errors import InvalidInputError
+from pushwiper.paper import N_ACTIONS, SPONGE_LENGTH_M, SPONGE_WIDTH_M  # n: actions per stroke
 
-#: Number of actions per stroke (the paper's n).
-N_ACTIONS = 16
 #: Most actions a resampled stroke may hold.
 MAX_ACTIONS = 100_000
 #: Stroke JSON schema version.
@@ -29,8 +28,8 @@ STROKE_FORMAT = 1
 class SpongeSize:
     """Sponge block face: ``length_m`` along tool x, ``width_m`` along tool y."""
 
-    length_m: float = 0.11
-    width_m: float = 0.07
+    length_m: float = SPONGE_LENGTH_M
+    width_m: float = SPONGE_WIDTH_M
 
     def __post_init__(self) -> None:
         positive(self.length_m, "length_m")

@@ -10,9 +10,10 @@ import pytest
 pytest.importorskip("pinocchio")
 pytest.importorskip("pymunk")
 
-from pushwiper.curved_eval import PAPER_CURVED, curved_surface, curved_table
+from pushwiper.curved_eval import curved_surface, curved_table
 from pushwiper.errors import InvalidInputError
 from pushwiper.frames import default_capture_pose
+from pushwiper.paper import TABLE_II_CURVED
 
 
 @pytest.mark.parametrize("kind", ["convex", "concave", "plane"])
@@ -39,7 +40,7 @@ def test_curved_table_runs_the_cycle_and_reports_execution_quality():
     assert 0.0 < cell.force_rms_n[0] < 2.0  # force held near 20 N after contact settles
     assert cell.alignment_max_deg[0] < 0.5  # tool z stays on -n
     text = table.format()
-    assert "concave" in text and f"{PAPER_CURVED[('concave', 'ketchup')][0]:6.2f}" in text
+    assert "concave" in text and f"{TABLE_II_CURVED[('concave', 'ketchup')][0]:6.2f}" in text
     d = table.to_dict()
     assert d["cells"][0]["cs"] == cell.cs and d["settings"]["planner"] == "expert"
 

@@ -10,7 +10,6 @@ import pytest
 
 from pushwiper.errors import InvalidInputError, NothingToClean
 from pushwiper.evaluation import (
-    PAPER,
     EvalConfig,
     build_cases,
     derive_seed,
@@ -22,6 +21,7 @@ from pushwiper.evaluation import (
 )
 from pushwiper.executor import ExecutionReport, Observation
 from pushwiper.frames import CaptureFrame, default_capture_pose
+from pushwiper.paper import PAPER, TABLE_I_MAIN
 from pushwiper.stroke import Stroke
 
 
@@ -243,8 +243,9 @@ def test_summary_statistics_and_markdown_labels_paper_numbers():
     assert s["fc/overall/avg"]["cs"]["n"] == 3
     md = markdown_tables({"main": s}, EvalConfig())
     assert "85.00 ± 5.00" in md
-    assert "(*paper, real robot*)" in md and "90.43 ± 4.79" in md
-    assert PAPER["main"][("fc", "peanut_butter", "avg")] == (11.28, 34.58)
+    mean, std = TABLE_I_MAIN[("push_wiper", "ketchup", "simple")]
+    assert "(*paper, real robot*)" in md and f"{mean:.2f} ± {std:.2f}" in md
+    assert PAPER["main"] is TABLE_I_MAIN
 
 
 # -- end to end on the proxy ----------------------------------------------------------------

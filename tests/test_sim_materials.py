@@ -6,6 +6,7 @@ import json
 
 import pytest
 
+from pushwiper import paper
 from pushwiper.errors import InvalidInputError, UnknownNameError
 from pushwiper.sim import MATERIALS, SimConfig, get_material
 from pushwiper.sim.materials import (
@@ -34,8 +35,9 @@ def test_all_materials_present_and_tagged():
 
 def test_training_viscosities_follow_the_paper():
     k, pb = MATERIALS["ketchup"], MATERIALS["peanut_butter"]
-    assert k.viscosity_pa_s == ETA_KETCHUP and 1.0 <= k.viscosity_pa_s <= 1.5
-    assert pb.viscosity_pa_s == ETA_PEANUT_BUTTER
+    lo, hi = paper.VISCOSITY_KETCHUP_PA_S
+    assert k.viscosity_pa_s == ETA_KETCHUP and lo <= k.viscosity_pa_s <= hi
+    assert pb.viscosity_pa_s == ETA_PEANUT_BUTTER == paper.VISCOSITY_PEANUT_BUTTER_PA_S
     assert 15 <= pb.viscosity_pa_s / k.viscosity_pa_s <= 30  # ~1:20
 
 

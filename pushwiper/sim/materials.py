@@ -24,12 +24,14 @@ from dataclasses import asdict, dataclass, fields
 from functools import lru_cache
 from pathlib import Path
 
+from pushwiper import paper
 from pushwiper.errors import InvalidInputError, InvalidTypeError, UnknownNameError
 
-#: Apparent viscosity of ketchup [Pa s] at 10 1/s (Kumbar et al. 2019: 1.0-1.5 Pa s).
-ETA_KETCHUP = 1.25
-#: Apparent viscosity of peanut butter [Pa s] at 10 1/s (Citerne et al. 2001).
-ETA_PEANUT_BUTTER = 29.452
+#: Apparent viscosity of ketchup [Pa s] at 10 1/s: the middle of the paper's range
+#: (Kumbar et al. 2019: 1.0-1.5 Pa s; :data:`pushwiper.paper.VISCOSITY_KETCHUP_PA_S`).
+ETA_KETCHUP = sum(paper.VISCOSITY_KETCHUP_PA_S) / 2.0
+#: Apparent viscosity of peanut butter [Pa s] at 10 1/s (Citerne et al. 2001, as quoted).
+ETA_PEANUT_BUTTER = paper.VISCOSITY_PEANUT_BUTTER_PA_S
 #: The frozen parameter file.
 MATERIALS_JSON = Path(__file__).with_name("materials.json")
 #: Materials used to train / calibrate (the unseen ones must never be used for either).
