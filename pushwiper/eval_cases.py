@@ -1,0 +1,222 @@
+"""Evaluation cases and seeds: what ``pushwiper eval`` runs, decided before anything runs.
+
+:class:`EvalConfig` (tables, trials, planners, caps), the table and method names,
+:func:`derive_seed` (every trial's seed from ``(seed, table, material, layout, trial)``,
+never from worker order) and :func:`build_cases`, the fixed-order list of
+:class:`Case` objects a worker runs.  Re-exported by :mod:`pushwiper.evaluation`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from pushwiper.errors import InvalidInputError
+from pushwiper.paper import Q_TH_PX
+from pushwiper.sim.materials import TRAINING_MATERIALS
+
+TABLES = ("main", "unseen", "post", "curved")
+MAIN_METHODS = ("fc", "po", "push_wiper")
+METHOD_LABELS = {"fc": "Full-Cover (FC)", "po": "PushAll-Onetime (PO)", "push_wiper": "Push-Wiper"}
+LAYOUTS = ("simple", "complex")
+UNSEEN_MATERIALS = ("solid", "liquid", "pepper_sauce", "oyster_sauce")
+CVS_MATERIALS = ("pepper_sauce", "oyster_sauce")
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """What to evaluate and how.
+
+    Attributes:
+        tables: subset of ``("main", "unseen", "post", "curved")``.
+        trials: trials per table cell (paper: 10; the post table uses ``post_trials``).
+        post_trials: trials per material of the post-processing ablation (paper: 5;
+            None = ``max(1, trials // 2)``).
+        seed: base seed; every trial's seed is derived from it.
+        jobs: worker processes (1 = in this process).
+        max_strokes: Push-Wiper's stroke cap per gathering phase.
+        max_baseline_trajectories: safety cap on baseline trajectories per case.
+        q_th_px: gathering stops below this many stain pixels (paper: 100).
+        push_wiper: planner name for Push-Wiper (``"policy"`` = the shipped checkpoint,
+            ``"expert"`` = the scripted demonstrator, ``"teacher"`` = the look-ahead
+            teacher of :mod:`pushwiper.teacher`, which simulates its candidates in copies
+            of the case's proxy episode).
+        po: ``"po"`` (the PO checkpoint) or ``"po_synth"`` (the synthesis tool directly).
+        fc: planner name of the Full-Cover baseline.
+        strip_case: (material, layout, trial) whose masks per step are kept for the strip.
+        sim_overrides: ``((field, value), ...)`` of :class:`pushwiper.sim.SimConfig` for
+            every case (sensitivity studies: ``(("face_carry", False),)``).
+        material_scales: ``((parameter, factor), ...)`` multiplying parameters of every
+            case's material (``(("yield_stress_pa", 2.0),)``); never used for the frozen
+            defaults, only for scripts/sensitivity.py.
+    """
+
+    tables: tuple[str, ...] = ("main", "unseen", "post")
+    trials: int = 10
+    post_trials: int | None = None
+    seed: int = 0
+    jobs: int = 1
+    max_strokes: int = 25
+    max_baseline_trajectories: int = 60
+    q_th_px: int = Q_TH_PX
+    push_wiper: str = "policy"
+    po: str = "po"
+    fc: str = "fc"
+    strip_case: tuple[str, str, int] = ("peanut_butter", "complex", 0)
+    sim_overrides: tuple[tuple[str, object], ...] = ()
+    material_scales: tuple[tuple[str, float], ...] = ()
+
+    def __post_init__(self) -> None:
+        from dataclasses import fields as dc_fields
+
+        from pushwiper.sim.config import SimConfig
+        from pushwiper.sim.materials import Material
+
+        sim_names = {f.name for f in dc_fields(SimConfig)}
+        overrides = tuple((str(k), v) for k, v in self.sim_overrides)
+        bad = [k for k, _ in overrides if k not in sim_names]
+        if bad:
+            raise InvalidInputError(f"sim_overrides: unknown SimConfig field(s) {bad}")
+        SimConfig(**dict(overrides))  # validates the values
+        object.__setattr__(self, "sim_overrides", overrides)
+        mat_names = {f.name for f in dc_fields(Material) if f.type == "float"}
+        scales = tuple((str(k), float(v)) for k, v in self.material_scales)
+        bad = [k for k, _ in scales if k not in mat_names]
+        if bad:
+            raise InvalidInputError(
+                f"material_scales: not a float material parameter: {bad}; known: "
+                f"{sorted(mat_names)}"
+            )
+        if any(not (f > 0 and np.isfinite(f)) for _, f in scales):
+            raise InvalidInputError(f"material_scales factors must be finite and > 0: {scales}")
+        object.__setattr__(self, "material_scales", scales)
+        tables = tuple(self.tables)
+        bad = [t for t in tables if t not in TABLES]
+        if bad or not tables:
+            raise InvalidInputError(f"tables must be a non-empty subset of {TABLES}, got {tables}")
+        object.__setattr__(self, "tables", tables)
+        for name in ("trials", "jobs", "max_strokes", "max_baseline_trajectories", "q_th_px"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise InvalidInputError(f"{name} must be an integer >= 1, got {v!r}")
+        if self.post_trials is not None and (
+            isinstance(self.post_trials, bool)
+            or not isinstance(self.post_trials, int)
+            or self.post_trials < 1
+        ):
+            raise InvalidInputError(
+                f"post_trials must be None or an integer >= 1, got {self.post_trials!r}"
+            )
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise InvalidInputError(f"seed must be an integer >= 0, got {self.seed!r}")
+        if self.push_wiper not in ("policy", "expert", "teacher"):
+            raise InvalidInputError(
+                f"push_wiper must be 'policy', 'expert' or 'teacher', got {self.push_wiper!r}"
+            )
+        if self.po not in ("po", "po_synth"):
+            raise InvalidInputError(f"po must be 'po' or 'po_synth', got {self.po!r}")
+
+    @property
+    def n_post_trials(self) -> int:
+        return self.post_trials if self.post_trials is not None else max(1, self.trials // 2)
+
+    @classmethod
+    def quick(cls, **overrides) -> EvalConfig:
+        """Seconds, not minutes: one trial per cell, a few strokes."""
+        base = {"trials": 1, "post_trials": 1, "max_strokes": 4, "max_baseline_trajectories": 4}
+        return cls(**{**base, **overrides})
+
+
+def derive_seed(base: int, *keys: object) -> int:
+    """A 31-bit seed from a base seed and keys (stable across processes and runs)."""
+    text = repr((int(base), *(str(k) for k in keys))).encode()
+    return int.from_bytes(hashlib.sha256(text).digest()[:4], "little") & 0x7FFFFFFF
+
+
+@dataclass(frozen=True)
+class Case:
+    """One evaluation case (picklable; everything a worker needs)."""
+
+    table: str
+    material: str
+    layout: str
+    trial: int
+    layout_seed: int
+    methods: tuple[str, ...]
+    config: EvalConfig
+    keep_masks: bool = False
+    post: bool = False
+
+
+def build_cases(config: EvalConfig) -> list[Case]:
+    """Every case of the requested tables (curved excluded), in a fixed order."""
+    cases: list[Case] = []
+    strip = config.strip_case
+    if "main" in config.tables:
+        for material in TRAINING_MATERIALS:
+            for layout in LAYOUTS:
+                for trial in range(config.trials):
+                    cases.append(
+                        Case(
+                            "main",
+                            material,
+                            layout,
+                            trial,
+                            derive_seed(config.seed, "main", material, layout, trial),
+                            ("push_wiper", "fc", "po"),
+                            config,
+                            keep_masks=(material, layout, trial) == tuple(strip),
+                        )
+                    )
+    if "unseen" in config.tables:
+        for material in UNSEEN_MATERIALS:
+            layout = "solid" if material == "solid" else "complex"
+            n = config.trials
+            if material in CVS_MATERIALS:  # the paper's 10 CVS trials: half each sauce
+                n = max(1, math.ceil(config.trials / 2))
+            for trial in range(n):
+                cases.append(
+                    Case(
+                        "unseen",
+                        material,
+                        layout,
+                        trial,
+                        derive_seed(config.seed, "unseen", material, layout, trial),
+                        ("push_wiper",),
+                        config,
+                    )
+                )
+    if "post" in config.tables:
+        for material in TRAINING_MATERIALS:
+            for trial in range(config.n_post_trials):
+                cases.append(
+                    Case(
+                        "post",
+                        material,
+                        "complex",
+                        trial,
+                        derive_seed(config.seed, "post", material, "complex", trial),
+                        ("push_wiper",),
+                        config,
+                        post=True,
+                    )
+                )
+    return cases
+
+
+__all__ = [
+    "CVS_MATERIALS",
+    "LAYOUTS",
+    "MAIN_METHODS",
+    "METHOD_LABELS",
+    "TABLES",
+    "TRAINING_MATERIALS",
+    "UNSEEN_MATERIALS",
+    "Case",
+    "EvalConfig",
+    "build_cases",
+    "derive_seed",
+]
