@@ -29,6 +29,10 @@ true forces, the joint trajectories (measured and commanded), the normal alignme
 
 Simulated time is this executor's own clock: transfers, trajectories, primitives and a
 capture + planning overhead per executed stroke.
+
+Length (~780 lines): the four stages above share the executor's state (joints, clock,
+contact model, proxy) within one cycle; the kinematics and the contact law already live
+in ``ur7e_model`` and ``contact``.
 """
 
 from __future__ import annotations

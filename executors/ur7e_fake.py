@@ -31,6 +31,9 @@ can assert the exact call sequence.  Method names and positional signatures foll
 
 This module is numpy/scipy only and ships with the package so that
 ``examples/clean_ur7e.py --fake`` runs on a fresh install.
+
+Length (~620 lines): the two interfaces act on one simulated cell (arm, contact, clock,
+watchdog, faults), which they must share to stay consistent.
 """
 
 from __future__ import annotations

@@ -42,6 +42,9 @@ differences precomputed by ``reset``, reads phases and statuses from module cons
 (no call) and writes the command's first three rows with one ``struct.pack_into``: no
 array is created per step.  ``tests/test_control_reference.py`` holds it to a plain
 numpy version of the same law to 1e-12.
+
+Length (~650 lines): one real-time object; the config, the status enums, the set-up and
+the hand-inlined step must be read together to check the allocation-free cycle.
 """
 
 from __future__ import annotations
