@@ -53,11 +53,8 @@ from pushwiper.executors.ur7e_checks import (
     check_trajectory_limits,
 )
 from pushwiper.executors.ur7e_config import (
-    EMERGENCY_STOP_MODES,
     FREQUENCIES_HZ,
     FT_SOURCES,
-    PROTECTIVE_STOP_MODE,
-    SAFETY_MODES_OK,
     UR7eConfig,
     safety_mode_fault,
 )
@@ -394,11 +391,8 @@ class UR7eExecutor(PreMotionChecks, ServoLoop):
 
 
 __all__ = [
-    "EMERGENCY_STOP_MODES",
     "FREQUENCIES_HZ",
     "FT_SOURCES",
-    "PROTECTIVE_STOP_MODE",
-    "SAFETY_MODES_OK",
     "MotionPlan",
     "UR7eConfig",
     "UR7eExecutor",
