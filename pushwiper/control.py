@@ -42,6 +42,9 @@ differences precomputed by ``reset``, reads phases and statuses from module cons
 (no call) and writes the command's first three rows with one ``struct.pack_into``: no
 array is created per step.  ``tests/test_control_reference.py`` holds it to a plain
 numpy version of the same law to 1e-12.
+
+Length (~650 lines): one real-time object; the config, the status enums, the set-up and
+the hand-inlined step must be read together to check the allocation-free cycle.
 """
 
 from __future__ import annotations
@@ -53,6 +56,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pushwiper import paper
 from pushwiper._validate import positive
 from pushwiper.errors import InvalidInputError, InvalidTypeError
 from pushwiper.trajectory import PoseTrajectory
@@ -134,8 +138,8 @@ class ControllerConfig:
         fault_backoff_m: on a fault the command is the measured pose lifted by this [m].
     """
 
-    force_setpoint_n: float = 20.0
-    rate_hz: float = 100.0
+    force_setpoint_n: float = paper.FORCE_SETPOINT_N
+    rate_hz: float = paper.CONTROL_RATE_HZ
     mass_kg: float = 2.0
     damping_nspm: float = 600.0
     stiffness_npm: float = 0.0

@@ -14,6 +14,9 @@ All colour values are OpenCV 8-bit units: HSV hue in [0, 179] (degrees / 2), S a
 
 Scores: :func:`cleaning_score` is the paper's CS, :func:`solid_cleaning_score` its
 variant for rigid pieces, :func:`classify_layout` its simple/complex rule.
+
+Length (~600 lines): the detector, its config and its calibration share the colour
+rules; splitting them would spread one rule set over three files.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from typing import Literal
 
 import numpy as np
 
+from pushwiper import paper
 from pushwiper._validate import as_mask, in_range
 from pushwiper.errors import InvalidInputError, InvalidTypeError
 from pushwiper.objective import components
@@ -33,7 +37,7 @@ ColourSpace = Literal["hsv", "lab", "gray"]
 _CHANNELS = {"hsv": 3, "lab": 3, "gray": 1}
 _HUE_MAX = 179
 #: The paper's area threshold between simple and complex layouts (fraction of the image).
-SIMPLE_AREA_FRACTION = 0.20
+SIMPLE_AREA_FRACTION = paper.SIMPLE_AREA_FRACTION
 #: Format version of :meth:`DetectorConfig.to_dict`.
 DETECTOR_FORMAT = 1
 
