@@ -30,7 +30,7 @@ can assert the exact call sequence.  Method names and positional signatures foll
 ``ur_rtde`` 1.6 (checked against the 1.6.5 wheel's docstrings).
 
 This module is numpy/scipy only and ships with the package so that
-``examples/clean_ur7e.py --fake`` runs on a fresh install.
+``examples/05_clean_ur7e.py --fake`` runs on a fresh install.
 
 Length (~620 lines): the two interfaces act on one simulated cell (arm, contact, clock,
 watchdog, faults), which they must share to stay consistent.

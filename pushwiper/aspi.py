@@ -1,5 +1,12 @@
 """Arbitrary Surface Pose Interpolator (ASPI, Algorithm 1 of the paper).
 
+Length (~1,120 lines), one module: Algorithm 1 is one pipeline.  The config, the speed
+profiles, pose generation, the arc-length table with its refine-and-retry loop and the
+planar fast path share private helpers and the tolerances below, and the fast path must
+give the general path's poses to rounding; they are read and tested against each other,
+so they stay side by side.  The quaternion helpers (``matrix_to_quat``, ``slerp``) are
+the part that belongs elsewhere (issue 15: one rotations module).
+
 A stroke of planar actions ``(x, y, dtheta)`` in the capture frame becomes a 6D tool
 trajectory on a surface, in the robot base frame:
 

@@ -1,5 +1,11 @@
 """Surfaces the sponge works on: plane, cylinder, sphere (convex or concave), height field.
 
+Length (~770 lines), one module: every surface answers the same two questions under
+the same conventions (normal orientation, chart handedness, the miss error) through one
+base class and shared ray helpers; side by side a reader can check the conventions
+across plane, cylinder, sphere and height field (the largest, ~290 lines with its
+pinhole resampling).
+
 Every surface answers the two questions ASPI asks (Algorithm 1, ``PointInSurface`` and
 ``GetSurfaceNormal``):
 

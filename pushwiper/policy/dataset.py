@@ -1,5 +1,10 @@
 """Demonstration datasets as genuine LeRobotDataset v3.0 folders, written with pyarrow.
 
+Length (~990 lines), one module: the writer and the readers of one on-disk format.  The
+layout constants, the schema, the statistics and the crash-safe commit order below are
+shared by :class:`DemoWriter`, :class:`DemoArrays` and :class:`DemoDataset` and must change
+together; split, one format would live in several files.
+
 **What a row is.**  One row (a LeRobot *frame*) is one action of one segmented push:
 ``action`` = ``(x [m], y [m], dtheta [rad])`` of waypoint ``action_index`` (0..15) of
 push ``push_index``, in the capture frame (float32[3]).  A push is 16 consecutive rows

@@ -5,8 +5,8 @@ perceive -> plan -> ASPI -> execute -> scrape, until fewer than 100 stain pixels
 then the post-processing primitives.  Every step is logged to a run folder that
 ``pushwiper report RUN`` summarises.
 
-    python examples/clean_in_proxy.py                       # policy planner, ketchup
-    python examples/clean_in_proxy.py --planner expert --material peanut_butter
+    python examples/01_clean_in_proxy.py                       # policy planner, ketchup
+    python examples/01_clean_in_proxy.py --planner expert --material peanut_butter
 """
 
 from __future__ import annotations

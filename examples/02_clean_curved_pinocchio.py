@@ -11,8 +11,8 @@ as the sensor saw it, against the 20 N set-point) and ``tool_path.png`` (the TCP
 on the surface: side view across the cylinder axis, and in the surface chart over the
 initial and final stain).
 
-    python examples/clean_curved_pinocchio.py                  # convex, ketchup, policy
-    python examples/clean_curved_pinocchio.py --surface concave --planner expert
+    python examples/02_clean_curved_pinocchio.py                  # convex, ketchup, policy
+    python examples/02_clean_curved_pinocchio.py --surface concave --planner expert
 """
 
 from __future__ import annotations

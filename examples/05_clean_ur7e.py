@@ -1,9 +1,9 @@
 """Clean a stain with a real UR7e over ur_rtde (or its fake), safely.
 
-    python examples/clean_ur7e.py --fake --dry-run            # fresh install, no robot
-    python examples/clean_ur7e.py --fake                      # full loop on the fake arm
-    python examples/clean_ur7e.py --robot-ip 192.168.1.10 --dry-run
-    python examples/clean_ur7e.py --robot-ip 192.168.1.10 --camera realsense --capture-height 0.45
+    python examples/05_clean_ur7e.py --fake --dry-run            # fresh install, no robot
+    python examples/05_clean_ur7e.py --fake                      # full loop on the fake arm
+    python examples/05_clean_ur7e.py --robot-ip 192.168.1.10 --dry-run
+    python examples/05_clean_ur7e.py --robot-ip 192.168.1.10 --camera realsense --capture-height 0.45
 
 ``--dry-run`` opens only the RTDE *receive* interface: it reads the arm's state, takes a
 picture where the arm is, plans one stroke and prints the planned motion (capture pose,
