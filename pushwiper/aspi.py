@@ -1,11 +1,11 @@
 """Arbitrary Surface Pose Interpolator (ASPI, Algorithm 1 of the paper).
 
-Length (~1,120 lines), one module: Algorithm 1 is one pipeline.  The config, the speed
+Length (~990 lines), one module: Algorithm 1 is one pipeline.  The config, the speed
 profiles, pose generation, the arc-length table with its refine-and-retry loop and the
 planar fast path share private helpers and the tolerances below, and the fast path must
 give the general path's poses to rounding; they are read and tested against each other,
-so they stay side by side.  The quaternion helpers (``matrix_to_quat``, ``slerp``) are
-the part that belongs elsewhere (issue 15: one rotations module).
+so they stay side by side.  The quaternion helpers (``matrix_to_quat``, ``slerp``, ...)
+live in :mod:`pushwiper.rotations` and are re-exported here.
 
 A stroke of planar actions ``(x, y, dtheta)`` in the capture frame becomes a 6D tool
 trajectory on a surface, in the robot base frame:
@@ -60,6 +60,16 @@ import numpy as np
 from pushwiper._validate import as_array, positive
 from pushwiper.errors import InvalidInputError, InvalidTypeError
 from pushwiper.frames import as_transform
+from pushwiper.rotations import (
+    _clip,
+    _rownorm,
+    align_z,
+    matrix_to_quat,
+    quat_of_axes,
+    quat_to_matrix,
+    quat_x_axis,
+    slerp,
+)
 from pushwiper.stroke import Stroke
 from pushwiper.surfaces import Plane, Surface, _default_surface
 from pushwiper.trajectory import PoseTrajectory
@@ -284,16 +294,6 @@ class _RuckigProfile:
         return out
 
 
-def _clip(a: np.ndarray, lo: float, hi: float) -> np.ndarray:
-    """``np.clip`` without its wrapper overhead (hot path of ASPI)."""
-    return np.minimum(np.maximum(a, lo), hi)
-
-
-def _rownorm(a: np.ndarray) -> np.ndarray:
-    """Euclidean norm of each row of an (N, k) array."""
-    return np.sqrt(np.einsum("ij,ij->i", a, a))
-
-
 def _profile(length_m: float, v_max: float, a_max: float, cfg: ASPIConfig):
     if cfg.profile == "ruckig":
         return _RuckigProfile(length_m, v_max, a_max, cfg.max_jerk_mps3)
@@ -330,117 +330,6 @@ def sample_times(duration_s: float, rate_hz: float) -> np.ndarray:
         return t[: n + 1] if n > 0 else np.array([0.0, duration_s])
     t[n + 1] = duration_s
     return t
-
-
-# ---------------------------------------------------------------------------------------
-# vectorised rotation helpers (scalar-last quaternions), faster than scipy for small N
-# ---------------------------------------------------------------------------------------
-def matrix_to_quat(R: np.ndarray) -> np.ndarray:
-    """(N, 3, 3) rotation matrices -> (N, 4) unit quaternions (x, y, z, w), w >= 0.
-
-    Shepperd's method: each row uses the largest of the four squared components.
-    """
-    m00, m11, m22 = R[:, 0, 0], R[:, 1, 1], R[:, 2, 2]
-    tr = m00 + m11 + m22
-    cand = np.stack((1 + 2 * m00 - tr, 1 + 2 * m11 - tr, 1 + 2 * m22 - tr, 1 + tr), axis=1)
-    k = np.argmax(cand, axis=1)
-    r = np.sqrt(np.maximum(np.take_along_axis(cand, k[:, None], axis=1)[:, 0], 1e-300))
-    f = 0.5 / r  # r = 2 |q_k|
-    dx = (R[:, 2, 1] - R[:, 1, 2]) * f
-    dy = (R[:, 0, 2] - R[:, 2, 0]) * f
-    dz = (R[:, 1, 0] - R[:, 0, 1]) * f
-    sxy = (R[:, 0, 1] + R[:, 1, 0]) * f
-    sxz = (R[:, 0, 2] + R[:, 2, 0]) * f
-    syz = (R[:, 1, 2] + R[:, 2, 1]) * f
-    h = 0.5 * r
-    allq = np.stack(
-        (
-            np.column_stack((h, sxy, sxz, dx)),
-            np.column_stack((sxy, h, syz, dy)),
-            np.column_stack((sxz, syz, h, dz)),
-            np.column_stack((dx, dy, dz, h)),
-        )
-    )  # (4, N, 4)
-    q = allq[k, np.arange(R.shape[0])]
-    q /= _rownorm(q)[:, None]
-    q[q[:, 3] < 0] *= -1.0
-    return q
-
-
-def quat_x_axis(q: np.ndarray) -> np.ndarray:
-    """(N, 4) quaternions (x, y, z, w) -> (N, 3) first column of their rotation matrices."""
-    x, y, z, w = q.T
-    return np.column_stack((1 - 2 * (y * y + z * z), 2 * (x * y + z * w), 2 * (x * z - y * w)))
-
-
-def quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    """(N, 4) unit quaternions (x, y, z, w) -> (N, 3, 3) rotation matrices."""
-    x, y, z, w = q.T
-    return np.stack(
-        (
-            np.column_stack((1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w))),
-            np.column_stack((2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w))),
-            np.column_stack((2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y))),
-        ),
-        axis=1,
-    )
-
-
-def align_z(q: np.ndarray, z_target: np.ndarray) -> np.ndarray:
-    """Rotate each (N, 4) quaternion (x, y, z, w) by the smallest rotation that takes its
-    z axis onto the unit ``z_target`` (N, 3); the x axis moves as little as possible.
-
-    Used for the interpolated samples: Slerp gives the yaw, the surface gives tool z.
-    """
-    x, y, z, w = q.T
-    zs = np.column_stack((2 * (x * z + y * w), 2 * (y * z - x * w), 1 - 2 * (x * x + y * y)))
-    zt = z_target
-    c = np.column_stack(
-        (
-            zs[:, 1] * zt[:, 2] - zs[:, 2] * zt[:, 1],
-            zs[:, 2] * zt[:, 0] - zs[:, 0] * zt[:, 2],
-            zs[:, 0] * zt[:, 1] - zs[:, 1] * zt[:, 0],
-        )
-    )
-    w_c = 1.0 + np.einsum("ij,ij->i", zs, zt)
-    if np.any(w_c < 1e-9):
-        i = int(np.nonzero(w_c < 1e-9)[0][0])
-        raise InvalidInputError(f"sample {i}: the interpolated tool z is opposite to -n")
-    qc = np.column_stack((c, w_c))
-    qc /= _rownorm(qc)[:, None]
-    ax, ay, az, aw = qc.T
-    out = np.column_stack(
-        (
-            aw * x + ax * w + ay * z - az * y,
-            aw * y - ax * z + ay * w + az * x,
-            aw * z + ax * y - ay * x + az * w,
-            aw * w - ax * x - ay * y - az * z,
-        )
-    )
-    return out / _rownorm(out)[:, None]
-
-
-def slerp(t_key: np.ndarray, q_key: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Spherical linear interpolation of (K, 4) key quaternions at (K,) increasing times.
-
-    Keys are made sign-continuous first (shortest arc); ``t`` is clamped to the span.
-    """
-    q = q_key.copy()
-    for i in range(1, q.shape[0]):
-        if np.dot(q[i], q[i - 1]) < 0:
-            q[i] = -q[i]
-    t = _clip(t, t_key[0], t_key[-1])
-    i = _clip(np.searchsorted(t_key, t, side="right") - 1, 0, t_key.size - 2)
-    h = (t - t_key[i]) / (t_key[i + 1] - t_key[i])
-    q0, q1 = q[i], q[i + 1]
-    c = _clip(np.einsum("ij,ij->i", q0, q1), -1.0, 1.0)
-    om = np.arccos(c)
-    so = np.sin(om)
-    small = so < 1e-9
-    w0 = np.where(small, 1.0 - h, np.sin((1.0 - h) * om) / np.where(small, 1.0, so))
-    w1 = np.where(small, h, np.sin(h * om) / np.where(small, 1.0, so))
-    out = w0[:, None] * q0 + w1[:, None] * q1
-    return out / _rownorm(out)[:, None]
 
 
 # ---------------------------------------------------------------------------------------
@@ -812,26 +701,6 @@ def _general(a: np.ndarray, T: np.ndarray, surf: Surface, cfg: ASPIConfig):
     return t, pos, quat, vel, nrm
 
 
-def _quat_of_axes(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> tuple[float, ...]:
-    """Unit quaternion (x, y, z, w), w >= 0, of the rotation with columns x, y, z
-    (scalar Shepperd, the same branches as :func:`matrix_to_quat`)."""
-    m00, m10, m20 = x.tolist()
-    m01, m11, m21 = y.tolist()
-    m02, m12, m22 = z.tolist()
-    tr = m00 + m11 + m22
-    cand = [1 + 2 * m00 - tr, 1 + 2 * m11 - tr, 1 + 2 * m22 - tr, 1 + tr]
-    k = cand.index(max(cand))
-    r = math.sqrt(max(cand[k], 1e-300))
-    f = 0.5 / r
-    dx, dy, dz = (m21 - m12) * f, (m02 - m20) * f, (m10 - m01) * f
-    sxy, sxz, syz = (m01 + m10) * f, (m02 + m20) * f, (m12 + m21) * f
-    h = 0.5 * r
-    q = ((h, sxy, sxz, dx), (sxy, h, syz, dy), (sxz, syz, h, dz), (dx, dy, dz, h))[k]
-    nq = math.sqrt(sum(c * c for c in q))
-    sign = -1.0 if q[3] < 0 else 1.0
-    return tuple(sign * c / nq for c in q)
-
-
 _PLANE_GEOMETRY: dict[tuple[int, bytes], tuple] = {}
 
 
@@ -867,7 +736,7 @@ def _plane_geometry(T: np.ndarray, surf: Plane, T_key: bytes | None = None) -> t
         E,
         p0,
         n,
-        _quat_of_axes(e1, e2, -n),
+        quat_of_axes(e1, e2, -n),
         _read_only(np.stack((n, n))),
     )
     if len(_PLANE_GEOMETRY) >= 16:

@@ -20,6 +20,7 @@ import numpy as np
 
 from pushwiper._validate import as_array, positive
 from pushwiper.errors import InvalidInputError, InvalidTypeError
+from pushwiper.rotations import quat_of_axes
 
 #: Default proxy work area: 0.50 m (x, image width) by 0.40 m (y, image height).
 DEFAULT_WORK_AREA_M: tuple[float, float] = (0.50, 0.40)
@@ -238,18 +239,13 @@ def transform_from(position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
 
 def pose_to_vector(T: np.ndarray) -> np.ndarray:
     """4x4 transform -> (7,) ``(x, y, z, qx, qy, qz, qw)`` (scalar-last quaternion, w >= 0)."""
-    from scipy.spatial.transform import Rotation
-
     T = as_transform(T)
-    q = Rotation.from_matrix(T[:3, :3]).as_quat()
-    if q[3] < 0:
-        q = -q
-    return np.concatenate((T[:3, 3], q))
+    return np.array((*T[:3, 3].tolist(), *quat_of_axes(T[:3, 0], T[:3, 1], T[:3, 2])))
 
 
 def vector_to_pose(v: np.ndarray) -> np.ndarray:
     """(7,) ``(x, y, z, qx, qy, qz, qw)`` -> 4x4 transform."""
-    from scipy.spatial.transform import Rotation
+    from scipy.spatial.transform import Rotation  # faster here than rotations.quat_to_matrix
 
     v = as_array(v, "v", shape=(7,))
     norm = float(np.linalg.norm(v[3:]))

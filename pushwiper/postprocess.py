@@ -42,6 +42,7 @@ from pushwiper import aspi
 from pushwiper._validate import as_array, in_range, positive
 from pushwiper.errors import InvalidInputError, InvalidTypeError
 from pushwiper.frames import CaptureFrame, as_transform
+from pushwiper.rotations import matrix_to_quat
 from pushwiper.stroke import SPONGE, SpongeSize, Stroke
 from pushwiper.surfaces import Surface
 from pushwiper.trajectory import PoseTrajectory
@@ -364,7 +365,7 @@ def rinse(
     phi = s / r
     pos = low + r * np.column_stack((np.cos(phi), np.sin(phi), np.zeros_like(phi)))
     vel = sdot[:, None] * np.column_stack((-np.sin(phi), np.cos(phi), np.zeros_like(phi)))
-    q = np.repeat(aspi.matrix_to_quat(R[None]), t.size, axis=0)
+    q = np.repeat(matrix_to_quat(R[None]), t.size, axis=0)
     swirl = PoseTrajectory(t, pos, q, vel)
     out = _moves([start, low, top], R, [cfg.approach_speed_mps, st.transit_speed_mps], cfg)
     traj = aspi.concatenate([dip, swirl, out])

@@ -13,6 +13,7 @@ import numpy as np
 
 from pushwiper._validate import as_array
 from pushwiper.errors import InvalidInputError
+from pushwiper.rotations import slerp
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
@@ -111,7 +112,7 @@ class PoseTrajectory:
 
     def rotation_matrices(self) -> np.ndarray:
         """(N, 3, 3) rotation matrices (tool -> frame)."""
-        return self.rotations().as_matrix()
+        return self.rotations().as_matrix()  # scipy: faster than rotations.quat_to_matrix
 
     def tool_z(self) -> np.ndarray:
         """(N, 3) tool z axes in ``frame``."""
@@ -131,14 +132,12 @@ class PoseTrajectory:
     # -- sampling -----------------------------------------------------------------------
     def sample(self, t: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Position (linear) and quaternion (Slerp) at time(s) ``t``, clamped to the span."""
-        from scipy.spatial.transform import Slerp
-
         tt = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), self.times[0], self.times[-1])
         pos = np.column_stack([np.interp(tt, self.times, self.positions[:, k]) for k in range(3)])
         if len(self) == 1:
             quat = np.repeat(self.quaternions, tt.size, axis=0)
         else:
-            quat = Slerp(self.times, self.rotations())(tt).as_quat()
+            quat = slerp(self.times, self.quaternions, tt)  # keys already sign-continuous
         if np.ndim(t) == 0:
             return pos[0], quat[0]
         return pos, quat
@@ -183,4 +182,5 @@ class PoseTrajectory:
         from scipy.spatial.transform import Rotation
 
         T = as_array(T, "T", shape=(None, 4, 4))
+        # scipy's quaternion sign is kept (rotations.matrix_to_quat would make w >= 0)
         return cls(times, T[:, :3, 3], Rotation.from_matrix(T[:, :3, :3]).as_quat(), frame=frame)
