@@ -71,18 +71,13 @@ def main() -> None:
     args = p.parse_args()
 
     print(machine_line())
-    from pushwiper.policy.closed_loop import CAPTURE_RANGES, Task
+    from pushwiper.policy.closed_loop import Task, draw_capture
 
     rng_tasks = []
     for c, (mat, lay) in enumerate(CELLS):
         for i in range(args.per_cell):
             seed = args.seed * 100_000 + 1000 * c + i
-            capture = None
-            if args.capture == "varied":
-                import numpy as np
-
-                rng = np.random.default_rng([seed, 0xCA9])
-                capture = tuple(float(rng.uniform(*r)) for r in CAPTURE_RANGES.values())
+            capture = draw_capture(seed) if args.capture == "varied" else None
             rng_tasks.append(Task(f"{mat}/{lay}/{i}", mat, lay, seed, capture))
     jobs = [(name, t, args) for t in rng_tasks for name in ("teacher", "policy")]
     t0 = time.perf_counter()

@@ -28,6 +28,14 @@ CAPTURE_RANGES: dict[str, tuple[float, float]] = {
 }
 
 
+def draw_capture(task_seed: int) -> tuple[float, float, float, float]:
+    """(x [m], y [m], height [m], yaw [rad]) drawn uniformly from :data:`CAPTURE_RANGES`,
+    seeded by ``task_seed`` alone (the same task always gets the same pose)."""
+    rng = np.random.default_rng([int(task_seed), 0xCA9])
+    x, y, h, yaw = (float(rng.uniform(*r)) for r in CAPTURE_RANGES.values())
+    return (x, y, h, yaw)
+
+
 @dataclass(frozen=True)
 class Task:
     """One cleaning task: ``key`` is stable across runs (used to resume).
@@ -70,10 +78,7 @@ def protocol_tasks(
         for j in range(n):
             layout = "simple" if j < n_simple else "complex"
             task_seed = seed * 100_000 + i
-            capture = None
-            if vary_capture:
-                rng = np.random.default_rng([task_seed, 0xCA9])
-                capture = tuple(float(rng.uniform(*r)) for r in CAPTURE_RANGES.values())
+            capture = draw_capture(task_seed) if vary_capture else None
             tasks.append(Task(f"{mat}/{layout}/{i:04d}", mat, layout, task_seed, capture))
             i += 1
     return tasks
