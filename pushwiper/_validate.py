@@ -132,3 +132,20 @@ def count(value: object, name: str, lo: int, hi: int) -> int:
     if not lo <= int(value) <= hi:
         raise InvalidInputError(f"{name} must be an integer in [{lo}, {hi}], got {value}")
     return int(value)
+
+
+def hw_shape(value: object, name: str = "shape", *, allow_none: bool = False):
+    """Check an image shape ``(H, W)``: two integers >= 1 [px] (or None when allowed).
+
+    Returns ``(int(H), int(W))`` or None."""
+    if value is None and allow_none:
+        return None
+    want = "None or two integers >= 1 (H, W)" if allow_none else "two integers >= 1 (H, W)"
+    try:
+        h, w = value  # type: ignore[misc]
+    except (TypeError, ValueError):
+        raise InvalidInputError(f"{name} must be {want}, got {value!r}") from None
+    for v in (h, w):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+            raise InvalidInputError(f"{name} must be {want}, got {value!r}")
+    return (int(h), int(w))

@@ -13,13 +13,15 @@ Each stroke is one local step that lowers the aggregation objective
    the sponge yaw is ``push direction - pi/2`` so its 0.11 m side leads, the leading edge
    starts ``lead_gap_m`` outside the material and stops at the gathering point; the
    sponge stays ``margin_m`` inside the work area;
-4. every candidate is scored by ``J`` of the mask predicted by :func:`predict_push` (a
-   cheap mask-space push model) and one of the candidates within ``tie_tolerance_m``
-   of the best is chosen at random: several gathering points and orders are valid, and
+4. every candidate is scored by ``J`` of the mask predicted by
+   :func:`pushwiper.maskops.predict_push` (a cheap mask-space push model) and one of the
+   candidates within ``tie_tolerance_m`` of the best is chosen at random: several gathering points and orders are valid, and
    the demonstrations are multimodal on purpose.
 
-Yaw is canonical in [-pi/2, pi/2) (the sponge face is symmetric under a half turn).
-All positions are metres in the capture frame of the observation.
+Yaw is canonical in [-pi/2, pi/2) (:func:`pushwiper.stroke.canonical_yaw`: the sponge
+face is symmetric under a half turn).  All positions are metres in the capture frame of
+the observation.  The mask geometry (resampling, footprints, the push model) lives in
+:mod:`pushwiper.maskops`; this module holds only the demonstrator.
 """
 
 from __future__ import annotations
@@ -30,9 +32,19 @@ from dataclasses import dataclass
 import numpy as np
 
 from pushwiper._validate import as_mask, in_range, positive, seed_value
-from pushwiper.errors import InvalidInputError, NothingToClean
+from pushwiper.errors import InvalidInputError, InvalidTypeError, NothingToClean
 from pushwiper.frames import CaptureFrame
-from pushwiper.stroke import N_ACTIONS, SPONGE, SpongeSize, Stroke
+from pushwiper.maskops import _predict, _resize, _start_overlap
+from pushwiper.objective import _cost
+from pushwiper.stroke import (
+    N_ACTIONS,
+    SPONGE,
+    SpongeSize,
+    Stroke,
+    canonical_yaw,
+    centre_limits,
+    straight_stroke,
+)
 
 
 @dataclass(frozen=True)
@@ -105,140 +117,6 @@ class ExpertConfig:
 
 
 # ---------------------------------------------------------------------------------------
-# Mask-space geometry (pure functions)
-# ---------------------------------------------------------------------------------------
-def resize_mask(mask: np.ndarray, shape: tuple[int, int], *, threshold: float = 0.5) -> np.ndarray:
-    """Resample a bool mask to ``shape`` (H, W) with ``cv2.INTER_AREA`` + threshold.
-
-    A target pixel is stain when more than ``threshold`` of its area is stain (0: any).
-    """
-    import cv2
-
-    m = as_mask(mask)
-    if m.shape == tuple(shape):
-        return m.copy()
-    area = cv2.resize(m.astype(np.float32), (shape[1], shape[0]), interpolation=cv2.INTER_AREA)
-    return area > threshold
-
-
-def rasterize_footprints(
-    actions: np.ndarray,
-    frame: CaptureFrame,
-    *,
-    swept: bool = True,
-    sponge: SpongeSize = SPONGE,
-) -> np.ndarray:
-    """bool (H, W) of ``frame``: pixels under the sponge face at the actions.
-
-    ``swept=True`` also fills the hull of consecutive faces (the area the face sweeps).
-    """
-    import cv2
-
-    a = np.asarray(actions, dtype=float)
-    img = np.zeros(frame.image_shape, dtype=np.uint8)
-    hl, hw = sponge.length_m / 2.0, sponge.width_m / 2.0
-    local = np.array([[-hl, -hw], [hl, -hw], [hl, hw], [-hl, hw]])  # (4, 2)
-    c, s = np.cos(a[:, 2])[:, None], np.sin(a[:, 2])[:, None]
-    wx = a[:, None, 0] + c * local[:, 0] - s * local[:, 1]  # (n, 4) metres
-    wy = a[:, None, 1] + s * local[:, 0] + c * local[:, 1]
-    shift = 4  # sub-pixel precision of fillConvexPoly
-    px = np.stack(((wx / frame.sx + frame.cx), (wy / frame.sy + frame.cy)), axis=-1)
-    px = np.round(px * (1 << shift)).astype(np.int32)  # (n, 4, 2)
-    if swept and len(a) > 1:
-        pairs = np.concatenate((px[:-1], px[1:]), axis=1)  # (n-1, 8, 2): faces i and i+1
-        polys = [cv2.convexHull(p)[:, 0, :] for p in pairs]
-    else:
-        polys = list(px)
-    for p in polys:
-        cv2.fillConvexPoly(img, p, 1, lineType=cv2.LINE_8, shift=shift)
-    return img.astype(bool)
-
-
-def predict_push(
-    mask: np.ndarray, actions: np.ndarray, frame: CaptureFrame, sponge: SpongeSize = SPONGE
-) -> np.ndarray:
-    """Cheap mask-space prediction of the mask after one push (no physics).
-
-    Stain under the swept sponge face is collected and laid, area conserved, as a band
-    as wide as the sponge's long side directly in front of the final face (along the
-    last direction of travel).  Used to score candidate strokes by ``J``; the proxy
-    (:mod:`pushwiper.sim`) is the physical model.
-    """
-    import cv2
-
-    m = as_mask(mask)
-    a = np.asarray(actions, dtype=float)
-    swept = rasterize_footprints(a, frame, swept=True, sponge=sponge)
-    collected = int(np.count_nonzero(m & swept))
-    out = m & ~swept
-    if collected == 0:
-        return out
-    d = a[-1, :2] - a[-2, :2]
-    n = float(np.hypot(*d))
-    if n < 1e-9:
-        d = a[-1, :2] - a[0, :2]
-        n = float(np.hypot(*d))
-    if n < 1e-9:
-        return m.copy()
-    d /= n
-    yaw = float(a[-1, 2])
-    # extent of the final face along d
-    hl, hw = sponge.length_m / 2.0, sponge.width_m / 2.0
-    local = np.array([math.cos(yaw), math.sin(yaw)]), np.array([-math.sin(yaw), math.cos(yaw)])
-    reach = abs(hl * float(local[0] @ d)) + abs(hw * float(local[1] @ d))
-    side = np.array([-d[1], d[0]])
-    width = abs(hl * float(local[0] @ side)) + abs(hw * float(local[1] @ side))
-    depth = collected * frame.pixel_area_m2 / max(2.0 * width, 1e-6)
-    c = a[-1, :2] + d * reach
-    quad = np.array(
-        [
-            c + side * width,
-            c - side * width,
-            c - side * width + d * depth,
-            c + side * width + d * depth,
-        ]
-    )
-    img = np.zeros(frame.image_shape, dtype=np.uint8)
-    pts = np.round(frame.metres_to_pixels(quad) * 16).astype(np.int32)
-    cv2.fillConvexPoly(img, pts, 1, lineType=cv2.LINE_8, shift=4)
-    return out | img.astype(bool)
-
-
-def canonical_yaw(yaw: float) -> float:
-    """Yaw [rad] folded to [-pi/2, pi/2): the sponge face is symmetric under a half turn."""
-    return (float(yaw) + math.pi / 2.0) % math.pi - math.pi / 2.0
-
-
-def straight_stroke(
-    start_m: np.ndarray,
-    end_m: np.ndarray,
-    n: int = N_ACTIONS,
-    bounds_m=None,
-    yaw: float | None = None,
-) -> Stroke:
-    """A straight push of ``n`` actions from ``start_m`` to ``end_m`` [m].
-
-    ``yaw`` None: broadside, ``canonical_yaw(direction - pi/2)``."""
-    s = np.asarray(start_m, dtype=float)
-    e = np.asarray(end_m, dtype=float)
-    d = e - s
-    if yaw is None:
-        yaw = canonical_yaw(math.atan2(d[1], d[0]) - math.pi / 2.0)
-    w = np.linspace(0.0, 1.0, n)[:, None]
-    xy = s + w * d
-    return Stroke(np.column_stack((xy, np.full(n, yaw))), bounds_m)
-
-
-def _centre_limits(frame: CaptureFrame, yaw: float, sponge: SpongeSize, margin: float):
-    """(x_lo, x_hi, y_lo, y_hi) for the sponge centre so its face stays inside."""
-    hl, hw = sponge.length_m / 2.0, sponge.width_m / 2.0
-    ex = abs(hl * math.cos(yaw)) + abs(hw * math.sin(yaw)) + margin
-    ey = abs(hl * math.sin(yaw)) + abs(hw * math.cos(yaw)) + margin
-    x0, x1, y0, y1 = frame.bounds_m
-    return x0 + ex, x1 - ex, y0 + ey, y1 - ey
-
-
-# ---------------------------------------------------------------------------------------
 # The planner
 # ---------------------------------------------------------------------------------------
 class ExpertPlanner:
@@ -264,15 +142,10 @@ class ExpertPlanner:
         ``frame`` defaults to the proxy's orthographic 0.50 x 0.40 m frame of the mask's
         shape.  Raises :class:`~pushwiper.errors.NothingToClean` on an empty mask.
         """
-        m = as_mask(mask)
+        m, frame = self._checked(mask, frame)
         if not m.any():
             raise NothingToClean("the mask holds no stain pixel")
-        frame = frame or CaptureFrame.orthographic(m.shape)
-        if frame.image_shape != m.shape:
-            raise InvalidInputError(
-                f"mask shape {m.shape} does not match frame.image_shape {frame.image_shape}"
-            )
-        cands = self.candidates(m, frame)
+        cands = self._candidates(m, frame)
         if not cands:
             raise NothingToClean("no valid push found for the stain (all candidates degenerate)")
         overlap = np.array([c.meta["start_overlap"] for c in cands])
@@ -282,15 +155,33 @@ class ExpertPlanner:
         choice = cands[int(self.rng.choice(ok))]
         return choice
 
-    def candidates(self, mask: np.ndarray, frame: CaptureFrame) -> list[Stroke]:
-        """All candidate strokes for ``mask`` with ``meta["predicted_J"]`` (deterministic)."""
-        from pushwiper.objective import aggregation_cost
+    def candidates(self, mask: np.ndarray, frame: CaptureFrame | None = None) -> list[Stroke]:
+        """All candidate strokes for ``mask`` with ``meta["predicted_J"]`` (deterministic).
 
+        ``frame`` as in :meth:`plan_mask`; an empty mask has no candidate."""
+        return self._candidates(*self._checked(mask, frame))
+
+    # -- internals ----------------------------------------------------------------------
+    @staticmethod
+    def _checked(mask: np.ndarray, frame: CaptureFrame | None) -> tuple[np.ndarray, CaptureFrame]:
+        """The validated mask and its frame (default: the proxy's frame of its shape)."""
+        m = as_mask(mask)
+        if frame is None:
+            return m, CaptureFrame.orthographic(m.shape)
+        if not isinstance(frame, CaptureFrame):
+            raise InvalidTypeError(f"frame must be a CaptureFrame, got {type(frame).__name__}")
+        if frame.image_shape != m.shape:
+            raise InvalidInputError(
+                f"mask shape {m.shape} does not match frame.image_shape {frame.image_shape}"
+            )
+        return m, frame
+
+    def _candidates(self, mask: np.ndarray, frame: CaptureFrame) -> list[Stroke]:
         cfg = self.config
         pf = frame.resized(cfg.planning_shape)
-        small = resize_mask(mask, cfg.planning_shape, threshold=0.0)
+        small = _resize(mask, cfg.planning_shape, threshold=0.0)
         pts = pf.mask_points_m(small)
-        goals = self._gathering_points(small, pf)
+        goals = self._gathering_points(small, pf) if small.any() else []
         scale = (small.shape[0] * small.shape[1]) / (mask.shape[0] * mask.shape[1])
         min_area = max(1, round(cfg.min_region_px * scale))
         out: list[Stroke] = []
@@ -304,14 +195,10 @@ class ExpertPlanner:
                 if key in seen:
                     continue
                 seen.add(key)
-                pred = predict_push(small, stroke.actions, pf, cfg.sponge)
-                first = rasterize_footprints(stroke.actions[:1], pf, swept=False, sponge=cfg.sponge)
-                overlap = float((first & small).sum() / max(1, first.sum()))
-                j = (
-                    aggregation_cost(pred, lam=cfg.lam, frame=pf, min_area=min_area)
-                    if pred.any()
-                    else 0.0
-                )
+                a = stroke.actions
+                pred = _predict(small, a, pf, cfg.sponge)
+                overlap = _start_overlap(small, a, pf, cfg.sponge)
+                j = _cost(pred, cfg.lam, pf, min_area, 8) if pred.any() else 0.0
                 out.append(
                     Stroke(
                         stroke.actions,
@@ -328,7 +215,6 @@ class ExpertPlanner:
                 )
         return out
 
-    # -- internals ----------------------------------------------------------------------
     def _gathering_points(
         self, small: np.ndarray, pf: CaptureFrame
     ) -> list[tuple[str, np.ndarray]]:
@@ -375,7 +261,9 @@ class ExpertPlanner:
         end = g - d * (hw + cfg.end_gap_m)
         if float((end - start) @ d) < cfg.min_length_m:
             end = start + d * cfg.min_length_m
-        x0, x1, y0, y1 = _centre_limits(frame, yaw, cfg.sponge, cfg.margin_m)
+        x0, x1, y0, y1 = centre_limits(
+            frame.bounds_m, yaw, sponge=cfg.sponge, margin_m=cfg.margin_m
+        )
         if x0 > x1 or y0 > y1:
             return None
         lo, hi = np.array([x0, y0]), np.array([x1, y1])
@@ -383,4 +271,4 @@ class ExpertPlanner:
         # clipping may bend the push: keep it only if it still runs broadside (< 20 deg off)
         if float((end - start) @ d) < max(cfg.min_length_m, 0.94 * float(np.hypot(*(end - start)))):
             return None
-        return straight_stroke(start, end, N_ACTIONS, frame.bounds_m, yaw=yaw)
+        return straight_stroke(start, end, n=N_ACTIONS, bounds_m=frame.bounds_m, yaw=yaw)

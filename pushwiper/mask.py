@@ -31,7 +31,7 @@ import numpy as np
 from pushwiper import paper
 from pushwiper._validate import as_mask, in_range
 from pushwiper.errors import InvalidInputError, InvalidTypeError
-from pushwiper.objective import components
+from pushwiper.objective import _components
 
 ColourSpace = Literal["hsv", "lab", "gray"]
 _CHANNELS = {"hsv": 3, "lab": 3, "gray": 1}
@@ -588,7 +588,7 @@ def cleaning_score(before: np.ndarray, after: np.ndarray) -> float:
 def solid_cleaning_score(after: np.ndarray, *, min_area: int = 1) -> float:
     """CS for solid pieces, which a sponge gathers but cannot remove: 100 if the final
     mask is exactly one 8-connected region (of at least ``min_area`` px), else 0."""
-    return 100.0 if components(as_mask(after, "after"), min_area=min_area) == 1 else 0.0
+    return 100.0 if _components(as_mask(after, "after"), min_area=min_area) == 1 else 0.0
 
 
 def classify_layout(mask: np.ndarray, *, min_area: int = 1) -> Literal["simple", "complex"]:
@@ -599,7 +599,7 @@ def classify_layout(mask: np.ndarray, *, min_area: int = 1) -> Literal["simple",
         InvalidInputError: the mask holds no stain (neither class applies).
     """
     m = as_mask(mask, allow_empty=False)
-    k = components(m, min_area=min_area)
+    k = _components(m, min_area=min_area)
     fraction = np.count_nonzero(m) / m.size
     return "simple" if k == 1 and fraction < SIMPLE_AREA_FRACTION else "complex"
 

@@ -18,6 +18,11 @@ Units: with a :class:`~pushwiper.frames.CaptureFrame` the diameter is in metres 
 capture plane (the hull vertices are mapped through the frame, which may have different
 scales along x and y, before distances are measured); without one it is in pixels.
 ``lam`` is in the unit of ``D`` per component.
+
+Validation: the public functions check the mask (and frame, options) once and call the
+private kernels ``_hull``, ``_diameter``, ``_components`` and ``_cost``, which trust a
+validated bool mask; core modules that hold a validated mask (the planners, the proxy)
+call the kernels directly.
 """
 
 from __future__ import annotations
@@ -86,9 +91,13 @@ def hull_points(mask: np.ndarray) -> np.ndarray:
 
     Collinear points are dropped; a single pixel gives one vertex, an empty mask none.
     """
+    return _hull(as_mask(mask))
+
+
+def _hull(m: np.ndarray) -> np.ndarray:
+    """:func:`hull_points` of a validated bool mask."""
     import cv2
 
-    m = as_mask(mask)
     rows = np.flatnonzero(m.any(axis=1))
     if rows.size == 0:
         return np.zeros((0, 2), dtype=np.int32)
@@ -130,8 +139,12 @@ def diameter(mask: np.ndarray, frame: CaptureFrame | None = None) -> Diameter:
         :class:`Diameter`; an empty mask or a single pixel has diameter 0.
     """
     m = as_mask(mask)
-    frame = _check_frame(frame, m.shape)
-    hull = hull_points(m)
+    return _diameter(m, _check_frame(frame, m.shape))
+
+
+def _diameter(m: np.ndarray, frame: CaptureFrame | None = None) -> Diameter:
+    """:func:`diameter` of a validated bool mask and frame."""
+    hull = _hull(m)
     if hull.shape[0] == 0:
         return Diameter(0.0, 0.0 if frame is not None else None, None)
     hull_f = hull.astype(np.float64)
@@ -167,7 +180,11 @@ def components(mask: np.ndarray, *, min_area: int = 1, connectivity: int = 8) ->
         min_area: smallest region counted [px], >= 1.
         connectivity: 8 (default, diagonal neighbours connect) or 4.
     """
-    m = as_mask(mask)
+    return _components(as_mask(mask), min_area=min_area, connectivity=connectivity)
+
+
+def _components(m: np.ndarray, *, min_area: int = 1, connectivity: int = 8) -> int:
+    """:func:`components` of a validated bool mask (the scalar options are checked)."""
     min_area = _check_int(min_area, "min_area", 1)
     connectivity = _check_connectivity(connectivity)
     n, labels = _labels(m, connectivity)
@@ -208,10 +225,17 @@ def aggregation_cost(
         J in metres (with frame) or pixels; 0 for an empty mask.
     """
     m = as_mask(mask)
-    frame = _check_frame(frame, m.shape)
+    return _cost(m, lam, _check_frame(frame, m.shape), min_area, connectivity)
+
+
+def _cost(
+    m: np.ndarray, lam: float | None, frame: CaptureFrame | None, min_area: int, connectivity: int
+) -> float:
+    """:func:`aggregation_cost` of a validated bool mask and frame (the scalar options
+    are checked)."""
     lam_v = default_lambda(m.shape, frame) if lam is None else positive(lam, "lam", allow_zero=True)
-    k = components(m, min_area=min_area, connectivity=connectivity)
+    k = _components(m, min_area=min_area, connectivity=connectivity)
     if k == 0 and min_area == 1:
         return 0.0
-    d = diameter(m, frame)
+    d = _diameter(m, frame)
     return float((d.metres if frame is not None else d.pixels) + lam_v * k)

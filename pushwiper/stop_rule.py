@@ -9,7 +9,7 @@ policy's own 96 x 96 observation map, and that is the default (:data:`Q_TH_SHAPE
 ``None`` counts on the full-resolution mask.
 
 The map is made the way the policy makes its observation (area average, a cell is stain
-when more than half of it is): :func:`pushwiper.expert.resize_mask`.
+when more than half of it is): :func:`pushwiper.maskops.resize_mask`.
 """
 
 from __future__ import annotations
@@ -17,6 +17,8 @@ from __future__ import annotations
 import numpy as np
 
 from pushwiper import paper
+from pushwiper._validate import as_mask, hw_shape
+from pushwiper.maskops import _resize
 
 #: Stop gathering when fewer stain pixels remain (:data:`pushwiper.paper.Q_TH_PX`: 100).
 Q_TH_PX = paper.Q_TH_PX
@@ -25,25 +27,13 @@ Q_TH_SHAPE: tuple[int, int] = (96, 96)
 
 
 def stop_pixels(mask: np.ndarray, shape: tuple[int, int] | None = Q_TH_SHAPE) -> int:
-    """Stain pixels of ``mask`` counted at ``shape`` (H, W); None: at full resolution."""
-    if shape is None:
-        return int(np.count_nonzero(mask))
-    from pushwiper.expert import resize_mask
-
-    return int(np.count_nonzero(resize_mask(mask, shape)))
+    """Stain pixels of ``mask`` (bool (H, W)) counted at ``shape`` (H, W); None: at full
+    resolution (:func:`pushwiper.maskops.resize_mask`'s rule, threshold 0.5)."""
+    m = as_mask(mask)
+    shape = check_shape(shape, "shape")
+    return int(np.count_nonzero(m if shape is None else _resize(m, shape)))
 
 
 def check_shape(shape: object, name: str = "q_th_shape") -> tuple[int, int] | None:
     """Validate a stop-rule resolution: None or two integers >= 1 (H, W)."""
-    from pushwiper.errors import InvalidInputError
-
-    if shape is None:
-        return None
-    try:
-        h, w = shape  # type: ignore[misc]
-    except (TypeError, ValueError):
-        raise InvalidInputError(f"{name} must be None or (H, W), got {shape!r}") from None
-    for v in (h, w):
-        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-            raise InvalidInputError(f"{name} must be None or two integers >= 1, got {shape!r}")
-    return (int(h), int(w))
+    return hw_shape(shape, name, allow_none=True)

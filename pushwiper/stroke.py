@@ -10,6 +10,7 @@ push moves along the sponge's short axis (capture +-y at zero yaw).
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -53,6 +54,28 @@ def sponge_footprint(x: float, y: float, yaw: float, sponge: SpongeSize = SPONGE
     from shapely.geometry import Polygon
 
     return Polygon(sponge_corners(x, y, yaw, sponge))
+
+
+def canonical_yaw(yaw: float) -> float:
+    """Yaw [rad] folded to [-pi/2, pi/2): the sponge face is symmetric under a half turn."""
+    return (float(yaw) + math.pi / 2.0) % math.pi - math.pi / 2.0
+
+
+def centre_limits(
+    bounds_m: tuple[float, float, float, float],
+    yaw: float,
+    *,
+    sponge: SpongeSize = SPONGE,
+    margin_m: float = 0.0,
+) -> tuple[float, float, float, float]:
+    """``(x_lo, x_hi, y_lo, y_hi)`` [m]: where the sponge centre may be so that its face,
+    at ``yaw`` [rad], stays ``margin_m`` inside the work area ``bounds_m``
+    ``(x_lo, x_hi, y_lo, y_hi)`` [m] (capture frame).  Empty (lo > hi) when it cannot."""
+    hl, hw = sponge.length_m / 2.0, sponge.width_m / 2.0
+    ex = abs(hl * math.cos(yaw)) + abs(hw * math.sin(yaw)) + margin_m
+    ey = abs(hl * math.sin(yaw)) + abs(hw * math.cos(yaw)) + margin_m
+    x0, x1, y0, y1 = bounds_m
+    return x0 + ex, x1 - ex, y0 + ey, y1 - ey
 
 
 @dataclass(frozen=True)
@@ -206,3 +229,27 @@ def resample_polyline(
         y = as_array(yaws, "yaws", shape=(keep.size,))[keep]
         yaw = np.interp(targets, s, np.unwrap(y))
     return Stroke(np.column_stack((out, yaw)), bounds_m)
+
+
+def straight_stroke(
+    start_m: np.ndarray,
+    end_m: np.ndarray,
+    *,
+    n: int = N_ACTIONS,
+    bounds_m: tuple[float, float, float, float] | None = None,
+    yaw: float | None = None,
+) -> Stroke:
+    """A straight push of ``n`` evenly spaced actions from ``start_m`` to ``end_m``
+    ((2,) sponge centres [m], capture frame) at one yaw [rad].
+
+    ``yaw`` None: broadside to the direction of travel, ``canonical_yaw(direction -
+    pi/2)`` (the sponge's long side leads)."""
+    s = as_array(start_m, "start_m", shape=(2,))
+    e = as_array(end_m, "end_m", shape=(2,))
+    count(n, "n", 2, MAX_ACTIONS)
+    d = e - s
+    if yaw is None:
+        yaw = canonical_yaw(math.atan2(d[1], d[0]) - math.pi / 2.0)
+    w = np.linspace(0.0, 1.0, int(n))[:, None]
+    xy = s + w * d
+    return Stroke(np.column_stack((xy, np.full(int(n), yaw))), bounds_m)

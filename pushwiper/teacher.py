@@ -50,7 +50,16 @@ import numpy as np
 
 from pushwiper._validate import positive
 from pushwiper.errors import InvalidInputError, InvalidTypeError, NothingToClean
-from pushwiper.stroke import N_ACTIONS, SPONGE, Stroke
+from pushwiper.maskops import _start_overlap
+from pushwiper.objective import _cost
+from pushwiper.stroke import (
+    N_ACTIONS,
+    SPONGE,
+    Stroke,
+    canonical_yaw,
+    centre_limits,
+    straight_stroke,
+)
 
 log = logging.getLogger(__name__)
 
@@ -229,8 +238,6 @@ class LookaheadTeacher:
     def _region_pushes(self, mask: np.ndarray, frame) -> list[Stroke]:
         import cv2
 
-        from pushwiper.expert import _centre_limits, canonical_yaw, straight_stroke
-
         cfg = self.config
         hw = SPONGE.width_m / 2.0
         n, labels, stats, cents = cv2.connectedComponentsWithStats(
@@ -258,15 +265,15 @@ class LookaheadTeacher:
                 if float((end - start) @ d) < 0.02:
                     continue
                 yaw = canonical_yaw(ang - math.pi / 2.0)
-                x0, x1, y0, y1 = _centre_limits(frame, yaw, SPONGE, cfg.margin_m)
+                x0, x1, y0, y1 = centre_limits(frame.bounds_m, yaw, margin_m=cfg.margin_m)
                 if x0 > x1 or y0 > y1:
                     continue
                 lo, hi = np.array([x0, y0]), np.array([x1, y1])
                 s, e = np.clip(start, lo, hi), np.clip(end, lo, hi)
                 if float((e - s) @ d) < 0.02:
                     continue
-                stroke = straight_stroke(s, e, N_ACTIONS, frame.bounds_m, yaw=yaw)
-                if _start_overlap(stroke, mask, frame) <= cfg.max_start_overlap:
+                stroke = straight_stroke(s, e, n=N_ACTIONS, bounds_m=frame.bounds_m, yaw=yaw)
+                if _start_overlap(mask, stroke.actions, frame) <= cfg.max_start_overlap:
                     out.append(
                         Stroke(
                             stroke.actions,
@@ -292,20 +299,17 @@ class LookaheadTeacher:
             s = self._policy.plan_mask(
                 obs.mask, obs.T_base_cap, obs.frame, seed=int(self.rng.integers(2**31))
             )
-            if _start_overlap(s, obs.mask, obs.frame) <= self.config.max_start_overlap:
+            if _start_overlap(obs.mask, s.actions, obs.frame) <= self.config.max_start_overlap:
                 out.append(s)
         return out
 
     # -- simulation --------------------------------------------------------------------
     def _reference(self, mask: np.ndarray) -> tuple[int, float]:
-        from pushwiper.objective import aggregation_cost
-
-        j = aggregation_cost(mask, frame=self.env.frame, min_area=self.config.min_region_px)
+        j = _cost(mask, None, self.env.frame, self.config.min_region_px, 8)
         return int(mask.sum()), max(float(j), 1e-9)
 
     def _simulate(self, env, stroke: Stroke, ref: tuple[int, float]) -> _Node | None:
         from pushwiper.errors import TrajectoryRefused
-        from pushwiper.objective import aggregation_cost
 
         twin = env.clone()
         try:
@@ -316,17 +320,10 @@ class LookaheadTeacher:
         n0, j0 = ref
         m = twin.mask()
         n = int(info["stain_pixels"])
-        j = aggregation_cost(m, frame=twin.frame, min_area=self.config.min_region_px) if n else 0.0
+        j = _cost(m, None, twin.frame, self.config.min_region_px, 8) if n else 0.0
         terminal = bool(info["stop_pixels"] < twin.config.q_th_px)
         w = self.config.j_weight
         return _Node(twin, None, (n / max(n0, 1) + w * j / j0) / (1.0 + w), terminal)
-
-
-def _start_overlap(stroke: Stroke, mask: np.ndarray, frame) -> float:
-    from pushwiper.expert import rasterize_footprints
-
-    first = rasterize_footprints(stroke.actions[:1], frame, swept=False)
-    return float((first & mask).sum() / max(1, first.sum()))
 
 
 def _dedupe(strokes: list[Stroke]) -> list[Stroke]:

@@ -166,3 +166,31 @@ def test_the_checker_sees_an_upward_import(tmp_path):
     finally:
         del MODULES["pushwiper.probe"]
     assert found == {"pushwiper.runner", "pushwiper.executors.sim", "pushwiper.evaluation"}
+
+
+def _reachable(module: str) -> set[str]:
+    seen, todo = set(), [module]
+    while todo:
+        for d in GRAPH.get(todo.pop(), ()):
+            if d not in seen:
+                seen.add(d)
+                todo.append(d)
+    return seen
+
+
+@pytest.mark.parametrize(
+    "module",
+    [
+        "pushwiper.policy.planner",
+        "pushwiper.policy.dataset",
+        "pushwiper.policy.train",
+        "pushwiper.policy.augment",
+        "pushwiper.stop_rule",
+        "pushwiper.objective",
+        "pushwiper.maskops",
+    ],
+)
+def test_the_mask_path_of_plan_stroke_never_enters_the_demonstrator(module):
+    """The policy, the stop rule and the mask geometry do not import the scripted
+    expert, directly or through anything they import (issue 15, acceptance)."""
+    assert "pushwiper.expert" not in _reachable(module) | {module}

@@ -11,8 +11,8 @@ import pytest
 pytest.importorskip("pyarrow")
 
 from pushwiper.errors import InvalidInputError
-from pushwiper.expert import resize_mask
 from pushwiper.frames import CaptureFrame, default_capture_pose, pose_to_vector
+from pushwiper.maskops import resize_mask
 from pushwiper.policy.dataset import DatasetError, DemoDataset, DemoWriter, decode_png
 
 FRAME = CaptureFrame.orthographic((120, 160))

@@ -1,4 +1,5 @@
-"""Scripted expert: geometry of its pushes, the mask-space push model, J in the proxy."""
+"""Scripted expert: geometry of its pushes, J in the proxy (the mask-space push model:
+test_maskops.py)."""
 
 from __future__ import annotations
 
@@ -9,14 +10,9 @@ import numpy as np
 import pytest
 
 from pushwiper.errors import InvalidInputError, NothingToClean
-from pushwiper.expert import (
-    ExpertConfig,
-    ExpertPlanner,
-    canonical_yaw,
-    predict_push,
-    rasterize_footprints,
-)
+from pushwiper.expert import ExpertConfig, ExpertPlanner
 from pushwiper.frames import CaptureFrame
+from pushwiper.maskops import rasterize_footprints
 from pushwiper.objective import aggregation_cost
 from pushwiper.stroke import SPONGE
 
@@ -91,28 +87,6 @@ def test_candidates_lower_predicted_J():
     cands = ExpertPlanner().candidates(m, FRAME)
     assert cands and min(c.meta["predicted_J"] for c in cands) < j0 - 0.05
     assert pf.image_shape == (120, 160)
-
-
-def test_predict_push_conserves_area_and_empties_the_swept_band():
-    f = CaptureFrame.orthographic((96, 96))
-    m = np.zeros((96, 96), bool)
-    m[35:55, 15:35] = True
-    # push along +x through the square, sponge long axis along y (yaw = -pi/2)
-    a = np.column_stack((np.linspace(-0.2, 0.05, 16), np.zeros(16), np.full(16, -math.pi / 2)))
-    out = predict_push(m, a, f)
-    swept = rasterize_footprints(a, f)
-    front = (a[-1, 0] + SPONGE.width_m / 2) / f.sx + f.cx  # column of the final leading edge
-    assert abs(int(out.sum()) - int(m.sum())) <= 0.15 * m.sum()
-    cols = np.nonzero(out.any(axis=0))[0]
-    assert cols.min() >= front - 1.5  # all laid in front of the final face
-    assert np.nonzero((out & swept).any(axis=0))[0].min() >= front - 1.5  # band emptied
-
-
-def test_canonical_yaw_folds_half_turns():
-    for y in np.linspace(-7, 7, 57):
-        c = canonical_yaw(y)
-        assert -math.pi / 2 <= c < math.pi / 2
-        assert abs(math.sin(c - y)) < 1e-9  # same axis up to a half turn
 
 
 def test_errors():

@@ -10,8 +10,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from pushwiper.expert import ExpertPlanner, rasterize_footprints, resize_mask
+from pushwiper.expert import ExpertPlanner
 from pushwiper.frames import CaptureFrame
+from pushwiper.maskops import rasterize_footprints, resize_mask
 from pushwiper.policy.augment import RigidTransform, augment, is_valid, random_transform
 
 FRAME = CaptureFrame.orthographic((480, 640))

@@ -13,8 +13,8 @@ import pytest
 torch = pytest.importorskip("torch")
 
 from pushwiper.errors import CheckpointError, InvalidInputError, NothingToClean  # noqa: E402
-from pushwiper.expert import rasterize_footprints  # noqa: E402
 from pushwiper.frames import CaptureFrame  # noqa: E402
+from pushwiper.maskops import rasterize_footprints  # noqa: E402
 from pushwiper.policy.planner import DEFAULT_CHECKPOINT, Planner, plan_stroke  # noqa: E402
 
 FRAME = CaptureFrame.orthographic((480, 640), (0.50, 0.40))

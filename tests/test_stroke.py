@@ -18,9 +18,12 @@ from pushwiper.stroke import (
     STROKE_FORMAT,
     SpongeSize,
     Stroke,
+    canonical_yaw,
+    centre_limits,
     resample_polyline,
     sponge_corners,
     sponge_footprint,
+    straight_stroke,
 )
 
 finite = st.floats(-0.3, 0.3)
@@ -294,3 +297,41 @@ def test_sponge_size_validation() -> None:
         SpongeSize(0.11, float("nan"))
     with pytest.raises(InvalidTypeError, match="width_m"):
         SpongeSize(0.11, "7 cm")
+
+
+def test_canonical_yaw_folds_half_turns():
+    for y in np.linspace(-7, 7, 57):
+        c = canonical_yaw(y)
+        assert -math.pi / 2 <= c < math.pi / 2
+        assert abs(math.sin(c - y)) < 1e-9  # same axis up to a half turn
+
+
+@given(st.floats(-math.pi, math.pi), st.floats(0.0, 0.02))
+def test_centre_limits_put_the_face_exactly_inside(yaw, margin):
+    """At the corners of the centre box the sponge face touches the work area shrunk by
+    the margin, inside it everywhere (corners from sponge_corners, the truth)."""
+    bounds = (-0.25, 0.25, -0.2, 0.2)
+    x0, x1, y0, y1 = centre_limits(bounds, yaw, margin_m=margin)
+    for x, y in itertools.product((x0, x1), (y0, y1)):
+        c = sponge_corners(x, y, yaw)
+        assert c[:, 0].min() >= bounds[0] + margin - 1e-12
+        assert c[:, 0].max() <= bounds[1] - margin + 1e-12
+        assert c[:, 1].min() >= bounds[2] + margin - 1e-12
+        assert c[:, 1].max() <= bounds[3] - margin + 1e-12
+    c = sponge_corners(x0, y0, yaw)
+    assert math.isclose(c[:, 0].min(), bounds[0] + margin, abs_tol=1e-12)
+    assert math.isclose(c[:, 1].min(), bounds[2] + margin, abs_tol=1e-12)
+
+
+def test_straight_stroke_is_evenly_spaced_and_broadside():
+    s = straight_stroke(np.array([0.0, 0.0]), np.array([0.0, 0.15]))
+    a = s.actions
+    assert a.shape == (N_ACTIONS, 3)
+    np.testing.assert_allclose(np.diff(a[:, 1]), 0.01, atol=1e-15)
+    # travel along +y: the long side (tool x) lies along x, yaw 0 after folding
+    assert np.all(a[:, 2] == canonical_yaw(math.pi / 2 - math.pi / 2))
+    t = straight_stroke([0.0, 0.0], [0.1, 0.0], n=3, yaw=0.4, bounds_m=(-0.25, 0.25, -0.2, 0.2))
+    np.testing.assert_allclose(t.actions, [[0, 0, 0.4], [0.05, 0, 0.4], [0.1, 0, 0.4]])
+    with pytest.raises(InvalidInputError, match="start_m"):
+        straight_stroke(np.zeros(3), np.zeros(2))
+

@@ -43,7 +43,7 @@ def test_greedy_teacher_plays_the_best_simulated_candidate():
 
 
 def test_plan_leaves_the_episode_untouched_and_starts_on_clean_table():
-    from pushwiper.expert import rasterize_footprints
+    from pushwiper.maskops import rasterize_footprints
 
     env = _env(material="ketchup")
     before = env.mask().copy(), dict(env.world.ledger()), env.sim_time_s
@@ -141,8 +141,8 @@ def test_an_unchanged_state_scores_one_and_solids_are_gathered():
     """The score is normalised so a push that touches nothing scores 1 (not played:
     above 1 - min_gain).  Solid pieces keep their pixels, so only J can improve: the
     teacher still finds the push that brings the disks closer."""
-    from pushwiper.expert import straight_stroke
     from pushwiper.objective import aggregation_cost
+    from pushwiper.stroke import straight_stroke
 
     m = np.zeros((480, 640), bool)
     m[100:140, 100:140] = True
@@ -150,7 +150,7 @@ def test_an_unchanged_state_scores_one_and_solids_are_gathered():
     env.reset(seed=0, options={"layout": m, "material": "peanut_butter"})
     teacher = LookaheadTeacher(env, FAST)
     far = straight_stroke(
-        np.array([0.12, 0.10]), np.array([0.18, 0.10]), 16, env.frame.bounds_m, yaw=0.0
+        np.array([0.12, 0.10]), np.array([0.18, 0.10]), n=16, bounds_m=env.frame.bounds_m, yaw=0.0
     )
     node = teacher._simulate(env, far, teacher._reference(env.mask()))
     assert node.score == pytest.approx(1.0, abs=1e-12)

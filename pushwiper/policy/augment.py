@@ -19,9 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from pushwiper.errors import InvalidInputError
-from pushwiper.expert import canonical_yaw
 from pushwiper.frames import CaptureFrame
-from pushwiper.stroke import SPONGE, SpongeSize, sponge_corners
+from pushwiper.stroke import SPONGE, SpongeSize, canonical_yaw, sponge_corners
 
 
 @dataclass(frozen=True)

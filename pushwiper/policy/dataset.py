@@ -489,7 +489,7 @@ class DemoWriter:
         """
         if self._open is None:
             raise InvalidInputError("no open episode: call begin_episode(key, ...) first")
-        from pushwiper.expert import resize_mask
+        from pushwiper.maskops import _resize
 
         m = as_mask(mask)
         if m.shape != self.frame.image_shape:
@@ -504,7 +504,7 @@ class DemoWriter:
         a = a.astype(np.float32)
         state = _p_cap_vector(p_cap).astype(np.float32).tolist()
         push = len(self._rows) // N_ACTIONS
-        small = {"bytes": encode_png(resize_mask(m, self.image_shape)), "path": None}
+        small = {"bytes": encode_png(_resize(m, self.image_shape)), "path": None}
         full = {"bytes": encode_png(m), "path": None} if self.full_shape is not None else None
         for j in range(N_ACTIONS):
             fi = len(self._rows)

@@ -1,12 +1,15 @@
 """``plan_stroke(mask)`` and the :class:`Planner` behind it.
 
 The planner loads a checkpoint once (the shipped default lazily, cached) and owns its
-RNG.  One plan: resize the mask to 96 x 96 (``cv2.INTER_AREA`` + threshold 0.5), encode
+RNG.  One plan: resize the mask to 96 x 96 (:func:`pushwiper.maskops.resize_mask`: area
+average, a cell is stain when more than half of it is), encode
 it once, compute every block's FiLM for all 10 DDIM steps in one batch, run the 10 U-Net
 steps on K noise samples in one batch, unnormalise, map from the training frame to the caller's frame
 and, for K > 1, return the sample whose mask-space predicted push
-(:func:`pushwiper.expert.predict_push`) gives the lowest ``J = D + lambda K``:
-the policy's multimodality is used, not averaged away.
+(:func:`pushwiper.maskops.predict_push`) gives the lowest ``J = D + lambda K``:
+the policy's multimodality is used, not averaged away.  The mask is validated once, in
+:meth:`Planner.plan_mask`; the resampling and the ranking use the trusted kernels of
+:mod:`pushwiper.maskops` and :mod:`pushwiper.objective`.
 
 Speed (see :mod:`pushwiper.policy.fast`): each plan runs at its own intra-op thread count
 (``num_threads``; by default 1 for K <= 8 on CPU, restored afterwards), and the U-Net
@@ -33,6 +36,8 @@ from pushwiper.frames import (
     map_actions,
     pose_to_vector,
 )
+from pushwiper.maskops import _predict, _resize, _start_overlap
+from pushwiper.objective import _cost
 from pushwiper.stroke import Stroke
 
 #: A sample whose first sponge face covers more stain than this fraction is ranked last.
@@ -172,18 +177,16 @@ class Planner:
         _check_num_samples(num_samples)
         seed_value(seed)
         state = self._state(p_cap)
-        from pushwiper.expert import resize_mask
-
-        m96 = resize_mask(m, tuple(self.config.image_shape))
+        m96 = _resize(m, tuple(self.config.image_shape))
         if not m96.any():  # a stain smaller than half a policy pixel: keep any coverage
-            m96 = resize_mask(m, tuple(self.config.image_shape), threshold=0.0)
+            m96 = _resize(m, tuple(self.config.image_shape), threshold=0.0)
         actions = self.sample(m96, state, int(num_samples), seed)  # (K, 16, 3), training frame
         f96 = frame.resized(tuple(self.config.image_shape))
         actions = map_actions(actions, self.train_frame96, f96)  # same pixels, frame's metres
         best = 0
         scores = None
         if num_samples > 1:
-            scores = self.score(m96, actions, f96)
+            scores = self._score(m96, actions, f96)
             best = int(np.argmin(scores))
         out = actions[best]
         meta = {
@@ -264,20 +267,30 @@ class Planner:
 
         ``actions`` are in metres of ``frame96`` (the capture frame at the policy's
         resolution; None: the training frame).  The cost is the predicted J [m] after the
-        push (:func:`pushwiper.expert.predict_push`), plus 1 for a stroke whose first
+        push (:func:`pushwiper.maskops.predict_push`), plus 1 for a stroke whose first
         sponge face covers more than ``MAX_START_OVERLAP`` of stain (it would not start
         outside the stain): such a stroke wins only if every sample does so.
         """
-        from pushwiper.expert import predict_push, rasterize_footprints
-        from pushwiper.objective import aggregation_cost
-
         f96 = self.train_frame96 if frame96 is None else frame96
+        if not isinstance(f96, CaptureFrame):
+            raise InvalidInputError(f"frame96 must be a CaptureFrame, got {type(f96).__name__}")
+        m = as_mask(mask96, "mask96")
+        a = as_array(actions, "actions", shape=(None, None, 3))
+        if a.shape[1] < 2:
+            raise InvalidInputError(f"actions must hold at least 2 per stroke, got {a.shape[1]}")
+        if m.shape != f96.image_shape:
+            raise InvalidInputError(
+                f"mask96 shape {m.shape} does not match the frame's image_shape {f96.image_shape}"
+            )
+        return self._score(m, a, f96)
+
+    def _score(self, m96: np.ndarray, actions: np.ndarray, f96: CaptureFrame) -> np.ndarray:
+        """:meth:`score` of a validated mask and (K, n, 3) float actions."""
         out = np.empty(len(actions))
         for i, a in enumerate(actions):
-            pred = predict_push(mask96, a, f96)
-            j = aggregation_cost(pred, frame=f96) if pred.any() else 0.0
-            first = rasterize_footprints(a[:1], f96, swept=False)
-            overlap = (first & mask96).sum() / max(1, first.sum())
+            pred = _predict(m96, a, f96)
+            j = _cost(pred, None, f96, 1, 8) if pred.any() else 0.0
+            overlap = _start_overlap(m96, a, f96)
             out[i] = j + (1.0 if overlap > MAX_START_OVERLAP else 0.0)
         return out
 
@@ -321,7 +334,8 @@ def plan_stroke(
 
     Args:
         mask: (H, W) bool, True = stain (uint8 0/1 or 0/255 accepted); any size,
-            resized to 96 x 96 with ``cv2.INTER_AREA`` + threshold 0.5.
+            resized to 96 x 96 by :func:`pushwiper.maskops.resize_mask` (a cell is
+            stain when more than half of it is).
         p_cap: capture pose as 4x4 ``T_base_cap`` or (7,) (x, y, z, qx, qy, qz, qw);
             None = :func:`pushwiper.frames.default_capture_pose`.
         frame: pixel <-> metre map of ``mask``; None = the proxy's orthographic

@@ -91,7 +91,7 @@ def prepare_arrays(
     arrays: DemoArrays, frame, policy: PolicyConfig, factor: int, rng: np.random.Generator
 ):
     """Augment, resize to the policy shape -> (masks (M,H,W) bool, states (M,7), actions (M,16,3))."""
-    from pushwiper.expert import resize_mask
+    from pushwiper.maskops import resize_mask
     from pushwiper.policy.augment import augment
 
     masks = arrays.masks

@@ -5,13 +5,17 @@ imported when an episode is reset / rendered.  See docs/sim.md.
 
 Where gymnasium is installed (the ``sim`` extra), importing this package registers the
 Gymnasium ids ``pushwiper/StainEnv-v0`` & co. (:mod:`pushwiper.sim.gym_env`).
+
+``downsample_mask`` is :func:`pushwiper.maskops.resize_mask` under the name this package
+has always exported (one resampling rule: a cell is stain when more than half of it is).
 """
 
 from __future__ import annotations
 
 from pushwiper._deps import is_available as _is_available
+from pushwiper.maskops import resize_mask as downsample_mask
 from pushwiper.sim.config import SimConfig
-from pushwiper.sim.env import StainEnv, downsample_mask
+from pushwiper.sim.env import StainEnv
 from pushwiper.sim.layouts import LAYOUT_KINDS, classify, load_mask_png, make_layout
 from pushwiper.sim.materials import (
     MATERIALS,

@@ -23,7 +23,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from pushwiper._validate import seed_value
+from pushwiper._validate import hw_shape, seed_value
 from pushwiper.errors import InvalidInputError, InvalidTypeError, TrajectoryRefused
 from pushwiper.frames import (
     DEFAULT_CAPTURE_HEIGHT_M,
@@ -32,6 +32,7 @@ from pushwiper.frames import (
     capture_height,
     default_capture_pose,
 )
+from pushwiper.maskops import _resize
 from pushwiper.planar import PlanarPath
 from pushwiper.sim.config import SimConfig
 from pushwiper.sim.layouts import resolve_layout
@@ -54,17 +55,6 @@ def _view_from(config: SimConfig, height_m: float) -> SimConfig:
     k = height_m / DEFAULT_CAPTURE_HEIGHT_M
     wx, wy = config.work_area_m
     return dataclasses.replace(config, work_area_m=(wx * k, wy * k))
-
-
-def downsample_mask(mask: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """Binary mask -> ``shape`` (H, W) by area averaging (cv2.INTER_AREA) and a 0.5 threshold."""
-    import cv2
-
-    if tuple(shape) == mask.shape:
-        return mask.copy()
-    img = mask.astype(np.float32)
-    small = cv2.resize(img, (int(shape[1]), int(shape[0])), interpolation=cv2.INTER_AREA)
-    return small >= 0.5
 
 
 class StainEnv:
@@ -194,10 +184,12 @@ class StainEnv:
 
     # ------------------------------------------------------------- observations --
     def mask(self, shape: tuple[int, int] | None = None) -> np.ndarray:
-        """Current stain mask, bool; ``shape`` (H, W) resamples it (INTER_AREA + threshold)."""
+        """Current stain mask, bool (H, W); ``shape`` (H, W) resamples it with the library's
+        one rule (:func:`pushwiper.maskops.resize_mask`: a cell is stain when more than
+        half of it is)."""
         self._require()
         m = self.world.mask()
-        return m if shape is None else downsample_mask(m, shape)
+        return m if shape is None else _resize(m, hw_shape(shape))
 
     def observation(self):
         """The current view as a :class:`pushwiper.executor.Observation`."""
@@ -210,15 +202,15 @@ class StainEnv:
 
     def _info(self, m: np.ndarray) -> dict:
         from pushwiper.mask import DetectorConfig
-        from pushwiper.objective import components, diameter
+        from pushwiper.objective import _components, _diameter
 
         n = int(m.sum())
         return {
             "stain_pixels": n,
             "stop_pixels": self.stop_pixels(m) if n else 0,
-            "diameter_m": float(diameter(m, self.frame).metres) if n else 0.0,
+            "diameter_m": float(_diameter(m, self.frame).metres) if n else 0.0,
             # K as the detector counts it: regions under its minimum size are dropped
-            "components": int(components(m, min_area=DetectorConfig.min_area_px)) if n else 0,
+            "components": int(_components(m, min_area=DetectorConfig.min_area_px)) if n else 0,
             "ledger": self.world.ledger(),
             "sim_time_s": self.sim_time_s,
             "cs": self.cleaning_score(n),

@@ -22,8 +22,9 @@ interpolation of the 16 actions (see :meth:`pushwiper.planar.PlanarPath.from_str
 
 **Observation** ``Dict(mask=MultiBinary((H, W)), p_cap=Box((4, 4), float32))``:
 ``mask`` int8 0/1 (1 = stain) resampled to ``obs_shape`` (default 96 x 96, the
-policy's input; ``None`` = the scoring resolution ``SimConfig.image_shape``) by area
-averaging and a 0.5 threshold; ``p_cap`` the capture pose ``T_base_cap`` (base frame,
+policy's input; ``None`` = the scoring resolution ``SimConfig.image_shape``) by the
+library's one rule (:func:`pushwiper.maskops.resize_mask`: area average, a cell is stain
+when more than half of it is); ``p_cap`` the capture pose ``T_base_cap`` (base frame,
 metres; every entry within +-:data:`P_CAP_BOUND_M`).
 
 **Reward**: the cleaning-score gain of the push [percentage points of the initial stain
@@ -152,11 +153,11 @@ class StainGymEnv(gym.Env):
         return np.clip(u, -1.0, 1.0).astype(np.float32)
 
     def _observe(self, obs: dict) -> dict[str, np.ndarray]:
-        from pushwiper.sim.env import downsample_mask
+        from pushwiper.maskops import _resize
 
         m = obs["mask"]
         if m.shape != self.obs_shape:
-            m = downsample_mask(m, self.obs_shape)
+            m = _resize(m, self.obs_shape)
         return {"mask": m.astype(np.int8), "p_cap": np.asarray(obs["p_cap"], np.float32)}
 
     # ---------------------------------------------------------------- Gymnasium --
