@@ -115,6 +115,12 @@ class Stroke:
         object.__setattr__(self, "actions", a)
 
     # -- views --------------------------------------------------------------------------
+    def __eq__(self, other: object) -> bool:
+        """Same actions (bit for bit) and bounds; ``meta`` is not compared."""
+        if not isinstance(other, Stroke):
+            return NotImplemented
+        return self.bounds_m == other.bounds_m and np.array_equal(self.actions, other.actions)
+
     def __len__(self) -> int:
         return int(self.actions.shape[0])
 

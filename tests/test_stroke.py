@@ -335,3 +335,11 @@ def test_straight_stroke_is_evenly_spaced_and_broadside():
     with pytest.raises(InvalidInputError, match="start_m"):
         straight_stroke(np.zeros(3), np.zeros(2))
 
+
+def test_equality_compares_the_actions_and_bounds_not_meta():
+    a = Stroke(np.array([[0.0, 0.0, 0.0], [0.1, 0.0, 0.2]]), meta={"planner": "x"})
+    assert Stroke.from_json(a.to_json()) == a
+    assert a == Stroke(a.actions.copy())
+    assert a != Stroke(a.actions + 1e-12)
+    assert a != Stroke(a.actions, (-1.0, 1.0, -1.0, 1.0))
+    assert a != "stroke"
