@@ -47,7 +47,10 @@ waypoints the spline (not-a-knot cubic in chord length, as ``make_splprep(s=0)``
 arc-length table and the sampling are computed in the plane's 2-D chart, and the
 orientation is a rotation about the constant normal whose angle is interpolated linearly
 in time (what Slerp does between rotations about one axis).  Same poses as the general
-path (to rounding), several times faster.
+path (to rounding), several times faster.  That planar stage (``_planar_core``: merge,
+spline, arc length, profile, sampling, yaw) is the common first stage: the fast path
+lifts it onto the plane, and :func:`interpolate_planar` returns it in the capture plane
+itself for the 2-D proxy, with no 6-D round trip.
 """
 
 from __future__ import annotations
@@ -801,7 +804,31 @@ def _planar_fast(
     if (np.abs(g) < 1e-6).any():
         return None
     phi = np.angle(g)  # (n,) tool x angle in the chart
+    core = _planar_core(W, phi, cfg)
+    if core is None:
+        return None
+    t, pw, tw, phi_t = core
+    pos = p0 + pw.view(float).reshape(-1, 2) @ E
+    vel = tw.view(float).reshape(-1, 2) @ E
+    qx, qy, qz, qw = q0
+    if qw * math.cos(0.5 * phi[0]) - qz * math.sin(0.5 * phi[0]) < 0.0:
+        qx, qy, qz, qw = -qx, -qy, -qz, -qw  # first sample with w >= 0, as matrix_to_quat
+    # q0 (x) (0, 0, sin(phi/2), cos(phi/2)) as one product of [cos, sin] (N, 2) by (2, 4)
+    cs = np.exp(0.5j * phi_t).view(float).reshape(-1, 2)
+    quat = cs @ np.array(((qx, qy, qz, qw), (qy, -qx, qw, -qz)))
+    return t, pos, quat, vel, nn  # the normal at the first and last sample (read-only)
 
+
+def _planar_core(W: np.ndarray, phi: np.ndarray, cfg: ASPIConfig):
+    """ASPI's planar stage in a 2-D chart: ``(t, w, dw/dt, yaw)`` or None.
+
+    ``W`` (n,) complex waypoints ``x + i y`` [m] and ``phi`` (n,) tool-x angles [rad] in
+    the chart.  Merges near-duplicates, fits the not-a-knot cubic in chord length,
+    builds the arc-length table, times it with the speed profile, samples at
+    ``rate_hz`` and interpolates the angle linearly in time between the waypoints'
+    times (shortest arcs, continuous).  Returns the sample times (N,) [s], positions (N,)
+    complex [m], velocities (N,) complex [m/s] and angles (N,) [rad]; None for fewer than
+    4 distinct waypoints or a singular slope system (the general path decides)."""
     dW = W[1:] - W[:-1]
     h = np.abs(dW)
     keep = h > DUPLICATE_TOL_M
@@ -903,10 +930,8 @@ def _planar_fast(
             break
     tw = (3.0 * cj[3] * tl + 2.0 * cj[2]) * tl + cj[1]  # tangent in the chart
     tw *= sdot / np.abs(tw)
-    pos = p0 + pw.view(float).reshape(-1, 2) @ E
-    vel = tw.view(float).reshape(-1, 2) @ E
 
-    # -- orientation: R0 Rz(phi(t)), phi linear in time between the waypoints' times -----
+    # -- the angle phi(t), linear in time between the waypoints' times (as Slerp) --------
     t_key = _time_at_sorted(prof, sd[::per_span])  # the waypoints' nodes (_clip copies)
     t_key[0], t_key[-1] = 0.0, prof.duration
     dphi = phi[1:] - phi[:-1]
@@ -915,13 +940,44 @@ def _planar_fast(
     phi_c[0] = phi[0]
     np.cumsum(dphi, out=phi_c[1:])
     phi_c[1:] += phi[0]
-    qx, qy, qz, qw = q0
-    if qw * math.cos(0.5 * phi[0]) - qz * math.sin(0.5 * phi[0]) < 0.0:
-        qx, qy, qz, qw = -qx, -qy, -qz, -qw  # first sample with w >= 0, as matrix_to_quat
-    # q0 (x) (0, 0, sin(phi/2), cos(phi/2)) as one product of [cos, sin] (N, 2) by (2, 4)
-    cs = np.exp(0.5j * np.interp(t, t_key, phi_c)).view(float).reshape(-1, 2)
-    quat = cs @ np.array(((qx, qy, qz, qw), (qy, -qx, qw, -qz)))
-    return t, pos, quat, vel, nn  # the normal at the first and last sample (read-only)
+    phi_t = np.interp(t, t_key, phi_c)
+    return t, pw, tw, phi_t
+
+
+def interpolate_planar(
+    stroke: Stroke | np.ndarray, config: ASPIConfig | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """ASPI's planar stage alone: a stroke -> its timed path in the capture plane.
+
+    The arc length, speed profile, sampling at ``rate_hz`` and yaw interpolation of
+    :func:`interpolate`, computed in the capture plane itself with nothing lifted onto a
+    surface: what the 2-D proxy executes (:meth:`pushwiper.planar.PlanarPath.from_stroke`).
+    It is the stage :func:`interpolate`'s planar fast path runs in a plane's chart, so it
+    equals :func:`interpolate` on the plane facing the camera projected back into the
+    capture plane, to rounding (~1e-16 m, rad).
+
+    Args:
+        stroke: a :class:`~pushwiper.stroke.Stroke` or (n, 3) actions ``(x [m], y [m],
+            dtheta [rad])`` in the capture frame.
+        config: :class:`ASPIConfig` (defaults if None).
+
+    Returns:
+        ``(times (N,) [s] from 0, xy (N, 2) [m], yaw (N,) [rad], continuous)``, or None
+        where only the 6-D route applies: fewer than 4 distinct waypoints (a degree 1 or
+        2 spline), a singular spline system, or ``config.include_approach``.
+    """
+    cfg = _DEFAULT_CONFIG if config is None else config
+    if not isinstance(cfg, ASPIConfig):
+        raise InvalidTypeError(f"config must be an ASPIConfig, got {type(cfg).__name__}")
+    a = _actions_of(stroke)
+    if cfg.include_approach or not _FAST[0]:
+        return None
+    g = np.exp(1j * a[:, 2])  # tool x axis cos + i sin in the capture plane
+    core = _planar_core(a[:, 0] + 1j * a[:, 1], np.angle(g), cfg)
+    if core is None:
+        return None
+    t, pw, _, yaw = core
+    return t, pw.view(float).reshape(-1, 2), yaw
 
 
 def interpolate(
@@ -983,6 +1039,7 @@ __all__ = [
     "frames_from_normals",
     "hold",
     "interpolate",
+    "interpolate_planar",
     "matrix_to_quat",
     "poses_from_actions",
     "quat_to_matrix",

@@ -59,9 +59,17 @@ class PlanarPath:
 
     @classmethod
     def from_stroke(cls, stroke, config=None) -> PlanarPath:
-        """Interpolate a ``Stroke`` with ASPI on a plane facing the camera."""
+        """Interpolate a ``Stroke`` (or (n, 3) actions, capture frame) with ASPI's planar
+        stage (:func:`pushwiper.aspi.interpolate_planar`): the path ASPI would give on a
+        plane facing the camera, computed in the capture plane without the 6-D lift.
+        Strokes that stage does not cover (fewer than 4 distinct waypoints,
+        ``config.include_approach``) go through :func:`pushwiper.aspi.interpolate` on
+        the default capture pose and back (:meth:`from_pose_trajectory`)."""
         from pushwiper import aspi
         from pushwiper.frames import default_capture_pose
 
+        planar = aspi.interpolate_planar(stroke, config)
+        if planar is not None:
+            return cls(*planar)
         T = default_capture_pose()
         return cls.from_pose_trajectory(aspi.interpolate(stroke, T, None, config), T)

@@ -122,3 +122,79 @@ def test_from_stroke_follows_the_actions() -> None:
     assert path.xy[on_line, 0].min() == pytest.approx(-0.1, abs=1e-3)
     assert path.xy[on_line, 0].max() == pytest.approx(0.1, abs=1e-3)
     np.testing.assert_allclose(np.sin(path.yaw), 0.0, atol=1e-6)
+
+
+def _strokes(count: int, seed: int = 0) -> list[Stroke]:
+    """Random-walk strokes of 16 actions (some with repeated waypoints, sharp turns and
+    yaw wrapping through +-pi), plus straight pushes: what planners emit and worse."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for k in range(count):
+        xy = np.cumsum(rng.normal(0.0, 0.012, (16, 2)), axis=0) + rng.uniform(-0.1, 0.1, 2)
+        yaw = np.cumsum(rng.normal(0.0, 0.2, 16)) + rng.uniform(-math.pi, math.pi)
+        if k % 5 == 1:
+            xy[4:7] = xy[4]  # repeated waypoints are merged
+        if k % 5 == 2:
+            xy = np.linspace(xy[0], xy[-1], 16)  # straight
+        out.append(Stroke(np.column_stack((xy, yaw))))
+    return out
+
+
+def _round_trip(stroke: Stroke, config=None) -> PlanarPath:
+    """The former PlanarPath.from_stroke: ASPI in 6-D on the default capture pose's
+    plane, flattened back into the capture plane (the reference)."""
+    from pushwiper import aspi
+
+    T = default_capture_pose()
+    return PlanarPath.from_pose_trajectory(aspi.interpolate(stroke, T, None, config), T)
+
+
+def test_from_stroke_equals_the_6d_round_trip() -> None:
+    """The proxy's path from ASPI's planar stage equals lifting to 6-D and flattening
+    back, to 1e-9 m / 1e-9 rad, on 80 strokes and three configurations."""
+    from pushwiper.aspi import ASPIConfig
+
+    configs = [None, ASPIConfig(v_max_mps=0.2, a_max_mps2=1.0), ASPIConfig(rate_hz=500.0)]
+    for i, stroke in enumerate(_strokes(80)):
+        cfg = configs[i % 3]
+        new, ref = PlanarPath.from_stroke(stroke, cfg), _round_trip(stroke, cfg)
+        np.testing.assert_array_equal(new.times, ref.times)
+        np.testing.assert_allclose(new.xy, ref.xy, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(new.yaw, ref.yaw, rtol=0, atol=1e-9)
+
+
+def test_the_6d_trajectory_is_the_planar_stage_lifted_bit_for_bit() -> None:
+    """On the plane facing the camera ASPI's positions are the planar stage's points
+    lifted by the plane's chart (u along capture x, v along capture y), bit for bit:
+    one interpolation feeds both the 6-D executors and the 2-D proxy."""
+    from pushwiper import aspi
+    from pushwiper.surfaces import default_surface
+
+    T = default_capture_pose()
+    plane = default_surface(T)
+    E = np.stack((plane.u_axis, plane.v_axis))
+    for stroke in _strokes(30, seed=1):
+        t, xy, yaw = aspi.interpolate_planar(stroke)
+        traj = aspi.interpolate(stroke, T)
+        np.testing.assert_array_equal(traj.times, t)
+        np.testing.assert_array_equal(traj.positions, plane.point + xy @ E)
+        assert np.all(np.isfinite(yaw)) and np.all(np.abs(np.diff(yaw)) < math.pi)
+
+
+def test_strokes_outside_the_planar_stage_take_the_6d_route() -> None:
+    """Fewer than 4 distinct waypoints (degree 1 / 2 splines) and include_approach: no
+    planar stage (None); from_stroke falls back to the round trip, equal to it."""
+    from pushwiper import aspi
+
+    two = Stroke(np.array([[0.0, 0.0, 0.1]] * 8 + [[0.1, 0.02, 0.1]] * 8))
+    three = Stroke(np.array([[0.0, 0.0, 0.0]] * 5 + [[0.05, 0.0, 0.0]] * 5 + [[0.05, 0.05, 0]] * 6))
+    cfg = aspi.ASPIConfig(include_approach=True)
+    for stroke, c in ((two, None), (three, None), (_strokes(1)[0], cfg)):
+        assert aspi.interpolate_planar(stroke, c) is None
+        new, ref = PlanarPath.from_stroke(stroke, c), _round_trip(stroke, c)
+        np.testing.assert_array_equal(new.xy, ref.xy)
+        np.testing.assert_array_equal(new.yaw, ref.yaw)
+    with pytest.raises(InvalidTypeError, match="config"):
+        aspi.interpolate_planar(two, {"v_max_mps": 0.1})
+    with pytest.raises(InvalidInputError, match="stroke"):
+        aspi.interpolate_planar(np.zeros((4, 2)))
