@@ -117,9 +117,7 @@ class _Recorder:
         t = float(self._executor.elapsed_s)
         if self.initial is None:
             self.initial, self.t0 = mask.copy(), t
-            cs = 0.0
-        else:
-            cs = _score(self.initial, mask, self._material)
+        cs = _score(self.initial, mask, self._material)  # 0 at the start, but for solids
         self.points.append((t - self.t0, cs, int(np.count_nonzero(mask))))
         if self._keep:
             self.masks.append(mask.copy())
@@ -167,7 +165,9 @@ def run_episode(
     trajectories run while they fit; a stopping point (observation after a trajectory and
     its scrape) later than the budget does not count; ``cs`` is the best CS at any
     stopping point within the budget.  The first trajectory counts even if it alone
-    overruns (``info["overrun_first"]``).
+    overruns (``info["overrun_first"]``).  Solid pieces (``material="solid"``) cannot be
+    shrunk, so for them the area rule is off and the gathering stops once they form one
+    region (:func:`pushwiper.stop_rule.gathered`).
 
     ``cs_at_horizon``: CS at ``horizon_s`` simulated seconds (the paper's mean run time,
     130 s), the same for every method: the CS of the last stopping point within it (the
@@ -181,11 +181,13 @@ def run_episode(
     def score(before: np.ndarray, after: np.ndarray) -> float:
         return _score(before, after, material)
 
+    solid = material == "solid"  # pieces a sponge cannot shrink: gathered = one region
     result = clean(
         rec,
         planner,
-        q_th_px=q_th_px,
+        q_th_px=0 if solid else q_th_px,
         q_th_shape=q_th_shape,
+        stop_regions=1 if solid else None,
         max_strokes=max_strokes,
         time_budget_s=None if budget_s is None else max(budget_s, horizon_s),
         post_process=post,
@@ -209,7 +211,7 @@ def run_episode(
         low = low[:n_ok]
         masks = masks[:n_ok] if masks is not None else None
     scores = [c[1] for c in curve[1:]]
-    cs_final = scores[-1] if scores else 0.0
+    cs_final = scores[-1] if scores else curve[0][1]  # no stroke: the start's own score
     cs = max(scores) if (budget_s is not None and scores) else cs_final
     ep = Episode(
         method=method,
@@ -217,7 +219,7 @@ def run_episode(
         cs_final=float(cs_final),
         time_s=float(curve[-1][0]),
         strokes=len(curve) - 1,
-        completed=bool(low[-1] < q_th_px),
+        completed=bool(result.stop_reason == "gathered" if solid else low[-1] < q_th_px),
         budget_s=budget_s,
         curve=curve,
         wall_s=time.perf_counter() - t_wall,

@@ -43,7 +43,15 @@ logger = logging.getLogger(__name__)
 #: Most strokes one gathering phase may take.
 MAX_STROKES = 10_000
 #: Reasons the gathering phase stops.
-STOP_REASONS = ("q_th", "max_strokes", "time_budget", "nothing_to_clean", "refused", "fault")
+STOP_REASONS = (
+    "q_th",
+    "gathered",
+    "max_strokes",
+    "time_budget",
+    "nothing_to_clean",
+    "refused",
+    "fault",
+)
 
 
 @dataclass
@@ -325,6 +333,7 @@ def clean(
     *,
     q_th_px: int = 100,
     q_th_shape: tuple[int, int] | None = (96, 96),
+    stop_regions: int | None = None,
     max_strokes: int = 30,
     time_budget_s: float | None = None,
     post_process: bool = True,
@@ -346,6 +355,10 @@ def clean(
             counted on a map of ``q_th_shape``.
         q_th_shape: (H, W) the stop rule counts at (default the policy's 96 x 96 map;
             :mod:`pushwiper.stop_rule` gives the reasoning); None: the full mask.
+        stop_regions: also stop gathering (reason ``"gathered"``) once the stain forms at
+            most this many 8-connected regions of at least the detector's minimum area
+            (:func:`pushwiper.stop_rule.gathered`); None: off.  For solid pieces, whose
+            area a sponge cannot shrink, pass ``q_th_px=0, stop_regions=1``.
         max_strokes: stroke cap of the gathering phase.
         time_budget_s: executor seconds available to the gathering phase; a stroke whose
             trajectory would end past it is not started (the paper's matched budget).
@@ -377,6 +390,8 @@ def clean(
     if isinstance(q_th_px, bool) or not isinstance(q_th_px, (int, np.integer)) or q_th_px < 0:
         raise InvalidInputError(f"q_th_px must be an integer >= 0, got {q_th_px!r}")
     q_th_shape = stop_rule.check_shape(q_th_shape)
+    if stop_regions is not None:
+        count(stop_regions, "stop_regions", 1, 10**6)
     if (
         isinstance(max_strokes, bool)
         or not isinstance(max_strokes, (int, np.integer))
@@ -419,6 +434,9 @@ def clean(
             f"lacks {', '.join(missing)}"
         )
     score_fn = score or default_score
+    from pushwiper.mask import DetectorConfig
+
+    min_region_px = DetectorConfig.min_area_px  # regions the detector would keep
     surf = surface if surface is not None else executor.surface
     wall0 = time.perf_counter()
 
@@ -438,6 +456,7 @@ def clean(
                 "settings": {
                     "q_th_px": int(q_th_px),
                     "q_th_shape": None if q_th_shape is None else list(q_th_shape),
+                    "stop_regions": stop_regions,
                     "max_strokes": int(max_strokes),
                     "time_budget_s": time_budget_s,
                     "post_process": post_process,
@@ -503,6 +522,11 @@ def clean(
         while True:
             if low[-1] < q_th_px:
                 stop = "q_th"
+                break
+            if stop_regions is not None and stop_rule.gathered(
+                obs.mask, stop_regions, min_area=min_region_px
+            ):
+                stop = "gathered"
                 break
             if len(strokes) >= max_strokes:
                 stop = "max_strokes"

@@ -10,6 +10,15 @@ policy's own 96 x 96 observation map, and that is the default (:data:`Q_TH_SHAPE
 
 The map is made the way the policy makes its observation (area average, a cell is stain
 when more than half of it is): :func:`pushwiper.maskops.resize_mask`.
+
+Solid residue is the exception.  A sponge gathers solid pieces but cannot shrink them,
+so their area never drops and the area rule cannot tell a pile from scattered pieces:
+the paper's five disks cover 100-108 px of the 96 x 96 map (measured on 40 seeded
+layouts), so a push that moves one disk across a cell boundary can end the gathering
+with five pieces apart.  For them the gathering is done when the pieces form one region,
+the paper's own success rule for solids (Sec. IV-D: "if the final number of connected
+regions is one, the CS is set to 100"): :func:`gathered`, used by
+:func:`pushwiper.runner.clean` through ``stop_regions``.
 """
 
 from __future__ import annotations
@@ -32,6 +41,17 @@ def stop_pixels(mask: np.ndarray, shape: tuple[int, int] | None = Q_TH_SHAPE) ->
     m = as_mask(mask)
     shape = check_shape(shape, "shape")
     return int(np.count_nonzero(m if shape is None else _resize(m, shape)))
+
+
+def gathered(mask: np.ndarray, max_regions: int = 1, *, min_area: int = 1) -> bool:
+    """True when the stain of ``mask`` (bool (H, W)) forms at most ``max_regions``
+    8-connected regions of at least ``min_area`` px (full resolution), and at least one:
+    the stop rule for pieces a sponge cannot shrink (solids)."""
+    from pushwiper.objective import _components
+
+    m = as_mask(mask)
+    k = _components(m, min_area=int(min_area))
+    return 1 <= k <= int(max_regions)
 
 
 def check_shape(shape: object, name: str = "q_th_shape") -> tuple[int, int] | None:

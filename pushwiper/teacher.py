@@ -28,7 +28,8 @@ which the stop rule holds (fewer than ``q_th_px`` stain pixels at ``q_th_shape``
 the runner counts them) ends its line: the runner stops gathering there, so it is scored
 as it stands and not expanded; the teacher values a line by the state at the stop, and
 prefers one more push that leaves a smaller pile to crossing the threshold early with a
-larger one.
+larger one.  For solid pieces (a rigid material) the stop is the one for solids
+(:func:`pushwiper.stop_rule.gathered`: the pieces form one region).
 
 Cost: one step simulates about ``n_candidates x (1 + (depth - 1) x width)`` strokes,
 each a clone plus a push + scrape.  Measured at the defaults (width 3, depth 2, no
@@ -52,6 +53,7 @@ from pushwiper._validate import positive
 from pushwiper.errors import InvalidInputError, InvalidTypeError, NothingToClean
 from pushwiper.maskops import _start_overlap
 from pushwiper.objective import _cost
+from pushwiper.stop_rule import gathered
 from pushwiper.stroke import (
     N_ACTIONS,
     SPONGE,
@@ -321,7 +323,10 @@ class LookaheadTeacher:
         m = twin.mask()
         n = int(info["stain_pixels"])
         j = _cost(m, None, twin.frame, self.config.min_region_px, 8) if n else 0.0
-        terminal = bool(info["stop_pixels"] < twin.config.q_th_px)
+        if twin.material.rigid:  # solid pieces keep their area: done when they are one
+            terminal = gathered(m, 1, min_area=self.config.min_region_px)
+        else:
+            terminal = bool(info["stop_pixels"] < twin.config.q_th_px)
         w = self.config.j_weight
         return _Node(twin, None, (n / max(n0, 1) + w * j / j0) / (1.0 + w), terminal)
 

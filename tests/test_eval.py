@@ -154,10 +154,50 @@ def test_stop_rule_counts_at_the_policy_map_resolution():
     assert ep.strokes == 3 and not ep.completed
 
 
+class PiecesExecutor(ScriptedExecutor):
+    """Solid pieces: ``script`` is (duration_s, regions) per trajectory; the pieces are
+    7 x 7 px squares (49 px each, above the detector's 40 px minimum; 245 px for five),
+    set apart or side by side (a merged pile of the same area)."""
+
+    def __init__(self, regions0: int, script: list[tuple[float, int]], pieces: int = 5):
+        super().__init__(0, script)
+        self.regions, self.pieces = regions0, pieces
+
+    def observe(self):
+        m = np.zeros(self.frame.image_shape, bool)
+        groups = np.array_split(np.arange(self.pieces), self.regions)
+        for g_i, g in enumerate(groups):  # a group: squares side by side in one row
+            r = 1 + 9 * g_i
+            m[r : r + 7, 2 : 2 + 7 * len(g)] = True
+        return Observation(m, default_capture_pose(), self.frame, self.t)
+
+    def execute(self, trajectory):
+        dt, self.regions = self.script.pop(0)
+        self.t += dt
+        return ExecutionReport(duration_s=dt)
+
+
 def test_solid_score_is_one_region_or_nothing():
-    env = ScriptedExecutor(1000, [(10.0, 600)])
+    env = PiecesExecutor(5, [(10.0, 1)])
     ep = _ep(env, CountingPlanner(), material="solid", max_strokes=1)
-    assert ep.cs == 100.0  # the first 600 raster pixels are one region
+    assert ep.cs == 100.0 and ep.completed
+    env = PiecesExecutor(5, [(10.0, 2)])
+    ep = _ep(env, CountingPlanner(), material="solid", max_strokes=1)
+    assert ep.cs == 0.0 and not ep.completed
+
+
+def test_solid_gathering_stops_at_one_region_not_at_the_area_rule():
+    # 245 px of pieces is below q_th = 300 from the start: the area rule would stop at once
+    env = PiecesExecutor(5, [(10.0, 3), (10.0, 1), (10.0, 2), (10.0, 5)])
+    ep, extra = run_episode(
+        env, CountingPlanner(), material="solid", q_th_px=300, q_th_shape=None, horizon_s=0.0
+    )
+    assert extra["stop_reason"] == "gathered"
+    assert ep.strokes == 2 and ep.cs == 100.0 and ep.completed
+    # the same pieces as paste: the area rule stops before any stroke
+    env = PiecesExecutor(5, [(10.0, 3)])
+    ep = _ep(env, CountingPlanner(), q_th_px=300)
+    assert ep.strokes == 0 and ep.completed and ep.cs == 0.0
 
 
 def test_derive_seed_is_a_stable_hash_of_the_keys():

@@ -472,3 +472,26 @@ def test_clean_validates_every_flag_before_anything_moves(kw, match):
     with pytest.raises(PushWiperError, match=match):
         clean(ex, ColumnPlanner(), **kw)
     assert ex.executed == 0 and ex.primitives == []
+
+
+def test_stop_regions_ends_the_gathering_when_the_stain_is_one_region():
+    from pushwiper.stop_rule import gathered
+
+    two = np.zeros((48, 64), dtype=bool)
+    two[5:25, 5:25] = True  # 400 px: a region the detector keeps
+    two[30:40, 50:60] = True  # 100 px, apart
+    assert not gathered(two) and gathered(two, 2)
+    assert gathered(two, min_area=200)  # the smaller piece is below the detector's minimum
+    assert not gathered(np.zeros((8, 8), dtype=bool))  # nothing left is not a pile
+    # ColumnPlanner wipes the leftmost band first: after it the square is gone, the speck stays
+    res = clean(
+        WipeFake(two, half_px=12),
+        ColumnPlanner(),
+        q_th_px=0,
+        stop_regions=1,
+        post_process=False,
+        scrape_after_stroke=False,
+    )
+    assert res.stop_reason == "gathered"
+    with pytest.raises(InvalidInputError, match="stop_regions"):
+        clean(WipeFake(two), ColumnPlanner(), stop_regions=0, post_process=False)
