@@ -162,3 +162,43 @@ def test_an_unchanged_state_scores_one_and_solids_are_gathered():
     *_, info = solid.step(stroke)
     j1 = aggregation_cost(solid.mask(), frame=solid.frame, min_area=40)
     assert j1 < 0.99 * j0 and abs(info["stain_pixels"] - px0) <= 0.02 * px0
+
+
+class _Labeler:
+    """A planner that labels with a fixed straight push and stops after ``n`` labels."""
+
+    def __init__(self, n: int) -> None:
+        self.n, self.calls = n, 0
+
+    def plan(self, obs):
+        from pushwiper.stroke import straight_stroke
+
+        if self.calls >= self.n:
+            raise NothingToClean("labeler is done")
+        self.calls += 1
+        return straight_stroke(
+            np.array([-0.2, -0.15]), np.array([-0.1, -0.15]), bounds_m=obs.frame.bounds_m
+        )
+
+
+def test_a_dagger_episode_executes_the_planner_and_records_the_labels():
+    """``labeler``: the rollout's pushes are the planner's (the same final state as the
+    planner alone), the recorded actions are the labeler's, and the labeler's stop ends
+    the episode."""
+    from pushwiper.expert import ExpertPlanner
+    from pushwiper.policy.closed_loop import Task, run_episode
+
+    task = Task("k/complex/0", "ketchup", "complex", 7)
+    alone = run_episode(task, ExpertPlanner(seed=7), max_strokes=2)
+    lab = _Labeler(n=5)
+    mixed = run_episode(task, ExpertPlanner(seed=7), max_strokes=2, labeler=lab)
+    assert lab.calls == len(mixed.actions) == len(alone.actions) == 2
+    assert mixed.final_pixels == alone.final_pixels and mixed.cs == alone.cs
+    want = np.array(_Labeler(1).plan(_env().observation()).actions)  # the default frame
+    for a, b in zip(mixed.actions, alone.actions, strict=True):
+        np.testing.assert_array_equal(a, want)
+        assert not np.array_equal(a, b)
+    for a, b in zip(mixed.masks, alone.masks, strict=True):
+        np.testing.assert_array_equal(a, b)  # the same visited states
+    short = run_episode(task, ExpertPlanner(seed=7), max_strokes=3, labeler=_Labeler(n=1))
+    assert len(short.actions) == 1 and short.stop_reason == "nothing_to_clean"

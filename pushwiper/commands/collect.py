@@ -46,6 +46,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="capture pose per task: drawn from the reachable cell (p_cap then carries "
         "the view's scale to the policy) or the default pose for every task",
     )
+    parser.add_argument(
+        "--dagger",
+        metavar="CHECKPOINT",
+        default=None,
+        help="DAgger round: roll out the diffusion policy of CHECKPOINT (a checkpoint or "
+        "training folder) and record the --teacher's push at every state it visits; the "
+        "episodes are keyed dagger/s<seed>/..., so they join an existing dataset (use a "
+        "seed block of their own)",
+    )
     parser.add_argument("--no_progress", action="store_true", help="no progress bar")
 
 
@@ -53,20 +62,31 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 TEACHERS = ("expert", "lookahead")
 
 
+_POLICIES: dict = {}
+
+
 def _episode(args: tuple):
     from pushwiper.policy.closed_loop import run_episode
 
-    task, max_strokes, teacher = args
+    task, max_strokes, teacher, dagger = args
     if teacher == "lookahead":
         from pushwiper.teacher import LookaheadTeacher, TeacherConfig
 
         # no policy samples: the demonstrations must not depend on an earlier checkpoint
-        planner = LookaheadTeacher(config=TeacherConfig(policy_samples=0), seed=task.seed)
+        demonstrator = LookaheadTeacher(config=TeacherConfig(policy_samples=0), seed=task.seed)
     else:
         from pushwiper.expert import ExpertPlanner
 
-        planner = ExpertPlanner(seed=task.seed)
-    return run_episode(task, planner, max_strokes=max_strokes)
+        demonstrator = ExpertPlanner(seed=task.seed)
+    if dagger is None:
+        return run_episode(task, demonstrator, max_strokes=max_strokes)
+    if dagger not in _POLICIES:  # one load per worker process
+        from pushwiper.policy.planner import Planner
+
+        _POLICIES[dagger] = Planner(dagger, num_threads=1)
+    policy = _POLICIES[dagger]
+    policy.reset(task.seed)  # the rollout is deterministic per task (resumable)
+    return run_episode(task, policy, max_strokes=max_strokes, labeler=demonstrator)
 
 
 def collect(
@@ -79,12 +99,14 @@ def collect(
     progress=True,
     teacher: str = "expert",
     capture: str = "varied",
+    dagger=None,
 ) -> dict:
     """Run a demonstrator (``teacher``: "expert" or "lookahead") on the protocol tasks and
     write the dataset; returns totals.  Both are deterministic per task, so a resumed
     run re-collects an unfinished task exactly.  ``capture``: "varied" draws each task's
     capture pose from :data:`~pushwiper.policy.closed_loop.CAPTURE_RANGES`, "fixed" keeps
-    the default one."""
+    the default one.  ``dagger``: a policy checkpoint to roll out while the demonstrator
+    labels every visited state (a DAgger round; episode keys ``dagger/s<seed>/...``)."""
     from pushwiper.errors import InvalidInputError
     from pushwiper.policy.closed_loop import protocol_tasks
     from pushwiper.policy.dataset import DemoWriter
@@ -102,17 +124,22 @@ def collect(
     writer = DemoWriter(
         output_dir, frame=SimConfig().frame, robot_type="pushwiper_proxy", on_partial="discard"
     )
-    todo = [
-        t
-        for t in protocol_tasks(tasks, seed, vary_capture=capture == "varied")
-        if not writer.has_episode(t.key)
-    ]
+    all_tasks = protocol_tasks(tasks, seed, vary_capture=capture == "varied")
+    if dagger is not None:
+        import dataclasses
+        from pathlib import Path
+
+        if not Path(dagger).exists():
+            raise InvalidInputError(f"dagger checkpoint {dagger!r} does not exist")
+        dagger = str(dagger)
+        all_tasks = [dataclasses.replace(t, key=f"dagger/s{seed}/{t.key}") for t in all_tasks]
+    todo = [t for t in all_tasks if not writer.has_episode(t.key)]
     bar = None
     if progress:
         from tqdm import tqdm
 
         bar = tqdm(total=len(todo), desc="collect", unit="task")
-    work = [(t, max_strokes, teacher) for t in todo]
+    work = [(t, max_strokes, teacher, dagger) for t in todo]
     if jobs > 1:
         import multiprocessing as mp
 
@@ -183,6 +210,7 @@ def run(args: argparse.Namespace) -> int:
             progress=not args.no_progress,
             teacher=args.teacher,
             capture=args.capture,
+            dagger=args.dagger,
         )
         log.info("collected", extra={"data": totals})
     print(

@@ -107,11 +107,17 @@ def run_episode(
     max_strokes: int = 8,
     sim_config=None,
     on_stroke=None,
+    labeler=None,
 ) -> EpisodeResult:
     """Run ``planner`` (``plan(obs) -> Stroke``) on ``task`` until the stain is below
     q_th, the planner finds nothing to clean, or ``max_strokes`` pushes were made.
 
     ``on_stroke(mask, p_cap, actions)`` is called after each planned push.
+
+    ``labeler``: a second planner (the look-ahead teacher) asked at every state the
+    ``planner`` visits; its push is what ``res.actions`` records, the ``planner``'s is
+    what is executed (DAgger: Ross, Gordon and Bagnell, AISTATS 2011).  When the labeler
+    finds nothing to clean, the episode stops there.
     """
     import time
 
@@ -123,8 +129,9 @@ def run_episode(
     if task.capture is not None:
         options["capture_pose"] = task.capture_pose()
     _, info = env.reset(seed=task.seed, options=options)
-    if isinstance(planner, LookaheadTeacher):  # it plans in copies of this episode
-        planner.bind(env)
+    for p in (planner, labeler):
+        if isinstance(p, LookaheadTeacher):  # it plans in copies of this episode
+            p.bind(env)
     res = EpisodeResult(
         task,
         initial_pixels=int(info["stain_pixels"]),
@@ -142,13 +149,15 @@ def run_episode(
         obs = env.observation()
         t0 = time.perf_counter()
         try:
-            stroke = planner.plan(obs)
+            label = stroke = planner.plan(obs) if labeler is None else labeler.plan(obs)
         except NothingToClean:
             stop = "nothing_to_clean"
             break
         res.plan_seconds.append(time.perf_counter() - t0)
+        if labeler is not None:
+            stroke = planner.plan(obs)
         res.masks.append(obs.mask.copy())
-        res.actions.append(np.array(stroke.actions))
+        res.actions.append(np.array(label.actions))
         if on_stroke is not None:
             on_stroke(obs.mask, obs.T_base_cap, stroke.actions)
         _, _, terminated, truncated, info = env.step(stroke)
