@@ -3,8 +3,11 @@
 ``clean(SimExecutor(...), planner)`` is the demo: the same runner that drives a UR7e
 drives the pymunk proxy (:class:`pushwiper.sim.StainEnv`).
 
-- A :class:`~pushwiper.trajectory.PoseTrajectory` is mapped to the capture plane with
-  :meth:`PlanarPath.from_pose_trajectory` and pressed along (the proxy assumes ideal
+- A :class:`~pushwiper.trajectory.PoseTrajectory` that ASPI made on the plane facing
+  the camera is pressed along the planar stage it was lifted from
+  (:func:`pushwiper.aspi.planar_source`: one interpolation, nothing projected back); any
+  other is mapped to the capture plane with :meth:`PlanarPath.from_pose_trajectory`;
+  it is pressed along (the proxy assumes ideal
   force regulation: the report's force is the set-point, its errors zero).  On a curved
   surface the TCP path is mapped to the surface's own (u, v) chart, where the proxy's
   stain lives, and :meth:`observe` shows the stain as the capture camera sees it
@@ -158,6 +161,11 @@ class SimExecutor:
                 f"trajectory must be a PoseTrajectory, got {type(trajectory).__name__}"
             )
         if self.view is None:
+            from pushwiper.aspi import planar_source
+
+            src = planar_source(trajectory, self.env.T_base_cap)  # ASPI's planar stage
+            if src is not None:
+                return PlanarPath(*src)
             return PlanarPath.from_pose_trajectory(trajectory, self.env.T_base_cap)
         return self.view.env_path(
             trajectory.times, trajectory.positions, trajectory.rotation_matrices()[:, :, 0]

@@ -816,7 +816,8 @@ def _planar_fast(
     # q0 (x) (0, 0, sin(phi/2), cos(phi/2)) as one product of [cos, sin] (N, 2) by (2, 4)
     cs = np.exp(0.5j * phi_t).view(float).reshape(-1, 2)
     quat = cs @ np.array(((qx, qy, qz, qw), (qy, -qx, qw, -qz)))
-    return t, pos, quat, vel, nn  # the normal at the first and last sample (read-only)
+    chart = (c, A, B, Xe, Ye, pw, phi_t)  # the planar stage, for planar_source()
+    return t, pos, quat, vel, nn, chart  # nn: the normal at the first and last sample
 
 
 def _planar_core(W: np.ndarray, phi: np.ndarray, cfg: ASPIConfig):
@@ -980,6 +981,35 @@ def interpolate_planar(
     return t, pw.view(float).reshape(-1, 2), yaw
 
 
+def planar_source(
+    trajectory: PoseTrajectory, T_base_cap: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """The capture-plane path ``trajectory`` was lifted from, if :func:`interpolate` made
+    it on the plane facing the camera of ``T_base_cap`` (``surface=None``, planar fast
+    path, no approach): ``(times (N,) [s], xy (N, 2) [m], yaw (N,) [rad])`` in the capture
+    frame, read from the planar stage itself (nothing is projected back).  None for any
+    other trajectory; then project it (:meth:`pushwiper.planar.PlanarPath.
+    from_pose_trajectory`).  For the default capture pose it is bit-identical to
+    :func:`interpolate_planar` of the same stroke."""
+    src = getattr(trajectory, "_planar_stage", None)
+    if src is None:
+        return None
+    T_key, t, (c, A, B, Xe, Ye, pw, phi_t) = src
+    T = as_transform(T_base_cap)
+    if T.tobytes() != T_key:
+        return None
+    if A == 1 and B == 1j and c == 0 and Xe == 1 and Ye == 1j:  # the chart is the frame
+        xy, yaw = pw.view(float).reshape(-1, 2), phi_t
+    else:  # chart -> capture: invert w = c + x A + y B (and the x-axis map Xe, Ye)
+        M = np.array(((A.real, B.real), (A.imag, B.imag)))
+        d = (pw - c).view(float).reshape(-1, 2)
+        xy = np.linalg.solve(M, d.T).T
+        G = np.array(((Xe.real, Ye.real), (Xe.imag, Ye.imag)))
+        g = np.linalg.solve(G, np.stack((np.cos(phi_t), np.sin(phi_t))))
+        yaw = np.unwrap(np.arctan2(g[1], g[0]))
+    return t, xy, yaw
+
+
 def interpolate(
     stroke: Stroke | np.ndarray,
     T_base_cap: np.ndarray,
@@ -1018,8 +1048,10 @@ def interpolate(
         t, pos, quat, vel, nrm = _general(actions, T, surf, cfg)
         main = PoseTrajectory(t, pos, quat, vel)
     else:
-        t, pos, quat, vel, nrm = out
+        t, pos, quat, vel, nrm, chart = out
         main = PoseTrajectory._trusted(t, pos, quat, vel)
+        if surface is None:  # the plane facing the camera: its chart is the capture plane
+            object.__setattr__(main, "_planar_stage", (T_key, t, chart))
     if not cfg.include_approach:
         return main
 
@@ -1041,6 +1073,7 @@ __all__ = [
     "interpolate",
     "interpolate_planar",
     "matrix_to_quat",
+    "planar_source",
     "poses_from_actions",
     "quat_to_matrix",
     "quat_x_axis",

@@ -198,3 +198,41 @@ def test_strokes_outside_the_planar_stage_take_the_6d_route() -> None:
         aspi.interpolate_planar(two, {"v_max_mps": 0.1})
     with pytest.raises(InvalidInputError, match="stroke"):
         aspi.interpolate_planar(np.zeros((4, 2)))
+
+
+def test_the_sim_executor_presses_along_aspis_planar_stage():
+    """A runner trajectory (ASPI on the plane facing the camera) carries the planar stage
+    it was lifted from: the proxy reads it instead of projecting the 6-D poses back.  It
+    is bit-identical to ``interpolate_planar`` at the default pose, equal to the
+    projection to rounding at any capture pose, and absent where it does not apply."""
+    from pushwiper import aspi
+    from pushwiper.frames import capture_pose, default_capture_pose
+    from pushwiper.surfaces import Plane
+
+    rng = np.random.default_rng(5)
+    for T in (default_capture_pose(), capture_pose(0.42, 0.03, 0.47, 0.3)):
+        for _ in range(20):
+            a = np.column_stack(
+                (
+                    np.cumsum(rng.uniform(0.005, 0.02, 16)) - 0.15,
+                    rng.uniform(-0.1, 0.1) + np.cumsum(rng.normal(0, 0.004, 16)),
+                    rng.uniform(-1, 1) + np.cumsum(rng.normal(0, 0.05, 16)),
+                )
+            )
+            traj = aspi.interpolate(Stroke(a), T)
+            t, xy, yaw = aspi.planar_source(traj, T)
+            old = PlanarPath.from_pose_trajectory(traj, T)
+            np.testing.assert_array_equal(t, old.times)
+            np.testing.assert_allclose(xy, old.xy, atol=1e-12)
+            np.testing.assert_allclose(yaw, old.yaw, atol=1e-12)
+            if np.array_equal(T, default_capture_pose()):
+                tp, xyp, yawp = aspi.interpolate_planar(Stroke(a))
+                assert np.array_equal(tp, t) and np.array_equal(xyp, xy)
+                assert np.array_equal(yawp, yaw)
+    T = default_capture_pose()
+    traj = aspi.interpolate(Stroke(a), T)
+    assert aspi.planar_source(traj, capture_pose(0.42, 0.03, 0.47, 0.3)) is None  # other pose
+    plane = Plane(point=(0.45, 0.0, 0.0), normal=(0.0, 0.0, 1.0))
+    assert aspi.planar_source(aspi.interpolate(Stroke(a), T, plane), T) is None  # a surface
+    cfg = aspi.ASPIConfig(include_approach=True)
+    assert aspi.planar_source(aspi.interpolate(Stroke(a), T, None, cfg), T) is None
