@@ -2,14 +2,15 @@
 
 Run:  python benchmarks/bench_plan_closed_loop.py [--per_cell 8] [--seed 1]
       [--max_strokes 12] [--num_samples 8] [--teacher lookahead|expert]
-      [--capture fixed|varied] [--checkpoint DIR] [--jobs 2]
+      [--capture fixed|varied] [--checkpoint DIR] [--jobs 2] [--no_teacher]
 
 Each planner runs perceive -> plan -> push -> scrape until the stain is below q_th
 (100 px on the 96 x 96 map, the stop rule), the planner finds nothing to improve, or
 ``max_strokes`` pushes, on the same tasks: ketchup and peanut butter, simple and
 complex layouts, task seeds ``seed * 100000 + 1000 c + i`` (the shipped checkpoint's
 demonstrations use seed block 0, so seed >= 1 is held out).  Prints mean CS per cell,
-the gap, the median strokes and how often the stop rule was reached.
+the gap, the median strokes and how often the stop rule was reached.  ``--no_teacher``
+runs the policy alone (a minute for ``--per_cell 40``: the way to compare checkpoints).
 """
 
 from __future__ import annotations
@@ -68,6 +69,7 @@ def main() -> None:
     p.add_argument("--capture", choices=("fixed", "varied"), default="fixed")
     p.add_argument("--checkpoint", default=None)
     p.add_argument("--jobs", type=int, default=1, help="worker processes")
+    p.add_argument("--no_teacher", action="store_true", help="run the policy alone")
     args = p.parse_args()
 
     print(machine_line())
@@ -79,7 +81,8 @@ def main() -> None:
             seed = args.seed * 100_000 + 1000 * c + i
             capture = draw_capture(seed) if args.capture == "varied" else None
             rng_tasks.append(Task(f"{mat}/{lay}/{i}", mat, lay, seed, capture))
-    jobs = [(name, t, args) for t in rng_tasks for name in ("teacher", "policy")]
+    names = ("policy",) if args.no_teacher else ("teacher", "policy")
+    jobs = [(name, t, args) for t in rng_tasks for name in names]
     t0 = time.perf_counter()
     if args.jobs > 1:
         import multiprocessing as mp
@@ -90,6 +93,9 @@ def main() -> None:
         results = [_one(j) for j in jobs]
     wall = time.perf_counter() - t0
 
+    if args.no_teacher:
+        _policy_table(results, args, wall)
+        return
     label = {"teacher": f"teacher ({args.teacher})", "policy": f"policy K={args.num_samples}"}
     print(
         f"\n| material | layout | n | {label['teacher']} CS | {label['policy']} CS | "
@@ -134,6 +140,32 @@ def main() -> None:
         f"{args.capture}, plan median teacher {statistics.median(plan_times['teacher']):.2f} s, "
         f"policy {statistics.median(plan_times['policy']) * 1e3:.0f} ms, "
         f"{args.jobs} job(s), total {wall:.0f} s"
+    )
+
+
+def _policy_table(results: list, args, wall: float) -> None:
+    """The policy's rows alone (``--no_teacher``)."""
+    print(
+        f"\n| material | layout | n | policy K={args.num_samples} CS | strokes (median) | stop rule |"
+    )
+    print("|---|---|---|---|---|---|")
+    for mat, lay in CELLS:
+        v = [r for r in results if r[1].material == mat and r[1].layout == lay]
+        cs = [r[2] for r in v]
+        sd = statistics.stdev(cs) if len(cs) > 1 else 0.0
+        print(
+            f"| {mat} | {lay} | {len(v)} | {statistics.mean(cs):.1f} ± {sd:.1f} "
+            f"| {statistics.median(r[3] for r in v):.1f} | {sum(r[4] == 'q_th' for r in v)}/{len(v)} |"
+        )
+    for mat in ("ketchup", "peanut_butter"):
+        v = [r for r in results if r[1].material == mat]
+        print(
+            f"{mat}: policy {statistics.mean(r[2] for r in v):.1f}, median strokes "
+            f"{statistics.median(r[3] for r in v):.1f}"
+        )
+    print(
+        f"\ncheckpoint {args.checkpoint or 'shipped'}, max_strokes {args.max_strokes}, held-out "
+        f"seed block {args.seed}, capture {args.capture}, {args.jobs} job(s), total {wall:.0f} s"
     )
 
 

@@ -1,5 +1,10 @@
 """``PinocchioExecutor``: a simulated UR7e pressing a sponge on any surface.
 
+Length (~790 lines), one module: one executor.  Its checks before motion, the transfer
+move, the closed loop and the primitives share the arm's state, the contact model and
+the report they fill, so they stay together (the arm model itself is
+:mod:`~pushwiper.executors.ur7e_model`).
+
 The executor the paper's curved-surface experiments need without an arm:
 
 1. **Checks before motion** (:class:`~pushwiper.executors.ur7e_model.UR7eModel`): IK of

@@ -1,5 +1,9 @@
 """A fake UR7e at the ``rtde_control`` / ``rtde_receive`` Python API boundary.
 
+Length (~620 lines), one module: one fake arm.  Its servo model, contact, force
+reading, watchdog, clock and fault injection act on the same simulated state that the
+two ``ur_rtde`` interfaces read and write.
+
 There is no mock mode in ``ur_rtde`` and URSim needs Docker, so the real-robot executor
 is tested against this fake instead.  It models what matters for the executor's logic:
 

@@ -1,5 +1,10 @@
 """Hybrid force-position controller: admittance along tool z, position on the rest.
 
+Length (~650 lines), one module: one controller.  Its config, the admittance state, the
+100 Hz step (inlined for speed and checked against a numpy reference), the fault and
+safe-stop logic and the state machine act on the same state and tolerances, so they
+are read together.
+
 The paper's control law (Sec. III, Eqs. 2-4).  Along the tool z axis (the surface
 normal, pointing into the surface) an admittance
 

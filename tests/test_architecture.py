@@ -194,3 +194,19 @@ def test_the_mask_path_of_plan_stroke_never_enters_the_demonstrator(module):
     """The policy, the stop rule and the mask geometry do not import the scripted
     expert, directly or through anything they import (issue 15, acceptance)."""
     assert "pushwiper.expert" not in _reachable(module) | {module}
+
+
+#: Lines above which a module must say at its top why it stays one module.
+LONG_MODULE_LINES = 600
+
+
+@pytest.mark.parametrize(
+    "name",
+    sorted(n for n, f in MODULES.items() if len(f.read_text().splitlines()) > LONG_MODULE_LINES),
+)
+def test_a_long_module_says_why_it_stays_one(name):
+    doc = ast.get_docstring(ast.parse(MODULES[name].read_text())) or ""
+    assert re.search(r"Length \(~[\d,]+ lines\), one module:", doc), (
+        f"{name} has over {LONG_MODULE_LINES} lines and no 'Length (~N lines), one module: "
+        "<reason>' paragraph in its docstring"
+    )

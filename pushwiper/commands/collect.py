@@ -106,7 +106,7 @@ def collect(
     run re-collects an unfinished task exactly.  ``capture``: "varied" draws each task's
     capture pose from :data:`~pushwiper.policy.closed_loop.CAPTURE_RANGES`, "fixed" keeps
     the default one.  ``dagger``: a policy checkpoint to roll out while the demonstrator
-    labels every visited state (a DAgger round; episode keys ``dagger/s<seed>/...``)."""
+    labels every visited state (a DAgger round; episode keys ``dagger/<task key>``)."""
     from pushwiper.errors import InvalidInputError
     from pushwiper.policy.closed_loop import protocol_tasks
     from pushwiper.policy.dataset import DemoWriter
@@ -132,7 +132,7 @@ def collect(
         if not Path(dagger).exists():
             raise InvalidInputError(f"dagger checkpoint {dagger!r} does not exist")
         dagger = str(dagger)
-        all_tasks = [dataclasses.replace(t, key=f"dagger/s{seed}/{t.key}") for t in all_tasks]
+        all_tasks = [dataclasses.replace(t, key=f"dagger/{t.key}") for t in all_tasks]
     todo = [t for t in all_tasks if not writer.has_episode(t.key)]
     bar = None
     if progress:

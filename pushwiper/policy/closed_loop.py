@@ -62,7 +62,9 @@ def protocol_tasks(
     """The paper's task mix for ``n_tasks``: split evenly over ``materials``, a third simple.
 
     ``n_tasks=150`` gives 75 + 75 tasks, each 25 simple + 50 complex.  Task seeds are
-    ``seed * 100_000 + i`` so disjoint ``seed`` values give held-out layouts.
+    ``seed * 100_000 + i`` so disjoint ``seed`` values give held-out layouts; task keys
+    are ``material/layout/i`` for seed 0 and ``s<seed>/material/layout/i`` otherwise, so
+    tasks of several seed blocks can share one dataset.
     ``vary_capture`` draws each task's capture pose uniformly from
     :data:`CAPTURE_RANGES` (seeded by the task seed), so that p_cap, the policy's state,
     carries information: its height sets the metric size of a mask pixel.
@@ -79,7 +81,8 @@ def protocol_tasks(
             layout = "simple" if j < n_simple else "complex"
             task_seed = seed * 100_000 + i
             capture = draw_capture(task_seed) if vary_capture else None
-            tasks.append(Task(f"{mat}/{layout}/{i:04d}", mat, layout, task_seed, capture))
+            key = f"{mat}/{layout}/{i:04d}" if seed == 0 else f"s{seed}/{mat}/{layout}/{i:04d}"
+            tasks.append(Task(key, mat, layout, task_seed, capture))
             i += 1
     return tasks
 
