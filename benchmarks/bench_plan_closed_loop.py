@@ -3,6 +3,7 @@
 Run:  python benchmarks/bench_plan_closed_loop.py [--per_cell 8] [--seed 1]
       [--max_strokes 12] [--num_samples 8] [--teacher lookahead|expert]
       [--capture fixed|varied] [--checkpoint DIR] [--jobs 2] [--no_teacher]
+      [--select predicted|proxy]
 
 Each planner runs perceive -> plan -> push -> scrape until the stain is below q_th
 (100 px on the 96 x 96 map, the stop rule), the planner finds nothing to improve, or
@@ -40,6 +41,10 @@ def _one(job: tuple) -> tuple:
             from pushwiper.teacher import LookaheadTeacher
 
             planner = LookaheadTeacher(seed=task.seed)  # the demonstrator's settings
+    elif args.select == "proxy":
+        from pushwiper.proxy_scored import ProxyScoredPolicy
+
+        planner = ProxyScoredPolicy(args.checkpoint, num_samples=args.num_samples, seed=task.seed)
     else:
         planner = _policy(args.checkpoint, task.seed, args.num_samples)
     r = run_episode(task, planner, max_strokes=args.max_strokes)
@@ -70,6 +75,13 @@ def main() -> None:
     p.add_argument("--checkpoint", default=None)
     p.add_argument("--jobs", type=int, default=1, help="worker processes")
     p.add_argument("--no_teacher", action="store_true", help="run the policy alone")
+    p.add_argument(
+        "--select",
+        choices=("predicted", "proxy"),
+        default="predicted",
+        help="how the policy picks among its K samples: the mask-space predicted J "
+        "(Planner), or one push each in a proxy rebuilt from the mask (ProxyScoredPolicy)",
+    )
     args = p.parse_args()
 
     print(machine_line())
@@ -96,7 +108,7 @@ def main() -> None:
     if args.no_teacher:
         _policy_table(results, args, wall)
         return
-    label = {"teacher": f"teacher ({args.teacher})", "policy": f"policy K={args.num_samples}"}
+    label = {"teacher": f"teacher ({args.teacher})", "policy": _policy_label(args)}
     print(
         f"\n| material | layout | n | {label['teacher']} CS | {label['policy']} CS | "
         "policy - teacher | strokes teacher / policy (median) | stop rule reached t / p |"
@@ -143,11 +155,13 @@ def main() -> None:
     )
 
 
+def _policy_label(args) -> str:
+    return f"policy K={args.num_samples}" + (" proxy-scored" if args.select == "proxy" else "")
+
+
 def _policy_table(results: list, args, wall: float) -> None:
     """The policy's rows alone (``--no_teacher``)."""
-    print(
-        f"\n| material | layout | n | policy K={args.num_samples} CS | strokes (median) | stop rule |"
-    )
+    print(f"\n| material | layout | n | {_policy_label(args)} CS | strokes (median) | stop rule |")
     print("|---|---|---|---|---|---|")
     for mat, lay in CELLS:
         v = [r for r in results if r[1].material == mat and r[1].layout == lay]

@@ -22,6 +22,8 @@ TABLES = ("main", "unseen", "post", "curved")
 MAIN_METHODS = ("fc", "po", "push_wiper")
 METHOD_LABELS = {"fc": "Full-Cover (FC)", "po": "PushAll-Onetime (PO)", "push_wiper": "Push-Wiper"}
 LAYOUTS = ("simple", "complex")
+#: Planners ``EvalConfig.push_wiper`` (``pushwiper eval --push_wiper``) accepts.
+PUSH_WIPER_PLANNERS = ("policy", "policy_proxy", "expert", "teacher")
 UNSEEN_MATERIALS = ("solid", "liquid", "pepper_sauce", "oyster_sauce")
 CVS_MATERIALS = ("pepper_sauce", "oyster_sauce")
 
@@ -43,7 +45,8 @@ class EvalConfig:
         push_wiper: planner name for Push-Wiper (``"policy"`` = the shipped checkpoint,
             ``"expert"`` = the scripted demonstrator, ``"teacher"`` = the look-ahead
             teacher of :mod:`pushwiper.teacher`, which simulates its candidates in copies
-            of the case's proxy episode).
+            of the case's proxy episode, ``"policy_proxy"`` = the policy's samples scored
+            in a proxy rebuilt from the mask, :mod:`pushwiper.proxy_scored`).
         po: ``"po"`` (the PO checkpoint) or ``"po_synth"`` (the synthesis tool directly).
         fc: planner name of the Full-Cover baseline.
         strip_case: (material, layout, trial) whose masks per step are kept for the strip.
@@ -112,9 +115,9 @@ class EvalConfig:
             )
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise InvalidInputError(f"seed must be an integer >= 0, got {self.seed!r}")
-        if self.push_wiper not in ("policy", "expert", "teacher"):
+        if self.push_wiper not in PUSH_WIPER_PLANNERS:
             raise InvalidInputError(
-                f"push_wiper must be 'policy', 'expert' or 'teacher', got {self.push_wiper!r}"
+                f"push_wiper must be one of {PUSH_WIPER_PLANNERS}, got {self.push_wiper!r}"
             )
         if self.po not in ("po", "po_synth"):
             raise InvalidInputError(f"po must be 'po' or 'po_synth', got {self.po!r}")
@@ -212,6 +215,7 @@ __all__ = [
     "LAYOUTS",
     "MAIN_METHODS",
     "METHOD_LABELS",
+    "PUSH_WIPER_PLANNERS",
     "TABLES",
     "TRAINING_MATERIALS",
     "UNSEEN_MATERIALS",

@@ -88,6 +88,10 @@ def make_method_planner(method: str, config: EvalConfig, seed: int):
         from pushwiper.expert import ExpertPlanner
 
         return ExpertPlanner(seed=seed)
+    if name == "policy_proxy":
+        from pushwiper.proxy_scored import ProxyScoredPolicy
+
+        return ProxyScoredPolicy(seed=seed)  # bound to the case's material in run_case
     if name == "teacher":
         from pushwiper.teacher import LookaheadTeacher
 
@@ -281,9 +285,10 @@ def run_case(case: Case, executor_factory: Callable[[Case], object] | None = Non
         _seed_globals(seed)
         is_pw = method == "push_wiper"
         executor = factory(case)
+        from pushwiper.proxy_scored import ProxyScoredPolicy
         from pushwiper.teacher import LookaheadTeacher
 
-        if isinstance(planner, LookaheadTeacher):  # it plans in copies of this episode
+        if isinstance(planner, LookaheadTeacher | ProxyScoredPolicy):  # needs the proxy
             planner.bind(executor)
         try:
             ep, extra = run_episode(

@@ -39,6 +39,7 @@ PLANNERS: dict[str, str] = {
     "po_synth": "pushwiper.baselines.po:POSynthPlanner",
     "fc": "pushwiper.baselines.full_cover:FullCoverPlanner",
     "teacher": "pushwiper.teacher:LookaheadTeacher",
+    "policy_proxy": "pushwiper.proxy_scored:ProxyScoredPolicy",
 }
 
 

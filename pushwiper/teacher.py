@@ -327,8 +327,14 @@ class LookaheadTeacher:
             terminal = gathered(m, 1, min_area=self.config.min_region_px)
         else:
             terminal = bool(info["stop_pixels"] < twin.config.q_th_px)
-        w = self.config.j_weight
-        return _Node(twin, None, (n / max(n0, 1) + w * j / j0) / (1.0 + w), terminal)
+        return _Node(twin, None, state_score(n, j, n0, j0, self.config.j_weight), terminal)
+
+
+def state_score(n: int, j: float, n0: int, j0: float, j_weight: float) -> float:
+    """The teacher's score of a state: ``(n / n0 + j_weight J / J0) / (1 + j_weight)``
+    with ``n`` stain pixels and ``j`` = J [m] now and ``n0``, ``j0`` at the plan's start;
+    1 for an unchanged state, lower is better."""
+    return (n / max(n0, 1) + j_weight * j / j0) / (1.0 + j_weight)
 
 
 def _dedupe(strokes: list[Stroke]) -> list[Stroke]:

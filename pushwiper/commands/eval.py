@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 
 from pushwiper.commands import _args
+from pushwiper.eval_cases import PUSH_WIPER_PLANNERS
 
 TABLE_CHOICES = ("main", "unseen", "post", "curved", "all")
 
@@ -50,10 +51,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--push_wiper",
-        choices=("policy", "expert", "teacher"),
+        choices=PUSH_WIPER_PLANNERS,
         default="policy",
-        help="Push-Wiper planner: the shipped policy checkpoint, the scripted expert, or "
-        "the look-ahead teacher (beam search in copies of the proxy; seconds per step)",
+        help="Push-Wiper planner: the shipped policy checkpoint, its 8 samples scored in a "
+        "proxy rebuilt from the mask (policy_proxy), the scripted expert, or the look-ahead "
+        "teacher (beam search in copies of the proxy; seconds per step)",
     )
     parser.add_argument(
         "--po",

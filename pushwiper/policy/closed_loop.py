@@ -124,6 +124,7 @@ def run_episode(
     """
     import time
 
+    from pushwiper.proxy_scored import ProxyScoredPolicy
     from pushwiper.sim import SimConfig, StainEnv
     from pushwiper.teacher import LookaheadTeacher
 
@@ -133,7 +134,7 @@ def run_episode(
         options["capture_pose"] = task.capture_pose()
     _, info = env.reset(seed=task.seed, options=options)
     for p in (planner, labeler):
-        if isinstance(p, LookaheadTeacher):  # it plans in copies of this episode
+        if isinstance(p, LookaheadTeacher | ProxyScoredPolicy):  # it needs the proxy
             p.bind(env)
     res = EpisodeResult(
         task,

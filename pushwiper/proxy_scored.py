@@ -1,0 +1,164 @@
+"""The diffusion policy with its samples scored in a proxy rebuilt from the mask.
+
+The policy proposes, a physics model disposes: :class:`ProxyScoredPolicy` draws
+``num_samples`` strokes from the diffusion policy for the observed mask, simulates each
+(push + scrape) in a :class:`~pushwiper.sim.StainEnv` built from that binary mask alone,
+and returns the stroke whose simulated state scores lowest by the look-ahead teacher's
+score (:func:`pushwiper.teacher.state_score`: stain pixels and J = D + lambda K relative
+to now, 1 for an unchanged state).
+
+The rebuilt proxy knows only what a camera gives: the mask, the capture pose and the
+material's name (its default layer thickness, a clean sponge).  It does not see the
+episode's hidden state (paste volume per blob, film, what the sponge carries), which the
+teacher reads; so it is a planner a real robot could run, given a stain type.  It is
+not the paper's method (the paper runs one policy sample); it is measured beside it
+(docs/policy.md, "Policy samples scored in a rebuilt proxy").
+
+Cost: one rebuild plus ``num_samples`` clones, pushes and scrapes per plan, about
+0.2-0.5 s at K = 8 on the 2-core machine, against ~10 ms for one policy sample.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from pushwiper._validate import seed_value
+from pushwiper.errors import InvalidInputError, InvalidTypeError, NothingToClean
+from pushwiper.maskops import _resize
+from pushwiper.objective import _cost
+from pushwiper.stroke import Stroke
+from pushwiper.teacher import state_score
+
+log = logging.getLogger(__name__)
+
+#: Regions below this [px] do not count in K (the detector's minimum, as the teacher).
+MIN_REGION_PX = 40
+#: Relative weight of J in the score (the teacher's default).
+J_WEIGHT = 0.25
+
+
+class ProxyScoredPolicy:
+    """Diffusion-policy samples ranked by one simulated push in a proxy of the mask.
+
+    Args:
+        checkpoint_dir: policy checkpoint (None: the shipped one).
+        num_samples: strokes drawn per plan (K), 1..256.
+        material: stain material (name or :class:`~pushwiper.sim.Material`) the proxy is
+            rebuilt with; None: the bound environment's (:meth:`bind`).
+        seed: seeds the policy's noise.
+    """
+
+    name = "policy_proxy"
+
+    def __init__(
+        self,
+        checkpoint_dir=None,
+        *,
+        num_samples: int = 8,
+        material=None,
+        seed: int | None = None,
+    ) -> None:
+        from pushwiper.policy.planner import Planner, _check_num_samples
+
+        _check_num_samples(num_samples)
+        seed_value(seed)
+        self.policy = Planner(checkpoint_dir, seed=seed, num_threads=1)
+        self.num_samples = int(num_samples)
+        self.material = material
+        self._config = None
+        self._capture = None
+        self.stats = {"plans": 0, "simulated_strokes": 0}
+
+    def bind(self, env) -> ProxyScoredPolicy:
+        """Take the stain's material and the proxy's configuration from ``env`` (a
+        StainEnv, or a sim executor holding one as ``.env``); nothing of its state."""
+        from pushwiper.sim import StainEnv
+
+        env = getattr(env, "env", env) if not isinstance(env, StainEnv) else env
+        if not isinstance(env, StainEnv):
+            raise InvalidTypeError(
+                f"env must be a StainEnv or a sim executor, got {type(env).__name__}"
+            )
+        self.material = env.material
+        self._config = env.base_config
+        self._capture = env.T_base_cap.copy()
+        return self
+
+    def reset(self, seed: int | None = None) -> None:
+        """Reseed the policy's noise."""
+        self.policy.reset(seed)
+
+    # -- the planner protocol ----------------------------------------------------------
+    def plan(self, obs) -> Stroke:
+        """The policy sample whose simulated push scores lowest (see the module)."""
+        from pushwiper.frames import map_actions
+
+        mask = np.asarray(obs.mask)
+        if mask.dtype != bool:
+            raise InvalidTypeError(f"obs.mask must be a bool array, got {mask.dtype}")
+        if not mask.any():
+            raise NothingToClean("the mask holds no stain pixel: nothing to plan")
+        base = self._rebuild(obs)
+        pol = self.policy
+        shape = tuple(pol.config.image_shape)
+        m96 = _resize(mask, shape)
+        if not m96.any():
+            m96 = _resize(mask, shape, 0.0)
+        actions = pol.sample(m96, pol._state(obs.T_base_cap), self.num_samples)
+        actions = map_actions(actions, pol.train_frame96, obs.frame.resized(shape))
+        n0 = int(mask.sum())
+        j0 = max(float(_cost(mask, None, obs.frame, MIN_REGION_PX, 8)), 1e-9)
+        best, best_score = None, np.inf
+        from pushwiper.errors import TrajectoryRefused
+
+        for a in actions:
+            stroke = Stroke(a, obs.frame.bounds_m, {"planner": self.name})
+            twin = base.clone()
+            try:
+                _, _, _, _, info = twin.step(stroke)
+            except TrajectoryRefused:
+                continue
+            self.stats["simulated_strokes"] += 1
+            n = int(info["stain_pixels"])
+            j = float(_cost(twin.mask(), None, twin.frame, MIN_REGION_PX, 8)) if n else 0.0
+            score = state_score(n, j, n0, j0, J_WEIGHT)
+            if score < best_score:
+                best, best_score = stroke, score
+        self.stats["plans"] += 1
+        if best is None:  # every sample left the work area in the proxy: the first one
+            best = Stroke(actions[0], obs.frame.bounds_m, {"planner": self.name})
+        meta = {**best.meta, "proxy_score": float(best_score), "num_samples": self.num_samples}
+        return Stroke(best.actions, best.bounds_m, meta)
+
+    # -- internals ---------------------------------------------------------------------
+    def _rebuild(self, obs):
+        """A fresh proxy holding ``obs.mask`` as its layout, seen as ``obs`` is."""
+        from pushwiper.sim import SimConfig, StainEnv
+
+        if self.material is None:
+            raise InvalidInputError(
+                "ProxyScoredPolicy needs the stain's material: pass material= or bind(env)"
+            )
+        if self._config is not None:
+            config, capture = self._config, self._capture
+        else:  # an orthographic view of the capture plane, as the proxy's camera
+            f = obs.frame
+            h, w = f.image_shape
+            config = SimConfig(image_shape=(h, w), work_area_m=(w * f.sx, h * f.sy))
+            capture = None
+        env = StainEnv(config)
+        options = {"layout": np.asarray(obs.mask, dtype=bool), "material": self.material}
+        if capture is not None:
+            options["capture_pose"] = capture
+        env.reset(seed=0, options=options)
+        if env.frame != obs.frame:
+            raise InvalidInputError(
+                f"obs.frame {obs.frame} is not the rebuilt proxy's view {env.frame}: "
+                "bind(env) the planner, or observe through an orthographic capture frame"
+            )
+        return env
+
+
+__all__ = ["ProxyScoredPolicy"]

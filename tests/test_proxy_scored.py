@@ -1,0 +1,94 @@
+"""Policy samples scored in a rebuilt proxy: against brute force, and blind to hidden state."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("torch")
+
+from pushwiper.errors import InvalidInputError, NothingToClean
+from pushwiper.executor import Observation
+from pushwiper.frames import CaptureFrame
+from pushwiper.proxy_scored import J_WEIGHT, MIN_REGION_PX, ProxyScoredPolicy
+from pushwiper.sim import StainEnv
+
+
+def _env(seed=21, layout="complex", material="peanut_butter") -> StainEnv:
+    env = StainEnv()
+    env.reset(seed=seed, options={"layout": layout, "material": material})
+    return env
+
+
+def test_plays_the_best_sample_by_brute_force_in_a_proxy_of_the_mask():
+    """The returned stroke is the argmin of the teacher's score over the K samples,
+    each pushed here in its own proxy rebuilt from the mask (same noise seed)."""
+    from pushwiper.frames import map_actions
+    from pushwiper.maskops import resize_mask
+    from pushwiper.objective import aggregation_cost
+    from pushwiper.policy.planner import Planner
+    from pushwiper.stroke import Stroke
+
+    env = _env()
+    obs = env.observation()
+    chosen = ProxyScoredPolicy(num_samples=4, seed=3).bind(env).plan(obs)
+    pol = Planner(seed=3, num_threads=1)
+    acts = pol.sample(resize_mask(obs.mask, (96, 96)), pol._state(obs.T_base_cap), 4)
+    acts = map_actions(acts, pol.train_frame96, obs.frame.resized((96, 96)))
+    n0 = obs.mask.sum()
+    j0 = aggregation_cost(obs.mask, frame=obs.frame, min_area=MIN_REGION_PX)
+    scores = []
+    for a in acts:
+        twin = StainEnv()
+        twin.reset(seed=0, options={"layout": obs.mask, "material": "peanut_butter"})
+        twin.step(Stroke(a, obs.frame.bounds_m))
+        m = twin.mask()
+        j = aggregation_cost(m, frame=obs.frame, min_area=MIN_REGION_PX) if m.any() else 0.0
+        scores.append((m.sum() / n0 + J_WEIGHT * j / j0) / (1 + J_WEIGHT))
+    best = int(np.argmin(scores))
+    np.testing.assert_allclose(chosen.actions, acts[best], atol=1e-9)
+    assert chosen.meta["proxy_score"] == pytest.approx(scores[best], rel=1e-9)
+    assert len(set(np.round(scores, 9))) > 1  # the samples differ: the choice means something
+
+
+def test_sees_the_mask_only_and_leaves_the_episode_untouched():
+    """Two episodes with the same mask but different hidden state (one after a push:
+    film, moved volumes, a loaded sponge) get the same stroke for the same noise."""
+    from pushwiper.expert import ExpertPlanner
+
+    a = _env(seed=4, layout="simple", material="ketchup")
+    a.step(ExpertPlanner(seed=0).plan(a.observation()))
+    b = StainEnv()
+    b.reset(seed=9, options={"layout": a.mask(), "material": "ketchup"})
+    np.testing.assert_array_equal(a.mask(), b.mask())
+    before, t_before = a.mask().copy(), a.sim_time_s
+    sa = ProxyScoredPolicy(num_samples=3, seed=5).bind(a).plan(a.observation())
+    sb = ProxyScoredPolicy(num_samples=3, seed=5).bind(b).plan(b.observation())
+    np.testing.assert_array_equal(sa.actions, sb.actions)
+    np.testing.assert_array_equal(a.mask(), before)
+    assert a.sim_time_s == t_before
+
+
+def test_needs_a_material_and_a_matching_view_and_a_stain():
+    env = _env()
+    obs = env.observation()
+    with pytest.raises(InvalidInputError, match="material"):
+        ProxyScoredPolicy(num_samples=2).plan(obs)
+    unbound = ProxyScoredPolicy(num_samples=2, material="peanut_butter", seed=1)
+    assert unbound.plan(obs).actions.shape == (16, 3)  # the proxy's view from the frame
+    odd = CaptureFrame(obs.frame.image_shape, obs.frame.sx, obs.frame.sy, 10.0, 20.0)
+    with pytest.raises(InvalidInputError, match="rebuilt proxy's view"):
+        unbound.plan(Observation(obs.mask, obs.T_base_cap, odd, 0.0))
+    with pytest.raises(NothingToClean):
+        unbound.plan(Observation(np.zeros_like(obs.mask), obs.T_base_cap, obs.frame, 0.0))
+    with pytest.raises(InvalidInputError, match="num_samples"):
+        ProxyScoredPolicy(num_samples=0)
+
+
+def test_registered_as_a_planner_and_an_eval_method():
+    from pushwiper.evaluation import EvalConfig, make_method_planner
+    from pushwiper.planning import planner_names
+
+    assert "policy_proxy" in planner_names()
+    planner = make_method_planner("push_wiper", EvalConfig(push_wiper="policy_proxy"), seed=3)
+    assert isinstance(planner, ProxyScoredPolicy) and planner.material is None
