@@ -1,7 +1,7 @@
 """Closed loop in the proxy: the diffusion policy vs its teacher on held-out seeds.
 
 Run:  python benchmarks/bench_plan_closed_loop.py [--per_cell 8] [--seed 1]
-      [--max_strokes 12] [--num_samples 8] [--teacher lookahead|expert]
+      [--max_strokes 12] [--num_samples 8] [--teacher lookahead|lookahead_mask|expert]
       [--capture fixed|varied] [--checkpoint DIR] [--jobs 2] [--no_teacher]
       [--select predicted|proxy]
 
@@ -37,6 +37,8 @@ def _one(job: tuple) -> tuple:
             from pushwiper.expert import ExpertPlanner
 
             planner = ExpertPlanner(seed=task.seed)
+        elif args.teacher == "lookahead_mask":
+            planner = _mask_teacher(task.seed)
         else:
             from pushwiper.teacher import LookaheadTeacher
 
@@ -49,6 +51,35 @@ def _one(job: tuple) -> tuple:
         planner = _policy(args.checkpoint, task.seed, args.num_samples)
     r = run_episode(task, planner, max_strokes=args.max_strokes)
     return name, task, r.cs, len(r.actions), r.stop_reason, r.plan_seconds
+
+
+def _mask_teacher(seed: int):
+    """The look-ahead teacher planning, at every step, in a proxy rebuilt from the mask
+    alone (the episode's material and view; no film, volumes or sponge load): how much
+    of its lead rests on the hidden state the policy cannot see."""
+    from pushwiper.sim import StainEnv
+    from pushwiper.teacher import LookaheadTeacher
+
+    class MaskTeacher(LookaheadTeacher):
+        def bind(self, env):
+            self.episode = env
+            return super().bind(env)
+
+        def plan(self, obs=None):
+            ep = self.episode
+            twin = StainEnv(ep.base_config)
+            twin.reset(
+                seed=0,
+                options={
+                    "layout": ep.mask(),
+                    "material": ep.material,
+                    "capture_pose": ep.T_base_cap,
+                },
+            )
+            self.env = twin
+            return super().plan(obs)
+
+    return MaskTeacher(seed=seed)
 
 
 _POLICIES: dict = {}
@@ -70,7 +101,12 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=1, help="held-out task seed block")
     p.add_argument("--max_strokes", type=int, default=12)
     p.add_argument("--num_samples", type=int, default=8, help="policy samples per plan")
-    p.add_argument("--teacher", choices=("lookahead", "expert"), default="lookahead")
+    p.add_argument(
+        "--teacher",
+        choices=("lookahead", "lookahead_mask", "expert"),
+        default="lookahead",
+        help="lookahead_mask: the teacher planning in a proxy rebuilt from the mask alone",
+    )
     p.add_argument("--capture", choices=("fixed", "varied"), default="fixed")
     p.add_argument("--checkpoint", default=None)
     p.add_argument("--jobs", type=int, default=1, help="worker processes")

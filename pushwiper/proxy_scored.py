@@ -48,6 +48,7 @@ class ProxyScoredPolicy:
         material: stain material (name or :class:`~pushwiper.sim.Material`) the proxy is
             rebuilt with; None: the bound environment's (:meth:`bind`).
         seed: seeds the policy's noise.
+        env: a StainEnv (or sim executor) to :meth:`bind` to now.
     """
 
     name = "policy_proxy"
@@ -59,6 +60,7 @@ class ProxyScoredPolicy:
         num_samples: int = 8,
         material=None,
         seed: int | None = None,
+        env=None,
     ) -> None:
         from pushwiper.policy.planner import Planner, _check_num_samples
 
@@ -70,6 +72,8 @@ class ProxyScoredPolicy:
         self._config = None
         self._capture = None
         self.stats = {"plans": 0, "simulated_strokes": 0}
+        if env is not None:
+            self.bind(env)
 
     def bind(self, env) -> ProxyScoredPolicy:
         """Take the stain's material and the proxy's configuration from ``env`` (a

@@ -21,7 +21,15 @@ def test_builtin_planners_are_entry_points_and_listed(capsys):
 
     eps = {ep.name: ep.value for ep in entry_points(group="pushwiper.planners")}
     assert eps == PLANNERS  # the installed metadata and the source-tree fallback agree
-    assert set(planner_names()) == {"policy", "expert", "teacher", "po", "po_synth", "fc"}
+    assert set(planner_names()) == {
+        "policy",
+        "policy_proxy",
+        "expert",
+        "teacher",
+        "po",
+        "po_synth",
+        "fc",
+    }
     assert main(["planners"]) == 0
     out = capsys.readouterr().out.splitlines()
     assert [line.split("\t")[0] for line in out] == sorted(planner_targets())
@@ -37,6 +45,8 @@ def test_sim_builds_any_registered_planner_and_binds_the_teacher():
     teacher = make_sim_planner("teacher", env, seed=3)
     assert isinstance(teacher, LookaheadTeacher) and teacher.env is env
     assert type(make_sim_planner("full_cover", env, 0)).__name__ == "FullCoverPlanner"
+    scored = make_sim_planner("policy_proxy", env, seed=3)
+    assert scored.material is env.material  # bound to the episode's stain
     assert type(make_sim_planner("auto", env, 0)).__name__ == "ExpertPlanner"
     assert type(make_sim_planner("inward", env, 0)).__name__ == "InwardPlanner"
 
