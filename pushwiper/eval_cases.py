@@ -16,14 +16,13 @@ import numpy as np
 
 from pushwiper.errors import InvalidInputError
 from pushwiper.paper import Q_TH_PX
+from pushwiper.planning import PUSH_WIPER_PLANNERS
 from pushwiper.sim.materials import TRAINING_MATERIALS
 
 TABLES = ("main", "unseen", "post", "curved")
 MAIN_METHODS = ("fc", "po", "push_wiper")
 METHOD_LABELS = {"fc": "Full-Cover (FC)", "po": "PushAll-Onetime (PO)", "push_wiper": "Push-Wiper"}
 LAYOUTS = ("simple", "complex")
-#: Planners ``EvalConfig.push_wiper`` (``pushwiper eval --push_wiper``) accepts.
-PUSH_WIPER_PLANNERS = ("policy", "policy_proxy", "expert", "teacher")
 UNSEEN_MATERIALS = ("solid", "liquid", "pepper_sauce", "oyster_sauce")
 CVS_MATERIALS = ("pepper_sauce", "oyster_sauce")
 

@@ -43,6 +43,9 @@ PLANNERS: dict[str, str] = {
 }
 
 
+#: Planners the evaluation runs as Push-Wiper (``pushwiper eval --push_wiper``).
+PUSH_WIPER_PLANNERS = ("policy", "policy_proxy", "expert", "teacher")
+
 #: The entry-point group planners register in.
 GROUP = "pushwiper.planners"
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 
 from pushwiper.commands import _args
-from pushwiper.eval_cases import PUSH_WIPER_PLANNERS
+from pushwiper.planning import PUSH_WIPER_PLANNERS
 
 TABLE_CHOICES = ("main", "unseen", "post", "curved", "all")
 
