@@ -3,9 +3,13 @@
 The policy proposes, a physics model disposes: :class:`ProxyScoredPolicy` draws
 ``num_samples`` strokes from the diffusion policy for the observed mask, simulates each
 (push + scrape) in a :class:`~pushwiper.sim.StainEnv` built from that binary mask alone,
-and returns the stroke whose simulated state scores lowest by the look-ahead teacher's
+and returns the stroke whose simulated line scores lowest by the look-ahead teacher's
 score (:func:`pushwiper.teacher.state_score`: stain pixels and J = D + lambda K relative
-to now, 1 for an unchanged state).
+to now, 1 for an unchanged state).  With ``depth=2`` (the default) every simulated
+state where the stop rule does not yet hold is expanded once more by
+``child_samples`` policy strokes drawn for its own mask, and a first stroke is valued by
+the best state its line reaches (its own, or a child's); a state at the stop rule ends
+its line, as in the teacher.
 
 The rebuilt proxy knows only what a camera gives: the mask, the capture pose and the
 material's name (its default layer thickness, a clean sponge).  It does not see the
@@ -14,8 +18,9 @@ teacher reads; so it is a planner a real robot could run, given a stain type.  I
 not the paper's method (the paper runs one policy sample); it is measured beside it
 (docs/policy.md, "Policy samples scored in a rebuilt proxy").
 
-Cost: one rebuild plus ``num_samples`` clones, pushes and scrapes per plan, about
-0.2-0.5 s at K = 8 on the 2-core machine, against ~10 ms for one policy sample.
+Cost per plan: one rebuild plus ``num_samples x (1 + child_samples)`` simulated pushes
+at depth 2 (40 at the defaults, ~1-1.5 s on the 2-core machine), ``num_samples`` at
+depth 1 (~0.35 s), against ~10 ms for one policy sample.
 """
 
 from __future__ import annotations
@@ -44,7 +49,9 @@ class ProxyScoredPolicy:
 
     Args:
         checkpoint_dir: policy checkpoint (None: the shipped one).
-        num_samples: strokes drawn per plan (K), 1..256.
+        num_samples: first strokes drawn per plan (K), 1..256.
+        depth: pushes looked ahead, 1 or 2.
+        child_samples: strokes drawn per expanded state at depth 2, 1..256.
         material: stain material (name or :class:`~pushwiper.sim.Material`) the proxy is
             rebuilt with; None: the bound environment's (:meth:`bind`).
         seed: seeds the policy's noise.
@@ -58,6 +65,8 @@ class ProxyScoredPolicy:
         checkpoint_dir=None,
         *,
         num_samples: int = 8,
+        depth: int = 2,
+        child_samples: int = 4,
         material=None,
         seed: int | None = None,
         env=None,
@@ -65,9 +74,14 @@ class ProxyScoredPolicy:
         from pushwiper.policy.planner import Planner, _check_num_samples
 
         _check_num_samples(num_samples)
+        _check_num_samples(child_samples)
+        if isinstance(depth, bool) or depth not in (1, 2):
+            raise InvalidInputError(f"depth must be 1 or 2, got {depth!r}")
         seed_value(seed)
         self.policy = Planner(checkpoint_dir, seed=seed, num_threads=1)
         self.num_samples = int(num_samples)
+        self.depth = int(depth)
+        self.child_samples = int(child_samples)
         self.material = material
         self._config = None
         self._capture = None
@@ -96,45 +110,60 @@ class ProxyScoredPolicy:
 
     # -- the planner protocol ----------------------------------------------------------
     def plan(self, obs) -> Stroke:
-        """The policy sample whose simulated push scores lowest (see the module)."""
-        from pushwiper.frames import map_actions
-
+        """The policy sample whose simulated line scores lowest (see the module)."""
         mask = np.asarray(obs.mask)
         if mask.dtype != bool:
             raise InvalidTypeError(f"obs.mask must be a bool array, got {mask.dtype}")
         if not mask.any():
             raise NothingToClean("the mask holds no stain pixel: nothing to plan")
         base = self._rebuild(obs)
+        ref = (int(mask.sum()), max(float(_cost(mask, None, obs.frame, MIN_REGION_PX, 8)), 1e-9))
+        firsts = self._samples(mask, obs, self.num_samples)
+        best, best_score = None, np.inf
+        for a in firsts:
+            stroke = Stroke(a, obs.frame.bounds_m, {"planner": self.name})
+            twin, score, terminal = self._simulate(base, stroke, ref)
+            if twin is None:
+                continue
+            if self.depth == 2 and not terminal:
+                for a2 in self._samples(twin.mask(), obs, self.child_samples):
+                    _, s2, _ = self._simulate(twin, Stroke(a2, obs.frame.bounds_m), ref)
+                    if s2 is not None:
+                        score = min(score, s2)
+            if score < best_score:
+                best, best_score = stroke, score
+        self.stats["plans"] += 1
+        if best is None:  # every sample left the work area in the proxy: the first one
+            best = Stroke(firsts[0], obs.frame.bounds_m, {"planner": self.name})
+        meta = {**best.meta, "proxy_score": float(best_score), "num_samples": self.num_samples}
+        return Stroke(best.actions, best.bounds_m, meta)
+
+    def _samples(self, mask: np.ndarray, obs, k: int) -> np.ndarray:
+        """(k, 16, 3) policy strokes for ``mask`` in metres of ``obs.frame``."""
+        from pushwiper.frames import map_actions
+
         pol = self.policy
         shape = tuple(pol.config.image_shape)
         m96 = _resize(mask, shape)
         if not m96.any():
             m96 = _resize(mask, shape, 0.0)
-        actions = pol.sample(m96, pol._state(obs.T_base_cap), self.num_samples)
-        actions = map_actions(actions, pol.train_frame96, obs.frame.resized(shape))
-        n0 = int(mask.sum())
-        j0 = max(float(_cost(mask, None, obs.frame, MIN_REGION_PX, 8)), 1e-9)
-        best, best_score = None, np.inf
+        actions = pol.sample(m96, pol._state(obs.T_base_cap), k)
+        return map_actions(actions, pol.train_frame96, obs.frame.resized(shape))
+
+    def _simulate(self, env, stroke: Stroke, ref: tuple[int, float]):
+        """(twin, score, terminal) after ``stroke`` in a clone of ``env``; Nones if refused."""
         from pushwiper.errors import TrajectoryRefused
 
-        for a in actions:
-            stroke = Stroke(a, obs.frame.bounds_m, {"planner": self.name})
-            twin = base.clone()
-            try:
-                _, _, _, _, info = twin.step(stroke)
-            except TrajectoryRefused:
-                continue
-            self.stats["simulated_strokes"] += 1
-            n = int(info["stain_pixels"])
-            j = float(_cost(twin.mask(), None, twin.frame, MIN_REGION_PX, 8)) if n else 0.0
-            score = state_score(n, j, n0, j0, J_WEIGHT)
-            if score < best_score:
-                best, best_score = stroke, score
-        self.stats["plans"] += 1
-        if best is None:  # every sample left the work area in the proxy: the first one
-            best = Stroke(actions[0], obs.frame.bounds_m, {"planner": self.name})
-        meta = {**best.meta, "proxy_score": float(best_score), "num_samples": self.num_samples}
-        return Stroke(best.actions, best.bounds_m, meta)
+        twin = env.clone()
+        try:
+            _, _, _, _, info = twin.step(stroke)
+        except TrajectoryRefused:
+            return None, None, None
+        self.stats["simulated_strokes"] += 1
+        n = int(info["stain_pixels"])
+        j = float(_cost(twin.mask(), None, twin.frame, MIN_REGION_PX, 8)) if n else 0.0
+        terminal = bool(info["stop_pixels"] < twin.config.q_th_px) or n == 0
+        return twin, state_score(n, j, ref[0], ref[1], J_WEIGHT), terminal
 
     # -- internals ---------------------------------------------------------------------
     def _rebuild(self, obs):

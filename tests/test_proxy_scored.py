@@ -21,8 +21,8 @@ def _env(seed=21, layout="complex", material="peanut_butter") -> StainEnv:
 
 
 def test_plays_the_best_sample_by_brute_force_in_a_proxy_of_the_mask():
-    """The returned stroke is the argmin of the teacher's score over the K samples,
-    each pushed here in its own proxy rebuilt from the mask (same noise seed)."""
+    """Depth 1: the returned stroke is the argmin of the teacher's score over the K
+    samples, each pushed here in its own proxy rebuilt from the mask (same noise seed)."""
     from pushwiper.frames import map_actions
     from pushwiper.maskops import resize_mask
     from pushwiper.objective import aggregation_cost
@@ -31,7 +31,7 @@ def test_plays_the_best_sample_by_brute_force_in_a_proxy_of_the_mask():
 
     env = _env()
     obs = env.observation()
-    chosen = ProxyScoredPolicy(num_samples=4, seed=3).bind(env).plan(obs)
+    chosen = ProxyScoredPolicy(num_samples=4, depth=1, seed=3).bind(env).plan(obs)
     pol = Planner(seed=3, num_threads=1)
     acts = pol.sample(resize_mask(obs.mask, (96, 96)), pol._state(obs.T_base_cap), 4)
     acts = map_actions(acts, pol.train_frame96, obs.frame.resized((96, 96)))
@@ -51,6 +51,53 @@ def test_plays_the_best_sample_by_brute_force_in_a_proxy_of_the_mask():
     assert len(set(np.round(scores, 9))) > 1  # the samples differ: the choice means something
 
 
+def test_depth_two_values_a_first_push_by_the_best_state_of_its_line():
+    """Depth 2 by brute force: each first sample's value is the lower of its own score
+    and its best child's (``child_samples`` policy strokes drawn for the child's mask,
+    in the planner's order of draws); a child at the stop rule is not expanded."""
+    from pushwiper.frames import map_actions
+    from pushwiper.maskops import resize_mask
+    from pushwiper.objective import aggregation_cost
+    from pushwiper.policy.planner import Planner
+    from pushwiper.stroke import Stroke
+
+    env = _env(seed=8, layout="complex", material="ketchup")
+    obs = env.observation()
+    chosen = ProxyScoredPolicy(num_samples=3, child_samples=2, seed=4).bind(env).plan(obs)
+    pol = Planner(seed=4, num_threads=1)
+    f96 = obs.frame.resized((96, 96))
+
+    def draw(mask, k):
+        a = pol.sample(resize_mask(mask, (96, 96)), pol._state(obs.T_base_cap), k)
+        return map_actions(a, pol.train_frame96, f96)
+
+    n0 = obs.mask.sum()
+    j0 = aggregation_cost(obs.mask, frame=obs.frame, min_area=MIN_REGION_PX)
+
+    def score(m):
+        j = aggregation_cost(m, frame=obs.frame, min_area=MIN_REGION_PX) if m.any() else 0.0
+        return (m.sum() / n0 + J_WEIGHT * j / j0) / (1 + J_WEIGHT)
+
+    root = StainEnv()
+    root.reset(seed=0, options={"layout": obs.mask, "material": "ketchup"})
+    values, expanded = [], 0
+    for a in draw(obs.mask, 3):
+        child = root.clone()
+        _, _, terminal, _, _ = child.step(Stroke(a, obs.frame.bounds_m))
+        v = score(child.mask())
+        if not terminal:
+            expanded += 1
+            for a2 in draw(child.mask(), 2):
+                grand = child.clone()
+                grand.step(Stroke(a2, obs.frame.bounds_m))
+                v = min(v, score(grand.mask()))
+        values.append((v, a))
+    v, a = min(values, key=lambda t: t[0])
+    assert expanded >= 1
+    np.testing.assert_allclose(chosen.actions, a, atol=1e-9)
+    assert chosen.meta["proxy_score"] == pytest.approx(v, rel=1e-9)
+
+
 def test_sees_the_mask_only_and_leaves_the_episode_untouched():
     """Two episodes with the same mask but different hidden state (one after a push:
     film, moved volumes, a loaded sponge) get the same stroke for the same noise."""
@@ -62,8 +109,8 @@ def test_sees_the_mask_only_and_leaves_the_episode_untouched():
     b.reset(seed=9, options={"layout": a.mask(), "material": "ketchup"})
     np.testing.assert_array_equal(a.mask(), b.mask())
     before, t_before = a.mask().copy(), a.sim_time_s
-    sa = ProxyScoredPolicy(num_samples=3, seed=5).bind(a).plan(a.observation())
-    sb = ProxyScoredPolicy(num_samples=3, seed=5).bind(b).plan(b.observation())
+    sa = ProxyScoredPolicy(num_samples=3, child_samples=2, seed=5).bind(a).plan(a.observation())
+    sb = ProxyScoredPolicy(num_samples=3, child_samples=2, seed=5).bind(b).plan(b.observation())
     np.testing.assert_array_equal(sa.actions, sb.actions)
     np.testing.assert_array_equal(a.mask(), before)
     assert a.sim_time_s == t_before
@@ -74,7 +121,7 @@ def test_needs_a_material_and_a_matching_view_and_a_stain():
     obs = env.observation()
     with pytest.raises(InvalidInputError, match="material"):
         ProxyScoredPolicy(num_samples=2).plan(obs)
-    unbound = ProxyScoredPolicy(num_samples=2, material="peanut_butter", seed=1)
+    unbound = ProxyScoredPolicy(num_samples=2, depth=1, material="peanut_butter", seed=1)
     assert unbound.plan(obs).actions.shape == (16, 3)  # the proxy's view from the frame
     odd = CaptureFrame(obs.frame.image_shape, obs.frame.sx, obs.frame.sy, 10.0, 20.0)
     with pytest.raises(InvalidInputError, match="rebuilt proxy's view"):
@@ -83,6 +130,8 @@ def test_needs_a_material_and_a_matching_view_and_a_stain():
         unbound.plan(Observation(np.zeros_like(obs.mask), obs.T_base_cap, obs.frame, 0.0))
     with pytest.raises(InvalidInputError, match="num_samples"):
         ProxyScoredPolicy(num_samples=0)
+    with pytest.raises(InvalidInputError, match="depth"):
+        ProxyScoredPolicy(depth=3)
 
 
 def test_registered_as_a_planner_and_an_eval_method():
