@@ -16,11 +16,12 @@ material's name (its default layer thickness, a clean sponge).  It does not see 
 episode's hidden state (paste volume per blob, film, what the sponge carries), which the
 teacher reads; so it is a planner a real robot could run, given a stain type.  It is
 not the paper's method (the paper runs one policy sample); it is measured beside it
-(docs/policy.md, "Policy samples scored in a rebuilt proxy").
+(docs/policy.md, "Closed loop in the proxy").
 
 Cost per plan: one rebuild plus ``num_samples x (1 + child_samples)`` simulated pushes
-at depth 2 (40 at the defaults, ~1-1.5 s on the 2-core machine), ``num_samples`` at
-depth 1 (~0.35 s), against ~10 ms for one policy sample.
+at depth 2 (40 at the defaults; median 1.7 s for the first plan of 6 complex layouts on
+the idle 2-core machine), ``num_samples`` at depth 1 (0.42 s), against ~10 ms for one
+policy sample.
 """
 
 from __future__ import annotations
