@@ -995,8 +995,7 @@ def planar_source(
     if src is None:
         return None
     T_key, t, (c, A, B, Xe, Ye, pw, phi_t) = src
-    T = as_transform(T_base_cap)
-    if T.tobytes() != T_key:
+    if _capture_pose(T_base_cap)[1] != T_key:  # validated once per pose, as interpolate
         return None
     if A == 1 and B == 1j and c == 0 and Xe == 1 and Ye == 1j:  # the chart is the frame
         xy, yaw = pw.view(float).reshape(-1, 2), phi_t

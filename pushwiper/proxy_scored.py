@@ -32,7 +32,6 @@ import numpy as np
 
 from pushwiper._validate import seed_value
 from pushwiper.errors import InvalidInputError, InvalidTypeError, NothingToClean
-from pushwiper.maskops import _resize
 from pushwiper.objective import _cost
 from pushwiper.stroke import Stroke
 from pushwiper.teacher import state_score
@@ -141,15 +140,7 @@ class ProxyScoredPolicy:
 
     def _samples(self, mask: np.ndarray, obs, k: int) -> np.ndarray:
         """(k, 16, 3) policy strokes for ``mask`` in metres of ``obs.frame``."""
-        from pushwiper.frames import map_actions
-
-        pol = self.policy
-        shape = tuple(pol.config.image_shape)
-        m96 = _resize(mask, shape)
-        if not m96.any():
-            m96 = _resize(mask, shape, 0.0)
-        actions = pol.sample(m96, pol._state(obs.T_base_cap), k)
-        return map_actions(actions, pol.train_frame96, obs.frame.resized(shape))
+        return self.policy.sample_strokes(mask, obs.T_base_cap, obs.frame, num_samples=k)
 
     def _simulate(self, env, stroke: Stroke, ref: tuple[int, float]):
         """(twin, score, terminal) after ``stroke`` in a clone of ``env``; Nones if refused."""

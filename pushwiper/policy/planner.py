@@ -163,26 +163,8 @@ class Planner:
         num_samples: int = 1,
     ) -> Stroke:
         """Plan one stroke for ``mask`` (bool H x W, True = stain); see :func:`plan_stroke`."""
-        m = as_mask(mask)
-        if not m.any():
-            raise NothingToClean("the mask holds no stain pixel: nothing to plan")
-        if frame is None:
-            frame = CaptureFrame.orthographic(m.shape, DEFAULT_WORK_AREA_M)
-        elif not isinstance(frame, CaptureFrame):
-            raise InvalidInputError(f"frame must be a CaptureFrame, got {type(frame).__name__}")
-        elif frame.image_shape != m.shape:
-            raise InvalidInputError(
-                f"mask shape {m.shape} does not match frame.image_shape {frame.image_shape}"
-            )
-        _check_num_samples(num_samples)
-        seed_value(seed)
-        state = self._state(p_cap)
-        m96 = _resize(m, tuple(self.config.image_shape))
-        if not m96.any():  # a stain smaller than half a policy pixel: keep any coverage
-            m96 = _resize(m, tuple(self.config.image_shape), threshold=0.0)
-        actions = self.sample(m96, state, int(num_samples), seed)  # (K, 16, 3), training frame
-        f96 = frame.resized(tuple(self.config.image_shape))
-        actions = map_actions(actions, self.train_frame96, f96)  # same pixels, frame's metres
+        m, frame = self._check_input(mask, frame, num_samples, seed)
+        m96, f96, actions = self._strokes(m, self._state(p_cap), frame, int(num_samples), seed)
         best = 0
         scores = None
         if num_samples > 1:
@@ -197,6 +179,20 @@ class Planner:
         if scores is not None:
             meta["score"] = float(scores[best])
         return Stroke(out, frame.bounds_m, meta)
+
+    def sample_strokes(
+        self,
+        mask: np.ndarray,
+        p_cap: np.ndarray | None = None,
+        frame: CaptureFrame | None = None,
+        *,
+        num_samples: int = 1,
+        seed: int | None = None,
+    ) -> np.ndarray:
+        """(K, 16, 3) policy strokes for ``mask`` in metres of ``frame``, unranked: the
+        samples :meth:`plan_mask` chooses among (same arguments and defaults)."""
+        m, frame = self._check_input(mask, frame, num_samples, seed)
+        return self._strokes(m, self._state(p_cap), frame, int(num_samples), seed)[2]
 
     def sample(
         self, mask96: np.ndarray, state7: np.ndarray, num_samples: int, seed: int | None = None
@@ -295,6 +291,33 @@ class Planner:
         return out
 
     # -- internals ----------------------------------------------------------------------
+    def _check_input(self, mask, frame, num_samples, seed) -> tuple[np.ndarray, CaptureFrame]:
+        """The validated mask and its frame (None: the proxy's orthographic frame)."""
+        m = as_mask(mask)
+        if not m.any():
+            raise NothingToClean("the mask holds no stain pixel: nothing to plan")
+        if frame is None:
+            frame = CaptureFrame.orthographic(m.shape, DEFAULT_WORK_AREA_M)
+        elif not isinstance(frame, CaptureFrame):
+            raise InvalidInputError(f"frame must be a CaptureFrame, got {type(frame).__name__}")
+        elif frame.image_shape != m.shape:
+            raise InvalidInputError(
+                f"mask shape {m.shape} does not match frame.image_shape {frame.image_shape}"
+            )
+        _check_num_samples(num_samples)
+        seed_value(seed)
+        return m, frame
+
+    def _strokes(self, m: np.ndarray, state: np.ndarray, frame: CaptureFrame, k: int, seed):
+        """(mask96, frame96, (k, 16, 3) strokes in metres of ``frame``) for a valid mask."""
+        shape = tuple(self.config.image_shape)
+        m96 = _resize(m, shape)
+        if not m96.any():  # a stain smaller than half a policy pixel: keep any coverage
+            m96 = _resize(m, shape, threshold=0.0)
+        actions = self.sample(m96, state, k, seed)  # (K, 16, 3), training frame
+        f96 = frame.resized(shape)
+        return m96, f96, map_actions(actions, self.train_frame96, f96)  # frame's metres
+
     def _state(self, p_cap: object) -> np.ndarray:
         if p_cap is None:
             return pose_to_vector(default_capture_pose())
