@@ -9,7 +9,8 @@ to now, 1 for an unchanged state).  With ``depth=2`` (the default) every simulat
 state where the stop rule does not yet hold is expanded once more by
 ``child_samples`` policy strokes drawn for its own mask, and a first stroke is valued by
 the best state its line reaches (its own, or a child's); a state at the stop rule ends
-its line, as in the teacher.
+its line, as in the teacher (both simulate through :func:`pushwiper.teacher.simulate_push`:
+for solid pieces the stop is the pieces forming one region).
 
 The rebuilt proxy knows only what a camera gives: the mask, the capture pose and the
 material's name (its default layer thickness, a clean sponge).  It does not see the
@@ -34,7 +35,7 @@ from pushwiper._validate import seed_value
 from pushwiper.errors import InvalidInputError, InvalidTypeError, NothingToClean
 from pushwiper.objective import _cost
 from pushwiper.stroke import Stroke
-from pushwiper.teacher import state_score
+from pushwiper.teacher import simulate_push
 
 log = logging.getLogger(__name__)
 
@@ -144,18 +145,11 @@ class ProxyScoredPolicy:
 
     def _simulate(self, env, stroke: Stroke, ref: tuple[int, float]):
         """(twin, score, terminal) after ``stroke`` in a clone of ``env``; Nones if refused."""
-        from pushwiper.errors import TrajectoryRefused
-
-        twin = env.clone()
-        try:
-            _, _, _, _, info = twin.step(stroke)
-        except TrajectoryRefused:
+        out = simulate_push(env, stroke, ref, min_region_px=MIN_REGION_PX, j_weight=J_WEIGHT)
+        if out is None:
             return None, None, None
         self.stats["simulated_strokes"] += 1
-        n = int(info["stain_pixels"])
-        j = float(_cost(twin.mask(), None, twin.frame, MIN_REGION_PX, 8)) if n else 0.0
-        terminal = bool(info["stop_pixels"] < twin.config.q_th_px) or n == 0
-        return twin, state_score(n, j, ref[0], ref[1], J_WEIGHT), terminal
+        return out
 
     # -- internals ---------------------------------------------------------------------
     def _rebuild(self, obs):

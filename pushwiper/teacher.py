@@ -311,23 +311,44 @@ class LookaheadTeacher:
         return int(mask.sum()), max(float(j), 1e-9)
 
     def _simulate(self, env, stroke: Stroke, ref: tuple[int, float]) -> _Node | None:
-        from pushwiper.errors import TrajectoryRefused
-
-        twin = env.clone()
-        try:
-            _, _, _, _, info = twin.step(stroke)
-        except TrajectoryRefused:
+        out = simulate_push(
+            env, stroke, ref, min_region_px=self.config.min_region_px, j_weight=self.config.j_weight
+        )
+        if out is None:
             return None
         self.stats["simulated_strokes"] += 1
-        n0, j0 = ref
-        m = twin.mask()
-        n = int(info["stain_pixels"])
-        j = _cost(m, None, twin.frame, self.config.min_region_px, 8) if n else 0.0
-        if twin.material.rigid:  # solid pieces keep their area: done when they are one
-            terminal = gathered(m, 1, min_area=self.config.min_region_px)
-        else:
-            terminal = bool(info["stop_pixels"] < twin.config.q_th_px)
-        return _Node(twin, None, state_score(n, j, n0, j0, self.config.j_weight), terminal)
+        twin, score, terminal = out
+        return _Node(twin, None, score, terminal)
+
+
+def simulate_push(
+    env, stroke: Stroke, ref: tuple[int, float], *, min_region_px: int, j_weight: float
+) -> tuple[object, float, bool] | None:
+    """Push ``stroke`` (+ scrape) in a clone of the StainEnv ``env``: ``(twin, score,
+    terminal)``, or None when the proxy refuses the stroke (it leaves the work area).
+
+    ``ref`` = (stain pixels, J [m]) at the plan's start; ``score`` is :func:`state_score`
+    with regions under ``min_region_px`` left out of K; ``terminal`` says the runner's
+    stop rule holds in the twin: fewer than ``q_th_px`` stain pixels at the stop rule's
+    resolution, or, for solid pieces (a rigid material, which keep their area), the
+    pieces form one region (:func:`pushwiper.stop_rule.gathered`).  The one simulate
+    step of the look-ahead teacher and of :class:`~pushwiper.proxy_scored.ProxyScoredPolicy`.
+    """
+    from pushwiper.errors import TrajectoryRefused
+
+    twin = env.clone()
+    try:
+        _, _, _, _, info = twin.step(stroke)
+    except TrajectoryRefused:
+        return None
+    m = twin.mask()
+    n = int(info["stain_pixels"])
+    j = _cost(m, None, twin.frame, min_region_px, 8) if n else 0.0
+    if twin.material.rigid:  # solid pieces keep their area: done when they are one
+        terminal = gathered(m, 1, min_area=min_region_px)
+    else:
+        terminal = n == 0 or bool(info["stop_pixels"] < twin.config.q_th_px)
+    return twin, state_score(n, j, ref[0], ref[1], j_weight), terminal
 
 
 def state_score(n: int, j: float, n0: int, j0: float, j_weight: float) -> float:

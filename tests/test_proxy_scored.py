@@ -98,6 +98,24 @@ def test_depth_two_values_a_first_push_by_the_best_state_of_its_line():
     assert chosen.meta["proxy_score"] == pytest.approx(v, rel=1e-9)
 
 
+def test_a_line_ends_where_solid_pieces_form_one_region():
+    """Solid pieces keep their area, so the paste stop rule (fewer than q_th stop-map
+    pixels) never holds for them; policy_proxy uses the solids' rule, as the teacher: one
+    piece is gathered, so no first push is expanded at depth 2."""
+    layout = np.zeros((480, 640), bool)
+    layout[160:300, 250:390] = True  # 588 stop-map px, above q_th = 100
+    env = StainEnv()
+    env.reset(seed=0, options={"layout": layout, "material": "solid"})
+    planner = ProxyScoredPolicy(num_samples=3, child_samples=2, seed=2).bind(env)
+    planner.plan(env.observation())
+    assert planner.stats["simulated_strokes"] <= 3
+    paste = StainEnv()
+    paste.reset(seed=0, options={"layout": layout, "material": "peanut_butter"})
+    planner = ProxyScoredPolicy(num_samples=3, child_samples=2, seed=2).bind(paste)
+    planner.plan(paste.observation())
+    assert planner.stats["simulated_strokes"] > 3  # a paste line above q_th goes on
+
+
 def test_sees_the_mask_only_and_leaves_the_episode_untouched():
     """Two episodes with the same mask but different hidden state (one after a push:
     film, moved volumes, a loaded sponge) get the same stroke for the same noise."""

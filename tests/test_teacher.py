@@ -164,6 +164,46 @@ def test_an_unchanged_state_scores_one_and_solids_are_gathered():
     assert j1 < 0.99 * j0 and abs(info["stain_pixels"] - px0) <= 0.02 * px0
 
 
+def test_simulate_push_ends_a_line_at_the_runners_stop_rule_for_the_material():
+    """The shared simulate step: a paste state is terminal when the stop map holds fewer
+    than q_th pixels; solid pieces (which keep their area) when they form one region,
+    whatever their area (the push here passes far from the stain)."""
+    from pushwiper.stop_rule import gathered
+    from pushwiper.stroke import straight_stroke
+    from pushwiper.teacher import simulate_push
+
+    big = np.zeros((480, 640), bool)
+    big[200:280, 300:380] = True  # 192 px on the stop map: above q_th = 100
+    small = np.zeros_like(big)
+    small[200:230, 300:330] = True  # 27 px on the stop map
+    two = np.zeros_like(big)
+    two[100:160, 100:160] = True
+    two[300:360, 400:460] = True
+    cases = [
+        ("peanut_butter", big, False),
+        ("peanut_butter", small, True),
+        ("solid", big, True),  # one piece: gathered although its area is above q_th
+        ("solid", two, False),
+    ]
+    for material, layout, want in cases:
+        env = StainEnv()
+        _, info = env.reset(seed=0, options={"layout": layout, "material": material})
+        far = straight_stroke(
+            np.array([0.12, 0.10]),
+            np.array([0.18, 0.10]),
+            n=16,
+            bounds_m=env.frame.bounds_m,
+            yaw=0.0,
+        )
+        twin, _, terminal = simulate_push(
+            env, far, (int(layout.sum()), 1.0), min_region_px=40, j_weight=0.25
+        )
+        assert terminal is want, (material, int(info["stop_pixels"]))
+        assert twin.sim_time_s > 0.0 and env.sim_time_s == 0.0  # the clone moved, not env
+        if material == "solid":
+            assert gathered(twin.mask(), 1, min_area=40) is want
+
+
 class _Labeler:
     """A planner that labels with a fixed straight push and stops after ``n`` labels."""
 
