@@ -159,3 +159,34 @@ def test_registered_as_a_planner_and_an_eval_method():
     assert "policy_proxy" in planner_names()
     planner = make_method_planner("push_wiper", EvalConfig(push_wiper="policy_proxy"), seed=3)
     assert isinstance(planner, ProxyScoredPolicy) and planner.material is None
+
+
+def test_collect_records_the_choices_of_policy_proxy(tmp_path):
+    """``pushwiper collect --teacher policy_proxy``: the recorded push is the one
+    policy_proxy (the shipped policy, seeded by the task) plays on the task's episode."""
+    pytest.importorskip("pyarrow")
+    from pushwiper.commands.collect import collect
+    from pushwiper.policy.closed_loop import protocol_tasks
+    from pushwiper.policy.dataset import DemoDataset
+
+    totals = collect(tmp_path / "d", tasks=1, max_strokes=1, progress=False, teacher="policy_proxy")
+    assert totals["episodes"] == 1 and totals["pushes"] == 1
+    actions = DemoDataset(tmp_path / "d").arrays().actions[0]
+    task = protocol_tasks(1, 0, vary_capture=True)[0]
+    env = StainEnv()
+    env.reset(
+        seed=task.seed,
+        options={
+            "layout": task.layout,
+            "material": task.material,
+            "capture_pose": task.capture_pose(),
+        },
+    )
+    planned = ProxyScoredPolicy(seed=task.seed).bind(env).plan(env.observation())
+    k = 0.45 / task.capture[2]  # stored in metres of the dataset's (default-height) frame
+    np.testing.assert_allclose(actions[:, :2], planned.actions[:, :2] * k, atol=1e-6)
+    np.testing.assert_allclose(actions[:, 2], planned.actions[:, 2], atol=1e-6)
+    with pytest.raises(InvalidInputError, match="policy"):
+        collect(tmp_path / "e", tasks=1, progress=False, teacher="lookahead", policy=tmp_path)
+    with pytest.raises(InvalidInputError, match="does not exist"):
+        collect(tmp_path / "f", tasks=1, progress=False, teacher="policy_proxy", policy="nope")

@@ -36,8 +36,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--teacher",
         choices=TEACHERS,
         default="expert",
-        help="demonstrator: the scripted expert, or the look-ahead teacher (beam search in "
-        "copies of the proxy; ~2-3 s per push on 2 cores, use --jobs 2)",
+        help="demonstrator: the scripted expert, the look-ahead teacher (beam search in "
+        "copies of the proxy; ~2-3 s per push on 2 cores, use --jobs 2), or policy_proxy "
+        "(the diffusion policy of --policy with its samples scored in a proxy rebuilt from "
+        "the mask: a self-distillation round; ~2 s per push)",
+    )
+    parser.add_argument(
+        "--policy",
+        metavar="CHECKPOINT",
+        default=None,
+        help="checkpoint (or training folder) whose samples --teacher policy_proxy scores "
+        "(default: the shipped one)",
     )
     parser.add_argument(
         "--capture",
@@ -59,7 +68,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 #: demonstrators ``pushwiper collect --teacher`` offers
-TEACHERS = ("expert", "lookahead")
+TEACHERS = ("expert", "lookahead", "policy_proxy")
 
 
 _POLICIES: dict = {}
@@ -68,8 +77,16 @@ _POLICIES: dict = {}
 def _episode(args: tuple):
     from pushwiper.policy.closed_loop import run_episode
 
-    task, max_strokes, teacher, dagger = args
-    if teacher == "lookahead":
+    task, max_strokes, teacher, dagger, policy = args
+    if teacher == "policy_proxy":
+        key = ("policy_proxy", policy)
+        if key not in _POLICIES:  # one load per worker process
+            from pushwiper.proxy_scored import ProxyScoredPolicy
+
+            _POLICIES[key] = ProxyScoredPolicy(policy)
+        demonstrator = _POLICIES[key]
+        demonstrator.reset(task.seed)  # deterministic per task (resumable); bound per episode
+    elif teacher == "lookahead":
         from pushwiper.teacher import LookaheadTeacher, TeacherConfig
 
         # no policy samples: the demonstrations must not depend on an earlier checkpoint
@@ -84,9 +101,9 @@ def _episode(args: tuple):
         from pushwiper.policy.planner import Planner
 
         _POLICIES[dagger] = Planner(dagger, num_threads=1)
-    policy = _POLICIES[dagger]
-    policy.reset(task.seed)  # the rollout is deterministic per task (resumable)
-    return run_episode(task, policy, max_strokes=max_strokes, labeler=demonstrator)
+    rollout = _POLICIES[dagger]
+    rollout.reset(task.seed)  # the rollout is deterministic per task (resumable)
+    return run_episode(task, rollout, max_strokes=max_strokes, labeler=demonstrator)
 
 
 def collect(
@@ -100,13 +117,17 @@ def collect(
     teacher: str = "expert",
     capture: str = "varied",
     dagger=None,
+    policy=None,
 ) -> dict:
     """Run a demonstrator (``teacher``: "expert" or "lookahead") on the protocol tasks and
     write the dataset; returns totals.  Both are deterministic per task, so a resumed
     run re-collects an unfinished task exactly.  ``capture``: "varied" draws each task's
     capture pose from :data:`~pushwiper.policy.closed_loop.CAPTURE_RANGES`, "fixed" keeps
     the default one.  ``dagger``: a policy checkpoint to roll out while the demonstrator
-    labels every visited state (a DAgger round; episode keys ``dagger/<task key>``)."""
+    labels every visited state (a DAgger round; episode keys ``dagger/<task key>``).
+    ``policy``: the checkpoint whose samples ``teacher="policy_proxy"`` scores (None: the
+    shipped one); that demonstrator depends on it, so a dataset it writes is one round of
+    self-distillation of that checkpoint."""
     from pushwiper.errors import InvalidInputError
     from pushwiper.policy.closed_loop import protocol_tasks
     from pushwiper.policy.dataset import DemoWriter
@@ -133,13 +154,21 @@ def collect(
             raise InvalidInputError(f"dagger checkpoint {dagger!r} does not exist")
         dagger = str(dagger)
         all_tasks = [dataclasses.replace(t, key=f"dagger/{t.key}") for t in all_tasks]
+    if policy is not None:
+        from pathlib import Path
+
+        if teacher != "policy_proxy":
+            raise InvalidInputError(f"policy is for teacher='policy_proxy', not {teacher!r}")
+        if not Path(policy).exists():
+            raise InvalidInputError(f"policy checkpoint {policy!r} does not exist")
+        policy = str(policy)
     todo = [t for t in all_tasks if not writer.has_episode(t.key)]
     bar = None
     if progress:
         from tqdm import tqdm
 
         bar = tqdm(total=len(todo), desc="collect", unit="task")
-    work = [(t, max_strokes, teacher, dagger) for t in todo]
+    work = [(t, max_strokes, teacher, dagger, policy) for t in todo]
     if jobs > 1:
         import multiprocessing as mp
 
@@ -211,6 +240,7 @@ def run(args: argparse.Namespace) -> int:
             teacher=args.teacher,
             capture=args.capture,
             dagger=args.dagger,
+            policy=args.policy,
         )
         log.info("collected", extra={"data": totals})
     print(
