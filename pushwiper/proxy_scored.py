@@ -15,7 +15,11 @@ for solid pieces the stop is the pieces forming one region).
 The rebuilt proxy knows only what a camera gives: the mask, the capture pose and the
 material's name (its default layer thickness, a clean sponge).  It does not see the
 episode's hidden state (paste volume per blob, film, what the sponge carries), which the
-teacher reads; so it is a planner a real robot could run, given a stain type.  It is
+teacher reads; so it is a planner a real robot could run, given a stain type
+(``material=``).  Unbound, the proxy is rebuilt on the mask's pixel grid at the frame's
+metres per pixel, centred; strokes go between ``obs.frame`` and that view at the same
+pixels (:func:`pushwiper.frames.map_actions`), so a camera frame whose principal point is
+off the image centre plans the same strokes in pixels.  It is
 not the paper's method (the paper runs one policy sample); it is measured beside it
 (docs/policy.md, "Closed loop in the proxy").
 
@@ -33,6 +37,7 @@ import numpy as np
 
 from pushwiper._validate import seed_value
 from pushwiper.errors import InvalidInputError, InvalidTypeError, NothingToClean
+from pushwiper.frames import map_actions
 from pushwiper.objective import _cost
 from pushwiper.stroke import Stroke
 from pushwiper.teacher import simulate_push
@@ -118,26 +123,33 @@ class ProxyScoredPolicy:
         if not mask.any():
             raise NothingToClean("the mask holds no stain pixel: nothing to plan")
         base = self._rebuild(obs)
-        ref = (int(mask.sum()), max(float(_cost(mask, None, obs.frame, MIN_REGION_PX, 8)), 1e-9))
+        view = base.frame  # the proxy's view: the same pixels as obs.frame
+        if view == obs.frame:
+            to_view = np.asarray
+        else:  # a camera's frame (principal point off centre): same pixels, shifted metres
+
+            def to_view(a):
+                return map_actions(a, obs.frame, view)
+
+        ref = (int(mask.sum()), max(float(_cost(mask, None, view, MIN_REGION_PX, 8)), 1e-9))
         firsts = self._samples(mask, obs, self.num_samples)
         best, best_score = None, np.inf
         for a in firsts:
-            stroke = Stroke(a, obs.frame.bounds_m, {"planner": self.name})
-            twin, score, terminal = self._simulate(base, stroke, ref)
+            twin, score, terminal = self._simulate(base, Stroke(to_view(a), view.bounds_m), ref)
             if twin is None:
                 continue
             if self.depth == 2 and not terminal:
                 for a2 in self._samples(twin.mask(), obs, self.child_samples):
-                    _, s2, _ = self._simulate(twin, Stroke(a2, obs.frame.bounds_m), ref)
+                    _, s2, _ = self._simulate(twin, Stroke(to_view(a2), view.bounds_m), ref)
                     if s2 is not None:
                         score = min(score, s2)
             if score < best_score:
-                best, best_score = stroke, score
+                best, best_score = a, score
         self.stats["plans"] += 1
         if best is None:  # every sample left the work area in the proxy: the first one
-            best = Stroke(firsts[0], obs.frame.bounds_m, {"planner": self.name})
-        meta = {**best.meta, "proxy_score": float(best_score), "num_samples": self.num_samples}
-        return Stroke(best.actions, best.bounds_m, meta)
+            best = firsts[0]
+        meta = {"planner": self.name, "proxy_score": float(best_score)}
+        return Stroke(best, obs.frame.bounds_m, {**meta, "num_samples": self.num_samples})
 
     def _samples(self, mask: np.ndarray, obs, k: int) -> np.ndarray:
         """(k, 16, 3) policy strokes for ``mask`` in metres of ``obs.frame``."""
@@ -167,16 +179,16 @@ class ProxyScoredPolicy:
             h, w = f.image_shape
             config = SimConfig(image_shape=(h, w), work_area_m=(w * f.sx, h * f.sy))
             capture = None
+        if tuple(config.image_shape) != tuple(obs.frame.image_shape):
+            raise InvalidInputError(
+                f"obs.frame's image_shape {obs.frame.image_shape} is not the bound proxy's "
+                f"{tuple(config.image_shape)}"
+            )
         env = StainEnv(config)
         options = {"layout": np.asarray(obs.mask, dtype=bool), "material": self.material}
         if capture is not None:
             options["capture_pose"] = capture
         env.reset(seed=0, options=options)
-        if env.frame != obs.frame:
-            raise InvalidInputError(
-                f"obs.frame {obs.frame} is not the rebuilt proxy's view {env.frame}: "
-                "bind(env) the planner, or observe through an orthographic capture frame"
-            )
         return env
 
 

@@ -141,15 +141,37 @@ def test_needs_a_material_and_a_matching_view_and_a_stain():
         ProxyScoredPolicy(num_samples=2).plan(obs)
     unbound = ProxyScoredPolicy(num_samples=2, depth=1, material="peanut_butter", seed=1)
     assert unbound.plan(obs).actions.shape == (16, 3)  # the proxy's view from the frame
-    odd = CaptureFrame(obs.frame.image_shape, obs.frame.sx, obs.frame.sy, 10.0, 20.0)
-    with pytest.raises(InvalidInputError, match="rebuilt proxy's view"):
-        unbound.plan(Observation(obs.mask, obs.T_base_cap, odd, 0.0))
+    small = CaptureFrame((240, 320), obs.frame.sx, obs.frame.sy, 160.0, 120.0)
+    with pytest.raises(InvalidInputError, match="image_shape"):
+        ProxyScoredPolicy(num_samples=2, seed=1).bind(env).plan(
+            Observation(obs.mask[::2, ::2], obs.T_base_cap, small, 0.0)
+        )
     with pytest.raises(NothingToClean):
         unbound.plan(Observation(np.zeros_like(obs.mask), obs.T_base_cap, obs.frame, 0.0))
     with pytest.raises(InvalidInputError, match="num_samples"):
         ProxyScoredPolicy(num_samples=0)
     with pytest.raises(InvalidInputError, match="depth"):
         ProxyScoredPolicy(depth=3)
+
+
+def test_a_camera_frame_off_centre_gets_the_same_pixels_shifted():
+    """A real camera's principal point is rarely the image centre.  The unbound planner
+    rebuilds its proxy on the same pixel grid, so for the same noise it picks the same
+    stroke in pixels: the stroke in the off-centre frame is the centred one moved by the
+    principal point's offset (and both lie on the same pixels)."""
+    from pushwiper.frames import map_actions
+
+    env = _env(seed=12, layout="complex", material="ketchup")
+    obs = env.observation()
+    f = obs.frame
+    odd = CaptureFrame(f.image_shape, f.sx, f.sy, f.cx - 37.0, f.cy + 21.5)
+    planner = ProxyScoredPolicy(num_samples=3, child_samples=2, material="ketchup", seed=6)
+    centred = planner.plan(obs)
+    planner.reset(6)
+    shifted = planner.plan(Observation(obs.mask, obs.T_base_cap, odd, 0.0))
+    np.testing.assert_allclose(shifted.actions, map_actions(centred.actions, f, odd), atol=1e-9)
+    assert shifted.meta["proxy_score"] == pytest.approx(centred.meta["proxy_score"], rel=1e-9)
+    assert np.abs(shifted.actions[:, 0] - centred.actions[:, 0]).min() > 37 * f.sx - 1e-9
 
 
 def test_registered_as_a_planner_and_an_eval_method():
