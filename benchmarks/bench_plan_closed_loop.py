@@ -3,7 +3,7 @@
 Run:  python benchmarks/bench_plan_closed_loop.py [--per_cell 8] [--seed 1]
       [--max_strokes 12] [--num_samples 8] [--teacher lookahead|lookahead_mask|expert]
       [--capture fixed|varied] [--checkpoint DIR] [--jobs 2] [--no_teacher]
-      [--select predicted|proxy]
+      [--select predicted|proxy] [--depth 1|2] [--child_samples 4]
 
 Each planner runs perceive -> plan -> push -> scrape until the stain is below q_th
 (100 px on the 96 x 96 map, the stop rule), the planner finds nothing to improve, or
@@ -46,7 +46,13 @@ def _one(job: tuple) -> tuple:
     elif args.select == "proxy":
         from pushwiper.proxy_scored import ProxyScoredPolicy
 
-        planner = ProxyScoredPolicy(args.checkpoint, num_samples=args.num_samples, seed=task.seed)
+        planner = ProxyScoredPolicy(
+            args.checkpoint,
+            num_samples=args.num_samples,
+            depth=args.depth,
+            child_samples=args.child_samples,
+            seed=task.seed,
+        )
     else:
         planner = _policy(args.checkpoint, task.seed, args.num_samples)
     r = run_episode(task, planner, max_strokes=args.max_strokes)
@@ -117,6 +123,10 @@ def main() -> None:
         default="predicted",
         help="how the policy picks among its K samples: the mask-space predicted J "
         "(Planner), or one push each in a proxy rebuilt from the mask (ProxyScoredPolicy)",
+    )
+    p.add_argument("--depth", type=int, default=2, help="--select proxy: pushes looked ahead")
+    p.add_argument(
+        "--child_samples", type=int, default=4, help="--select proxy: strokes per state at depth 2"
     )
     args = p.parse_args()
 
@@ -192,7 +202,9 @@ def main() -> None:
 
 
 def _policy_label(args) -> str:
-    return f"policy K={args.num_samples}" + (" proxy-scored" if args.select == "proxy" else "")
+    if args.select != "proxy":
+        return f"policy K={args.num_samples}"
+    return f"policy K={args.num_samples} proxy-scored, depth {args.depth}"
 
 
 def _policy_table(results: list, args, wall: float) -> None:
@@ -213,9 +225,11 @@ def _policy_table(results: list, args, wall: float) -> None:
             f"{mat}: policy {statistics.mean(r[2] for r in v):.1f}, median strokes "
             f"{statistics.median(r[3] for r in v):.1f}"
         )
+    plans = [t for r in results for t in r[5]]
     print(
         f"\ncheckpoint {args.checkpoint or 'shipped'}, max_strokes {args.max_strokes}, held-out "
-        f"seed block {args.seed}, capture {args.capture}, {args.jobs} job(s), total {wall:.0f} s"
+        f"seed block {args.seed}, capture {args.capture}, plan median "
+        f"{statistics.median(plans) * 1e3:.0f} ms, {args.jobs} job(s), total {wall:.0f} s"
     )
 
 
