@@ -2,6 +2,7 @@
 
     python examples/05_clean_ur7e.py --fake --dry-run            # fresh install, no robot
     python examples/05_clean_ur7e.py --fake                      # full loop on the fake arm
+    python examples/05_clean_ur7e.py --fake --dry-run --planner policy_proxy --material ketchup
     python examples/05_clean_ur7e.py --robot-ip 192.168.1.10 --dry-run
     python examples/05_clean_ur7e.py --robot-ip 192.168.1.10 --camera realsense --capture-height 0.45
 
@@ -41,7 +42,18 @@ def main() -> int:
     ap.add_argument("--camera", default="opencv", choices=("opencv", "realsense"))
     ap.add_argument("--camera-index", type=int, default=0)
     ap.add_argument("--capture-height", type=float, default=0.45, help="camera to surface [m]")
-    ap.add_argument("--planner", default="expert", help="expert | policy")
+    ap.add_argument(
+        "--planner",
+        default="expert",
+        choices=("expert", "policy", "policy_proxy"),
+        help="policy_proxy: the policy's samples scored in a proxy rebuilt from each mask",
+    )
+    ap.add_argument(
+        "--material",
+        default="ketchup",
+        help="stain type the policy_proxy planner rebuilds its proxy with (ketchup, "
+        "peanut_butter, liquid, ...)",
+    )
     ap.add_argument("--max-strokes", type=int, default=3)
     ap.add_argument("--kwr75", metavar="PORT", help="external KWR75 F/T sensor on this serial port")
     args = ap.parse_args()
@@ -122,6 +134,11 @@ def main() -> int:
             from pushwiper import Planner
 
             planner = Planner()
+        elif args.planner == "policy_proxy":
+            from pushwiper.proxy_scored import ProxyScoredPolicy
+
+            # the camera's principal point is off the image centre: handled (same pixels)
+            planner = ProxyScoredPolicy(material=args.material, seed=0)
         else:
             from pushwiper.expert import ExpertPlanner
 

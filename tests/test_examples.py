@@ -137,6 +137,12 @@ DEFAULT_RUNS = [
     ),
     ("05_clean_ur7e.py", ["--fake", "--dry-run"], ("cv2",), check_ur7e_dry_run),
     ("05_clean_ur7e.py", ["--fake"], ("cv2",), check_ur7e_fake),
+    (
+        "05_clean_ur7e.py",
+        ["--fake", "--dry-run", "--planner", "policy_proxy", "--material", "ketchup"],
+        ("cv2", "torch", "pymunk"),
+        check_ur7e_dry_run,
+    ),
 ]
 
 # the other invocations the examples' docstrings show
