@@ -195,15 +195,7 @@ def test_collect_records_the_choices_of_policy_proxy(tmp_path):
     assert totals["episodes"] == 1 and totals["pushes"] == 1
     actions = DemoDataset(tmp_path / "d").arrays().actions[0]
     task = protocol_tasks(1, 0, vary_capture=True)[0]
-    env = StainEnv()
-    env.reset(
-        seed=task.seed,
-        options={
-            "layout": task.layout,
-            "material": task.material,
-            "capture_pose": task.capture_pose(),
-        },
-    )
+    env, _ = task.make_env()
     planned = ProxyScoredPolicy(seed=task.seed).bind(env).plan(env.observation())
     k = 0.45 / task.capture[2]  # stored in metres of the dataset's (default-height) frame
     np.testing.assert_allclose(actions[:, :2], planned.actions[:, :2] * k, atol=1e-6)

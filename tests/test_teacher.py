@@ -118,15 +118,7 @@ def test_collect_records_demonstrations_of_the_lookahead_teacher(tmp_path):
     # the recorded push is the teacher's first push on that task's episode
     task = protocol_tasks(1, 0, vary_capture=True)[0]
     assert task.capture is not None and task.capture[2] != 0.45  # a capture pose of its own
-    env = StainEnv()
-    env.reset(
-        seed=task.seed,
-        options={
-            "layout": task.layout,
-            "material": task.material,
-            "capture_pose": task.capture_pose(),
-        },
-    )
+    env, _ = task.make_env()
     planned = LookaheadTeacher(env, TeacherConfig(policy_samples=0), seed=task.seed).plan()
     # stored at the same pixels, in metres of the dataset's (default-height) frame
     k = 0.45 / task.capture[2]

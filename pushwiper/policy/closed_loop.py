@@ -55,6 +55,19 @@ class Task:
 
         return default_capture_pose() if self.capture is None else capture_pose(*self.capture)
 
+    def make_env(self, sim_config=None):
+        """``(env, info)``: a :class:`~pushwiper.sim.StainEnv` (``sim_config``, default
+        :class:`~pushwiper.sim.SimConfig`) reset to this task's episode: its layout,
+        material, capture pose and seed."""
+        from pushwiper.sim import SimConfig, StainEnv
+
+        env = StainEnv(sim_config or SimConfig())
+        options = {"layout": self.layout, "material": self.material}
+        if self.capture is not None:
+            options["capture_pose"] = self.capture_pose()
+        _, info = env.reset(seed=self.seed, options=options)
+        return env, info
+
 
 def protocol_tasks(
     n_tasks: int = 150, seed: int = 0, materials=MATERIALS, *, vary_capture: bool = False
@@ -125,14 +138,9 @@ def run_episode(
     import time
 
     from pushwiper.proxy_scored import ProxyScoredPolicy
-    from pushwiper.sim import SimConfig, StainEnv
     from pushwiper.teacher import LookaheadTeacher
 
-    env = StainEnv(sim_config or SimConfig())
-    options = {"layout": task.layout, "material": task.material}
-    if task.capture is not None:
-        options["capture_pose"] = task.capture_pose()
-    _, info = env.reset(seed=task.seed, options=options)
+    env, info = task.make_env(sim_config)
     for p in (planner, labeler):
         if isinstance(p, LookaheadTeacher | ProxyScoredPolicy):  # it needs the proxy
             p.bind(env)
