@@ -51,7 +51,7 @@ J_WEIGHT = 0.25
 
 
 class ProxyScoredPolicy:
-    """Diffusion-policy samples ranked by one simulated push in a proxy of the mask.
+    """Diffusion-policy samples ranked by pushes simulated in a proxy rebuilt from the mask.
 
     Args:
         checkpoint_dir: policy checkpoint (None: the shipped one).
