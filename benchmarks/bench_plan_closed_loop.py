@@ -3,7 +3,7 @@
 Run:  python benchmarks/bench_plan_closed_loop.py [--per_cell 8] [--seed 1]
       [--max_strokes 12] [--num_samples 8] [--teacher lookahead|lookahead_mask|expert]
       [--capture fixed|varied] [--checkpoint DIR] [--jobs 2] [--no_teacher]
-      [--select predicted|proxy] [--depth 1|2] [--child_samples 4]
+      [--select predicted|proxy] [--depth 1|2] [--child_samples 4] [--width W]
 
 Each planner runs perceive -> plan -> push -> scrape until the stain is below q_th
 (100 px on the 96 x 96 map, the stop rule), the planner finds nothing to improve, or
@@ -51,6 +51,7 @@ def _one(job: tuple) -> tuple:
             num_samples=args.num_samples,
             depth=args.depth,
             child_samples=args.child_samples,
+            width=args.width,
             seed=task.seed,
         )
     else:
@@ -128,6 +129,9 @@ def main() -> None:
     p.add_argument(
         "--child_samples", type=int, default=4, help="--select proxy: strokes per state at depth 2"
     )
+    p.add_argument(
+        "--width", type=int, default=None, help="--select proxy: first strokes expanded (beam)"
+    )
     args = p.parse_args()
 
     print(machine_line())
@@ -204,7 +208,8 @@ def main() -> None:
 def _policy_label(args) -> str:
     if args.select != "proxy":
         return f"policy K={args.num_samples}"
-    return f"policy K={args.num_samples} proxy-scored, depth {args.depth}"
+    beam = "" if args.width is None else f", width {args.width}"
+    return f"policy K={args.num_samples} proxy-scored, depth {args.depth}{beam}"
 
 
 def _policy_table(results: list, args, wall: float) -> None:

@@ -26,7 +26,9 @@ not the paper's method (the paper runs one policy sample); it is measured beside
 Cost per plan: one rebuild plus ``num_samples x (1 + child_samples)`` simulated pushes
 at depth 2 (40 at the defaults; median 1.7 s for the first plan of 6 complex layouts on
 the idle 2-core machine), ``num_samples`` at depth 1 (0.42 s), against ~10 ms for one
-policy sample.
+policy sample.  ``width=W`` expands only the W first strokes whose own state scores best
+(``num_samples + W x child_samples`` pushes; ``width=3``: 0.52x the default's plan time
+in ``benchmarks/bench_policy_proxy.py``, within noise of its cleaning scores).
 """
 
 from __future__ import annotations
@@ -58,6 +60,8 @@ class ProxyScoredPolicy:
         num_samples: first strokes drawn per plan (K), 1..256.
         depth: pushes looked ahead, 1 or 2.
         child_samples: strokes drawn per expanded state at depth 2, 1..256.
+        width: at depth 2, expand only the ``width`` first strokes whose own simulated
+            state scores best (a beam; None: every first stroke not at the stop rule).
         material: stain material (name or :class:`~pushwiper.sim.Material`) the proxy is
             rebuilt with; None: the bound environment's (:meth:`bind`).
         seed: seeds the policy's noise.
@@ -73,6 +77,7 @@ class ProxyScoredPolicy:
         num_samples: int = 8,
         depth: int = 2,
         child_samples: int = 4,
+        width: int | None = None,
         material=None,
         seed: int | None = None,
         env=None,
@@ -80,7 +85,7 @@ class ProxyScoredPolicy:
         from pushwiper.policy.planner import Planner, _check_num_samples
 
         _check_num_samples(num_samples)
-        _check_num_samples(child_samples)
+        _check_num_samples(child_samples, "child_samples")
         if isinstance(depth, bool) or depth not in (1, 2):
             raise InvalidInputError(f"depth must be 1 or 2, got {depth!r}")
         seed_value(seed)
@@ -88,6 +93,9 @@ class ProxyScoredPolicy:
         self.num_samples = int(num_samples)
         self.depth = int(depth)
         self.child_samples = int(child_samples)
+        if width is not None:
+            _check_num_samples(width, "width")
+        self.width = None if width is None else int(width)
         self.material = material
         self._config = None
         self._capture = None
@@ -133,16 +141,24 @@ class ProxyScoredPolicy:
 
         ref = (int(mask.sum()), max(float(_cost(mask, None, view, MIN_REGION_PX, 8)), 1e-9))
         firsts = self._samples(mask, obs, self.num_samples)
+        lines = [self._simulate(base, Stroke(to_view(a), view.bounds_m), ref) for a in firsts]
+        open_ = [
+            i for i, (twin, _, terminal) in enumerate(lines) if twin is not None and not terminal
+        ]
+        if self.depth == 1:
+            open_ = []
+        elif self.width is not None and len(open_) > self.width:  # the beam: best own scores
+            keep = sorted(open_, key=lambda i: lines[i][1])[: self.width]
+            open_ = sorted(keep)  # expanded in draw order: the same noise as without a beam
+        scores = [np.inf if twin is None else score for twin, score, _ in lines]
+        for i in open_:
+            twin = lines[i][0]
+            for a2 in self._samples(twin.mask(), obs, self.child_samples):
+                _, s2, _ = self._simulate(twin, Stroke(to_view(a2), view.bounds_m), ref)
+                if s2 is not None:
+                    scores[i] = min(scores[i], s2)
         best, best_score = None, np.inf
-        for a in firsts:
-            twin, score, terminal = self._simulate(base, Stroke(to_view(a), view.bounds_m), ref)
-            if twin is None:
-                continue
-            if self.depth == 2 and not terminal:
-                for a2 in self._samples(twin.mask(), obs, self.child_samples):
-                    _, s2, _ = self._simulate(twin, Stroke(to_view(a2), view.bounds_m), ref)
-                    if s2 is not None:
-                        score = min(score, s2)
+        for a, score in zip(firsts, scores, strict=True):
             if score < best_score:
                 best, best_score = a, score
         self.stats["plans"] += 1

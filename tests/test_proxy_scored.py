@@ -116,6 +116,59 @@ def test_a_line_ends_where_solid_pieces_form_one_region():
     assert planner.stats["simulated_strokes"] > 3  # a paste line above q_th goes on
 
 
+def test_a_beam_expands_only_the_best_first_pushes():
+    """``width=1`` at depth 2 by brute force: every first sample is pushed once, only the
+    one whose own state scores best is expanded by ``child_samples`` strokes (drawn in
+    the planner's order), and the lowest value wins; ``width >= K`` is the planner
+    without a beam, to the bit."""
+    from pushwiper.objective import aggregation_cost
+    from pushwiper.policy.planner import Planner
+    from pushwiper.stroke import Stroke
+
+    env = _env(seed=8, layout="complex", material="ketchup")
+    obs = env.observation()
+    k, c = 4, 2
+    full = ProxyScoredPolicy(num_samples=k, child_samples=c, seed=4).bind(env)
+    wide = ProxyScoredPolicy(num_samples=k, child_samples=c, width=k, seed=4).bind(env)
+    np.testing.assert_array_equal(wide.plan(obs).actions, full.plan(obs).actions)
+    assert wide.stats == full.stats
+
+    chosen = ProxyScoredPolicy(num_samples=k, child_samples=c, width=1, seed=4).bind(env)
+    stroke = chosen.plan(obs)
+    pol = Planner(seed=4, num_threads=1)
+    n0 = obs.mask.sum()
+    j0 = aggregation_cost(obs.mask, frame=obs.frame, min_area=MIN_REGION_PX)
+
+    def score(m):
+        j = aggregation_cost(m, frame=obs.frame, min_area=MIN_REGION_PX) if m.any() else 0.0
+        return (m.sum() / n0 + J_WEIGHT * j / j0) / (1 + J_WEIGHT)
+
+    root = StainEnv()
+    root.reset(seed=0, options={"layout": obs.mask, "material": "ketchup"})
+    firsts = pol.sample_strokes(obs.mask, obs.T_base_cap, obs.frame, num_samples=k)
+    lines = []
+    for a in firsts:
+        child = root.clone()
+        _, _, terminal, _, _ = child.step(Stroke(a, obs.frame.bounds_m))
+        lines.append((score(child.mask()), terminal, child))
+    values = [v for v, _, _ in lines]
+    open_ = [i for i, (_, t, _) in enumerate(lines) if not t]
+    assert len(open_) > 1  # the beam leaves some out
+    top = min(open_, key=lambda i: lines[i][0])
+    for a2 in pol.sample_strokes(lines[top][2].mask(), obs.T_base_cap, obs.frame, num_samples=c):
+        grand = lines[top][2].clone()
+        grand.step(Stroke(a2, obs.frame.bounds_m))
+        values[top] = min(values[top], score(grand.mask()))
+    best = int(np.argmin(values))
+    np.testing.assert_allclose(stroke.actions, firsts[best], atol=1e-9)
+    assert stroke.meta["proxy_score"] == pytest.approx(values[best], rel=1e-9)
+    assert chosen.stats["simulated_strokes"] == k + c
+    with pytest.raises(InvalidInputError, match="width"):
+        ProxyScoredPolicy(width=0)
+    with pytest.raises(InvalidInputError, match="child_samples"):
+        ProxyScoredPolicy(child_samples=0)
+
+
 def test_sees_the_mask_only_and_leaves_the_episode_untouched():
     """Two episodes with the same mask but different hidden state (one after a push:
     film, moved volumes, a loaded sponge) get the same stroke for the same noise."""

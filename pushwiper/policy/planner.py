@@ -327,11 +327,11 @@ class Planner:
         return as_array(arr, "p_cap", shape=(7,))
 
 
-def _check_num_samples(num_samples: object) -> None:
+def _check_num_samples(num_samples: object, name: str = "num_samples") -> None:
     if isinstance(num_samples, bool) or not isinstance(num_samples, (int, np.integer)):
-        raise InvalidInputError(f"num_samples must be an integer >= 1, got {num_samples!r}")
+        raise InvalidInputError(f"{name} must be an integer >= 1, got {num_samples!r}")
     if not 1 <= num_samples <= MAX_SAMPLES:
-        raise InvalidInputError(f"num_samples must be in [1, {MAX_SAMPLES}], got {num_samples}")
+        raise InvalidInputError(f"{name} must be in [1, {MAX_SAMPLES}], got {num_samples}")
 
 
 @functools.lru_cache(maxsize=4)
