@@ -20,12 +20,32 @@ def _env(seed=21, layout="complex", material="peanut_butter") -> StainEnv:
     return env
 
 
+def _brute_score(obs):
+    """The teacher's score of a mask relative to ``obs``, from ``aggregation_cost``."""
+    from pushwiper.objective import aggregation_cost
+
+    n0 = obs.mask.sum()
+    j0 = aggregation_cost(obs.mask, frame=obs.frame, min_area=MIN_REGION_PX)
+
+    def score(m):
+        j = aggregation_cost(m, frame=obs.frame, min_area=MIN_REGION_PX) if m.any() else 0.0
+        return (m.sum() / n0 + J_WEIGHT * j / j0) / (1 + J_WEIGHT)
+
+    return score
+
+
+def _rebuilt(obs, material: str) -> StainEnv:
+    """A fresh proxy holding ``obs.mask`` (what policy_proxy plans in)."""
+    root = StainEnv()
+    root.reset(seed=0, options={"layout": obs.mask, "material": material})
+    return root
+
+
 def test_plays_the_best_sample_by_brute_force_in_a_proxy_of_the_mask():
     """Depth 1: the returned stroke is the argmin of the teacher's score over the K
     samples, each pushed here in its own proxy rebuilt from the mask (same noise seed)."""
     from pushwiper.frames import map_actions
     from pushwiper.maskops import resize_mask
-    from pushwiper.objective import aggregation_cost
     from pushwiper.policy.planner import Planner
     from pushwiper.stroke import Stroke
 
@@ -35,16 +55,12 @@ def test_plays_the_best_sample_by_brute_force_in_a_proxy_of_the_mask():
     pol = Planner(seed=3, num_threads=1)
     acts = pol.sample(resize_mask(obs.mask, (96, 96)), pol._state(obs.T_base_cap), 4)
     acts = map_actions(acts, pol.train_frame96, obs.frame.resized((96, 96)))
-    n0 = obs.mask.sum()
-    j0 = aggregation_cost(obs.mask, frame=obs.frame, min_area=MIN_REGION_PX)
+    score = _brute_score(obs)
     scores = []
     for a in acts:
-        twin = StainEnv()
-        twin.reset(seed=0, options={"layout": obs.mask, "material": "peanut_butter"})
+        twin = _rebuilt(obs, "peanut_butter")
         twin.step(Stroke(a, obs.frame.bounds_m))
-        m = twin.mask()
-        j = aggregation_cost(m, frame=obs.frame, min_area=MIN_REGION_PX) if m.any() else 0.0
-        scores.append((m.sum() / n0 + J_WEIGHT * j / j0) / (1 + J_WEIGHT))
+        scores.append(score(twin.mask()))
     best = int(np.argmin(scores))
     np.testing.assert_allclose(chosen.actions, acts[best], atol=1e-9)
     assert chosen.meta["proxy_score"] == pytest.approx(scores[best], rel=1e-9)
@@ -57,7 +73,6 @@ def test_depth_two_values_a_first_push_by_the_best_state_of_its_line():
     in the planner's order of draws); a child at the stop rule is not expanded."""
     from pushwiper.frames import map_actions
     from pushwiper.maskops import resize_mask
-    from pushwiper.objective import aggregation_cost
     from pushwiper.policy.planner import Planner
     from pushwiper.stroke import Stroke
 
@@ -71,15 +86,8 @@ def test_depth_two_values_a_first_push_by_the_best_state_of_its_line():
         a = pol.sample(resize_mask(mask, (96, 96)), pol._state(obs.T_base_cap), k)
         return map_actions(a, pol.train_frame96, f96)
 
-    n0 = obs.mask.sum()
-    j0 = aggregation_cost(obs.mask, frame=obs.frame, min_area=MIN_REGION_PX)
-
-    def score(m):
-        j = aggregation_cost(m, frame=obs.frame, min_area=MIN_REGION_PX) if m.any() else 0.0
-        return (m.sum() / n0 + J_WEIGHT * j / j0) / (1 + J_WEIGHT)
-
-    root = StainEnv()
-    root.reset(seed=0, options={"layout": obs.mask, "material": "ketchup"})
+    score = _brute_score(obs)
+    root = _rebuilt(obs, "ketchup")
     values, expanded = [], 0
     for a in draw(obs.mask, 3):
         child = root.clone()
@@ -121,7 +129,6 @@ def test_a_beam_expands_only_the_best_first_pushes():
     one whose own state scores best is expanded by ``child_samples`` strokes (drawn in
     the planner's order), and the lowest value wins; ``width >= K`` is the planner
     without a beam, to the bit."""
-    from pushwiper.objective import aggregation_cost
     from pushwiper.policy.planner import Planner
     from pushwiper.stroke import Stroke
 
@@ -136,15 +143,8 @@ def test_a_beam_expands_only_the_best_first_pushes():
     chosen = ProxyScoredPolicy(num_samples=k, child_samples=c, width=1, seed=4).bind(env)
     stroke = chosen.plan(obs)
     pol = Planner(seed=4, num_threads=1)
-    n0 = obs.mask.sum()
-    j0 = aggregation_cost(obs.mask, frame=obs.frame, min_area=MIN_REGION_PX)
-
-    def score(m):
-        j = aggregation_cost(m, frame=obs.frame, min_area=MIN_REGION_PX) if m.any() else 0.0
-        return (m.sum() / n0 + J_WEIGHT * j / j0) / (1 + J_WEIGHT)
-
-    root = StainEnv()
-    root.reset(seed=0, options={"layout": obs.mask, "material": "ketchup"})
+    score = _brute_score(obs)
+    root = _rebuilt(obs, "ketchup")
     firsts = pol.sample_strokes(obs.mask, obs.T_base_cap, obs.frame, num_samples=k)
     lines = []
     for a in firsts:
