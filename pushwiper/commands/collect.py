@@ -119,8 +119,9 @@ def collect(
     dagger=None,
     policy=None,
 ) -> dict:
-    """Run a demonstrator (``teacher``: "expert" or "lookahead") on the protocol tasks and
-    write the dataset; returns totals.  Both are deterministic per task, so a resumed
+    """Run a demonstrator (``teacher``: "expert", "lookahead" or "policy_proxy") on the
+    protocol tasks and write the dataset; returns totals.  Each is deterministic per task
+    (policy_proxy is reseeded by the task seed), so a resumed
     run re-collects an unfinished task exactly.  ``capture``: "varied" draws each task's
     capture pose from :data:`~pushwiper.policy.closed_loop.CAPTURE_RANGES`, "fixed" keeps
     the default one.  ``dagger``: a policy checkpoint to roll out while the demonstrator
