@@ -137,7 +137,7 @@ def main() -> int:
         elif args.planner == "policy_proxy":
             from pushwiper.proxy_scored import ProxyScoredPolicy
 
-            # the camera's principal point is off the image centre: handled (same pixels)
+            # a calibrated principal point off the image centre is mapped pixel for pixel
             planner = ProxyScoredPolicy(material=args.material, seed=0)
         else:
             from pushwiper.expert import ExpertPlanner
