@@ -157,15 +157,11 @@ class ProxyScoredPolicy:
                 _, s2, _ = self._simulate(twin, Stroke(to_view(a2), view.bounds_m), ref)
                 if s2 is not None:
                     scores[i] = min(scores[i], s2)
-        best, best_score = None, np.inf
-        for a, score in zip(firsts, scores, strict=True):
-            if score < best_score:
-                best, best_score = a, score
+        # the first lowest; the first sample if every one left the work area in the proxy
+        i = int(np.argmin(scores))
         self.stats["plans"] += 1
-        if best is None:  # every sample left the work area in the proxy: the first one
-            best = firsts[0]
-        meta = {"planner": self.name, "proxy_score": float(best_score)}
-        return Stroke(best, obs.frame.bounds_m, {**meta, "num_samples": self.num_samples})
+        meta = {"planner": self.name, "proxy_score": float(scores[i])}
+        return Stroke(firsts[i], obs.frame.bounds_m, {**meta, "num_samples": self.num_samples})
 
     def _samples(self, mask: np.ndarray, obs, k: int) -> np.ndarray:
         """(k, 16, 3) policy strokes for ``mask`` in metres of ``obs.frame``."""
@@ -190,16 +186,16 @@ class ProxyScoredPolicy:
             )
         if self._config is not None:
             config, capture = self._config, self._capture
+            if tuple(config.image_shape) != tuple(obs.frame.image_shape):
+                raise InvalidInputError(
+                    f"obs.frame's image_shape {obs.frame.image_shape} is not the bound "
+                    f"proxy's {tuple(config.image_shape)}"
+                )
         else:  # an orthographic view of the capture plane, as the proxy's camera
             f = obs.frame
             h, w = f.image_shape
             config = SimConfig(image_shape=(h, w), work_area_m=(w * f.sx, h * f.sy))
             capture = None
-        if tuple(config.image_shape) != tuple(obs.frame.image_shape):
-            raise InvalidInputError(
-                f"obs.frame's image_shape {obs.frame.image_shape} is not the bound proxy's "
-                f"{tuple(config.image_shape)}"
-            )
         env = StainEnv(config)
         options = {"layout": np.asarray(obs.mask, dtype=bool), "material": self.material}
         if capture is not None:
