@@ -66,3 +66,47 @@ def test_config_validation_names_the_field():
     assert c == PolicyConfig()
     with pytest.raises(InvalidInputError, match="unknown keys"):
         PolicyConfig.from_dict({"bogus": 1})
+
+
+def test_encoder_blocks_add_residual_blocks_and_widen_the_receptive_field():
+    """Block 0 is the shipped encoder; each block's two 3x3 convs widen the receptive
+    field of a cell by 4 cells of its level.  Measured by the gradient of one output cell
+    with the GroupNorms (global statistics) replaced by identities."""
+    from pushwiper.policy.model import MaskEncoder, ResBlock2d
+
+    plain, deep = MaskEncoder(PolicyConfig()), MaskEncoder(PolicyConfig(encoder_blocks=1))
+    assert not any(isinstance(m, ResBlock2d) for m in plain.modules())
+    assert sum(isinstance(m, ResBlock2d) for m in deep.modules()) == 3
+
+    def reach(enc) -> int:
+        for m in list(enc.conv.modules()):
+            for child, sub in list(m.named_children()):
+                if isinstance(sub, torch.nn.GroupNorm):
+                    setattr(m, child, torch.nn.Identity())
+        x = torch.zeros(1, 1, 96, 96, requires_grad=True)
+        enc.conv(x + 0.5)[0, :, 6, 6].sum().backward()  # one 12 x 12 cell at the centre
+        cols = (x.grad[0, 0].abs().sum(dim=0) > 0).nonzero()
+        return int(cols.max() - cols.min() + 1)
+
+    torch.manual_seed(0)
+    assert reach(plain) == 17  # 5 + 2 * 2 + 2 * 4: three stride-2 convs
+    assert reach(deep) == 73  # + 2 * 2 * (2 + 4 + 8): a block after each
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"encoder_blocks": -1}, "encoder_blocks must be >= 0"),
+        ({"encoder_blocks": 1.0}, "encoder_blocks must be an integer"),
+        ({"encoder_blocks": True}, "encoder_blocks must be an integer"),
+    ],
+)
+def test_encoder_blocks_is_validated(kwargs, match):
+    with pytest.raises(InvalidInputError, match=match):
+        PolicyConfig(**kwargs)
+
+
+def test_a_config_written_before_the_options_loads_with_their_defaults():
+    d = PolicyConfig().to_dict()
+    del d["encoder_blocks"]
+    assert PolicyConfig.from_dict(d).encoder_blocks == 0

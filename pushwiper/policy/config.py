@@ -48,6 +48,9 @@ class PolicyConfig:
         diffusion_step_embed_dim: sinusoidal timestep embedding width.
         encoder_channels: conv widths of the mask encoder (5x5 then 3x3 convs, each
             with stride 2).
+        encoder_blocks: residual blocks (two 3x3 convs, GroupNorm, Mish) after each
+            stride-2 conv of the mask encoder; 0 (the shipped checkpoint) = none.  Each
+            block widens the receptive field by 4 cells of its level.
         num_keypoints: spatial-softmax keypoints (each gives an expected (u, v)).
         obs_feature_dim: width of the encoded mask feature.
         num_train_timesteps: diffusion steps in training (100).
@@ -65,6 +68,7 @@ class PolicyConfig:
     n_groups: int = 8
     diffusion_step_embed_dim: int = 64
     encoder_channels: tuple[int, ...] = (8, 16, 32)
+    encoder_blocks: int = 0
     num_keypoints: int = 32
     obs_feature_dim: int = 64
     num_train_timesteps: int = 100
@@ -86,6 +90,12 @@ class PolicyConfig:
             "num_inference_steps",
         ):
             _pos_int(getattr(self, name), name)
+        if isinstance(self.encoder_blocks, bool) or not isinstance(self.encoder_blocks, int):
+            raise InvalidInputError(
+                f"encoder_blocks must be an integer >= 0, got {self.encoder_blocks!r}"
+            )
+        if self.encoder_blocks < 0:
+            raise InvalidInputError(f"encoder_blocks must be >= 0, got {self.encoder_blocks}")
         object.__setattr__(self, "image_shape", _pos_ints(self.image_shape, "image_shape"))
         if len(self.image_shape) != 2:
             raise InvalidInputError(f"image_shape must be (H, W), got {self.image_shape}")

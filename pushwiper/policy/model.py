@@ -176,11 +176,30 @@ class SpatialSoftmax(nn.Module):
         return (attention @ self.grid).flatten(1)  # (B, 2K)
 
 
+class ResBlock2d(nn.Module):
+    """x + (3x3 conv -> GroupNorm -> Mish -> 3x3 conv -> GroupNorm), then Mish."""
+
+    def __init__(self, channels: int, n_groups: int) -> None:
+        super().__init__()
+        self.body = nn.Sequential(
+            nn.Conv2d(channels, channels, 3, 1, 1),
+            nn.GroupNorm(n_groups, channels),
+            nn.Mish(),
+            nn.Conv2d(channels, channels, 3, 1, 1),
+            nn.GroupNorm(n_groups, channels),
+        )
+        self.act = nn.Mish()
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.act(x + self.body(x))
+
+
 class MaskEncoder(nn.Module):
     """Small CNN: (B, 1, H, W) mask -> (B, obs_feature_dim).
 
     Every conv halves the resolution (96 -> 48 -> 24 -> 12 for three layers); the head
-    reads the spatial-softmax keypoints (positions) and the mean feature (amount)."""
+    reads the spatial-softmax keypoints (positions) and the mean feature (amount).
+    ``encoder_blocks`` residual blocks follow each stride-2 conv (none by default)."""
 
     def __init__(self, config: PolicyConfig) -> None:
         super().__init__()
@@ -192,6 +211,7 @@ class MaskEncoder(nn.Module):
         for i, c_out in enumerate(chans):
             k, s = (5, 2) if i == 0 else (3, 2)
             layers += [nn.Conv2d(c_in, c_out, k, s, k // 2), nn.GroupNorm(g, c_out), nn.Mish()]
+            layers += [ResBlock2d(c_out, g) for _ in range(config.encoder_blocks)]
             if s == 2:
                 h, w = (h + 1) // 2, (w + 1) // 2
             c_in = c_out
