@@ -4,6 +4,7 @@ Run:  python benchmarks/bench_plan_closed_loop.py [--per_cell 8] [--seed 1]
       [--max_strokes 12] [--num_samples 8] [--teacher lookahead|lookahead_mask|expert]
       [--capture fixed|varied] [--checkpoint DIR] [--jobs 2] [--no_teacher]
       [--select predicted|proxy] [--depth 1|2] [--child_samples 4] [--width W]
+      [--q_th_shape 96,96|full]
 
 Each planner runs perceive -> plan -> push -> scrape until the stain is below q_th
 (100 px on the 96 x 96 map, the stop rule), the planner finds nothing to improve, or
@@ -12,6 +13,9 @@ complex layouts, task seeds ``seed * 100000 + 1000 c + i`` (the shipped checkpoi
 demonstrations use seed block 0, so seed >= 1 is held out).  Prints mean CS per cell,
 the gap, the median strokes and how often the stop rule was reached.  ``--no_teacher``
 runs the policy alone (a minute for ``--per_cell 40``: the way to compare checkpoints).
+``--q_th_shape full`` counts the stop rule on the full-resolution mask instead of the
+96 x 96 map (``SimConfig.q_th_shape``; every planner, the teacher's simulations included,
+then stops by that rule): the comparison as a function of where the stop fires.
 """
 
 from __future__ import annotations
@@ -21,6 +25,8 @@ import statistics
 import time
 
 from _timing import machine_line  # benchmarks/ is on sys.path as a script
+
+from pushwiper.commands._args import stop_map
 
 CELLS = [(m, lay) for m in ("ketchup", "peanut_butter") for lay in ("simple", "complex")]
 
@@ -56,8 +62,15 @@ def _one(job: tuple) -> tuple:
         )
     else:
         planner = _policy(args.checkpoint, task.seed, args.num_samples)
-    r = run_episode(task, planner, max_strokes=args.max_strokes)
-    return name, task, r.cs, len(r.actions), r.stop_reason, r.plan_seconds
+    from pushwiper.sim import SimConfig
+
+    sim_config = SimConfig(q_th_shape=args.q_th_shape)
+    r = run_episode(task, planner, max_strokes=args.max_strokes, sim_config=sim_config)
+    from pushwiper.stop_rule import stop_pixels
+
+    # the stop map (at the episode's stop-rule resolution) before the last push
+    last = stop_pixels(r.masks[-1], args.q_th_shape) if r.masks else None
+    return name, task, r.cs, len(r.actions), r.stop_reason, r.plan_seconds, last
 
 
 def _mask_teacher(seed: int):
@@ -132,6 +145,12 @@ def main() -> None:
     p.add_argument(
         "--width", type=int, default=None, help="--select proxy: first strokes expanded (beam)"
     )
+    p.add_argument(
+        "--q_th_shape",
+        type=stop_map,
+        default=(96, 96),
+        help="H,W of the map the stop rule counts on, or 'full' (the full-resolution mask)",
+    )
     args = p.parse_args()
 
     print(machine_line())
@@ -195,14 +214,32 @@ def main() -> None:
         print(
             f"{mat}: teacher {statistics.mean(t):.1f}, policy {statistics.mean(y):.1f} "
             f"({statistics.mean(y) - statistics.mean(t):+.1f}); median strokes "
-            f"{statistics.median(ts):.1f} / {statistics.median(ys):.1f}"
+            f"{statistics.median(ts):.1f} / {statistics.median(ys):.1f}; stop-map px before "
+            f"the last push {_last_px(rows, 'teacher')} / {_last_px(rows, 'policy')}"
         )
     print(
-        f"\nmax_strokes {args.max_strokes}, held-out seed block {args.seed}, capture "
+        f"\nmax_strokes {args.max_strokes}, held-out seed block {args.seed}, stop rule on "
+        f"{_stop_label(args)}, capture "
         f"{args.capture}, plan median teacher {statistics.median(plan_times['teacher']):.2f} s, "
         f"policy {statistics.median(plan_times['policy']) * 1e3:.0f} ms, "
         f"{args.jobs} job(s), total {wall:.0f} s"
     )
+
+
+def _last_px(rows: list, name: str) -> str:
+    """Median (and share below 120) of the stop-map px the last push started from: the
+    stop rule (< 100 px on the 96 x 96 map) fires during that push, so a start just above
+    100 means the gathering was brought to the threshold before it was ended."""
+    v = [r[6] for r in rows if r[0] == name and r[6] is not None]
+    if not v:
+        return "-"
+    return f"{statistics.median(v):.0f} (< 120: {sum(x < 120 for x in v) / len(v):.0%})"
+
+
+def _stop_label(args) -> str:
+    if args.q_th_shape is None:
+        return "the full-resolution mask"
+    return f"the {args.q_th_shape[0]} x {args.q_th_shape[1]} map"
 
 
 def _policy_label(args) -> str:
@@ -228,12 +265,14 @@ def _policy_table(results: list, args, wall: float) -> None:
         v = [r for r in results if r[1].material == mat]
         print(
             f"{mat}: policy {statistics.mean(r[2] for r in v):.1f}, median strokes "
-            f"{statistics.median(r[3] for r in v):.1f}"
+            f"{statistics.median(r[3] for r in v):.1f}; stop-map px before the last push "
+            f"{_last_px(v, 'policy')}"
         )
     plans = [t for r in results for t in r[5]]
     print(
         f"\ncheckpoint {args.checkpoint or 'shipped'}, max_strokes {args.max_strokes}, held-out "
-        f"seed block {args.seed}, capture {args.capture}, plan median "
+        f"seed block {args.seed}, stop rule on {_stop_label(args)}, capture {args.capture}, "
+        "plan median "
         f"{statistics.median(plans) * 1e3:.0f} ms, {args.jobs} job(s), total {wall:.0f} s"
     )
 

@@ -31,6 +31,7 @@ from pushwiper._validate import positive
 from pushwiper.errors import InvalidInputError
 from pushwiper.frames import CaptureFrame, default_capture_pose
 from pushwiper.paper import CURVED_TRIALS_PER_MATERIAL, FORCE_SETPOINT_N, Q_TH_PX, TABLE_II_CURVED
+from pushwiper.stop_rule import Q_TH_SHAPE
 
 SURFACE_KINDS = ("convex", "concave")
 #: Also accepted by :func:`curved_surface` / :func:`curved_table`: the flat control case.
@@ -194,6 +195,7 @@ def run_trial(
     radius_m: float = 0.5,
     max_strokes: int = 25,
     q_th_px: int = Q_TH_PX,
+    q_th_shape: tuple[int, int] | None = Q_TH_SHAPE,
     post_process: bool = False,
     run_dir: str | Path | None = None,
 ):
@@ -216,6 +218,7 @@ def run_trial(
         ex,
         planner,
         q_th_px=q_th_px,
+        q_th_shape=q_th_shape,
         max_strokes=max_strokes,
         post_process=post_process,
         run_dir=run_dir,
@@ -236,6 +239,7 @@ def curved_table(
     radius_m: float = 0.5,
     max_strokes: int = 25,
     q_th_px: int = Q_TH_PX,
+    q_th_shape: tuple[int, int] | None = Q_TH_SHAPE,
     post_process: bool = False,
     run_root: str | Path | None = None,
     progress=None,
@@ -253,7 +257,8 @@ def curved_table(
         seed: base seed; trial ``i`` uses layout seed ``seed + i`` (the same layouts on
             both surfaces and for both materials).
         radius_m: cylinder radius [m].
-        max_strokes, q_th_px, post_process: passed to :func:`pushwiper.runner.clean`.
+        max_strokes, q_th_px, q_th_shape, post_process: passed to
+            :func:`pushwiper.runner.clean`.
         run_root: if given, every trial logs a run folder under it.
         progress: optional callable ``(surface, material, trial, result, stats)``.
     """
@@ -283,6 +288,7 @@ def curved_table(
                     radius_m=radius_m,
                     max_strokes=max_strokes,
                     q_th_px=q_th_px,
+                    q_th_shape=q_th_shape,
                     post_process=post_process,
                     run_dir=run_dir,
                 )
@@ -303,6 +309,7 @@ def curved_table(
         "radius_m": radius_m,
         "max_strokes": max_strokes,
         "q_th_px": q_th_px,
+        "q_th_shape": None if q_th_shape is None else list(q_th_shape),
         "post_process": post_process,
     }
     return CurvedTable(cells, settings)

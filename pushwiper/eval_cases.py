@@ -18,6 +18,7 @@ from pushwiper.errors import InvalidInputError
 from pushwiper.paper import Q_TH_PX
 from pushwiper.planning import PUSH_WIPER_PLANNERS
 from pushwiper.sim.materials import TRAINING_MATERIALS
+from pushwiper.stop_rule import Q_TH_SHAPE, check_shape
 
 TABLES = ("main", "unseen", "post", "curved")
 MAIN_METHODS = ("fc", "po", "push_wiper")
@@ -41,6 +42,10 @@ class EvalConfig:
         max_strokes: Push-Wiper's stroke cap per gathering phase.
         max_baseline_trajectories: safety cap on baseline trajectories per case.
         q_th_px: gathering stops below this many stain pixels (paper: 100).
+        q_th_shape: (H, W) of the map the stop rule counts on (default the policy's
+            96 x 96 map, :data:`pushwiper.stop_rule.Q_TH_SHAPE`), or None for the
+            full-resolution mask; the cases' proxies (and so the teacher's simulations)
+            use the same rule.
         push_wiper: planner name for Push-Wiper (``"policy"`` = the shipped checkpoint,
             ``"expert"`` = the scripted demonstrator, ``"teacher"`` = the look-ahead
             teacher of :mod:`pushwiper.teacher`, which simulates its candidates in copies
@@ -64,6 +69,7 @@ class EvalConfig:
     max_strokes: int = 25
     max_baseline_trajectories: int = 60
     q_th_px: int = Q_TH_PX
+    q_th_shape: tuple[int, int] | None = Q_TH_SHAPE
     push_wiper: str = "policy"
     po: str = "po"
     fc: str = "fc"
@@ -82,6 +88,12 @@ class EvalConfig:
         bad = [k for k, _ in overrides if k not in sim_names]
         if bad:
             raise InvalidInputError(f"sim_overrides: unknown SimConfig field(s) {bad}")
+        if any(k in ("q_th_px", "q_th_shape") for k, _ in overrides):
+            raise InvalidInputError(
+                "sim_overrides: set the stop rule with q_th_px / q_th_shape, not through "
+                "sim_overrides (the runner and the proxy must count it the same way)"
+            )
+        object.__setattr__(self, "q_th_shape", check_shape(self.q_th_shape, "q_th_shape"))
         SimConfig(**dict(overrides))  # validates the values
         object.__setattr__(self, "sim_overrides", overrides)
         mat_names = {f.name for f in dc_fields(Material) if f.type == "float"}

@@ -26,13 +26,19 @@ def _fmt_paper(p: tuple[float, float] | None) -> str:
     return "-" if p is None else f"{p[0]:.2f} ± {p[1]:.2f}"
 
 
+def _stop_map(config: EvalConfig) -> str:
+    s = config.q_th_shape
+    return "the full-resolution mask" if s is None else f"the {s[0]} x {s[1]} map"
+
+
 def markdown_tables(summary: dict, config: EvalConfig, curved: dict | None = None) -> str:
     """Markdown: the proxy's tables with the paper's real-robot numbers beside them."""
     lines = [
         "# pushwiper eval: the paper's tables in the proxy",
         "",
         f"Proxy results (this run: seed {config.seed}, {config.trials} trials per cell, "
-        f"Push-Wiper = `{config.push_wiper}`, PO = `{config.po}`). Rows marked *paper* are the "
+        f"Push-Wiper = `{config.push_wiper}`, PO = `{config.po}`, stop rule < {config.q_th_px} "
+        f"px on {_stop_map(config)}). Rows marked *paper* are the "
         "paper's real-robot UR7e numbers, printed for comparison only; the proxy was "
         "calibrated against the paper's FC row alone.",
         "",
@@ -82,7 +88,8 @@ def markdown_tables(summary: dict, config: EvalConfig, curved: dict | None = Non
             f"time is that of its last trajectory within T. Paper: Push-Wiper ~{RUNTIME_S:.0f} s "
             "per trial.",
             "",
-            "| Method | Material | Layout | sim time [s] | strokes | completed (area < q_th at 96 x 96) | wall [s] |",
+            f"| Method | Material | Layout | sim time [s] | strokes | completed (area < q_th on "
+            f"{_stop_map(config)}) | wall [s] |",
             "|---|---|---|---|---|---|---|",
         ]
         for method in MAIN_METHODS:

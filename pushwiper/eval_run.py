@@ -20,6 +20,7 @@ import numpy as np
 from pushwiper.errors import UnknownNameError
 from pushwiper.eval_cases import MAIN_METHODS, Case, EvalConfig, derive_seed
 from pushwiper.paper import Q_TH_PX, RUNTIME_S
+from pushwiper.stop_rule import Q_TH_SHAPE
 
 #: the harness logs under one name, ``pushwiper.evaluation`` (job logs filter on it)
 logger = logging.getLogger("pushwiper.evaluation")
@@ -254,10 +255,12 @@ def make_case_executor(case: Case):
     cfg = case.config
     material: object = case.material
     config = None
-    if cfg.sim_overrides:
+    if cfg.sim_overrides or cfg.q_th_px != Q_TH_PX or cfg.q_th_shape != Q_TH_SHAPE:
         from pushwiper.sim import SimConfig
 
-        config = SimConfig(**dict(cfg.sim_overrides))
+        config = SimConfig(
+            **dict(cfg.sim_overrides), q_th_px=cfg.q_th_px, q_th_shape=cfg.q_th_shape
+        )
     if cfg.material_scales:
         from pushwiper.sim import get_material
 
@@ -298,6 +301,7 @@ def run_case(case: Case, executor_factory: Callable[[Case], object] | None = Non
                 budget_s=None if is_pw else budget,
                 max_strokes=cfg.max_strokes if is_pw else cfg.max_baseline_trajectories,
                 q_th_px=cfg.q_th_px,
+                q_th_shape=cfg.q_th_shape,
                 keep_masks=case.keep_masks,
                 post=is_pw and case.post,
                 method=method,

@@ -107,6 +107,7 @@ def evaluate(
             planner=config.push_wiper,
             max_strokes=config.max_strokes,
             q_th_px=config.q_th_px,
+            q_th_shape=config.q_th_shape,
         )
         curved = {**table.to_dict(), "text": table.format()}
     summary = summarise(results)

@@ -391,3 +391,39 @@ def test_eval_command_quick(tmp_path, capsys):
         r["episodes"]["push_wiper"]["cs"] for r in results
     ]
     assert log[-1]["event"] == "end" and log[-1]["data"]["status"] == "ok"
+
+
+def test_the_stop_rule_resolution_reaches_the_runner_and_the_cases_proxy():
+    """``EvalConfig.q_th_shape`` sets where the stop rule counts, for the runner and for
+    the case's proxy (the teacher's simulations stop by the same rule)."""
+    from pushwiper.eval_cases import Case
+    from pushwiper.eval_run import make_case_executor
+
+    assert EvalConfig().q_th_shape == (96, 96)
+    assert EvalConfig(q_th_shape=[48, 64]).q_th_shape == (48, 64)
+    with pytest.raises(InvalidInputError, match="q_th_shape"):
+        EvalConfig(q_th_shape=(0, 96))
+    with pytest.raises(InvalidInputError, match="not through sim_overrides"):
+        EvalConfig(sim_overrides=(("q_th_shape", None),))
+    for shape in ((96, 96), None):
+        case = Case(
+            "main", "ketchup", "simple", 0, 11, ("push_wiper",), EvalConfig(q_th_shape=shape)
+        )
+        ex = make_case_executor(case)
+        try:
+            assert ex.env.config.q_th_shape == shape
+        finally:
+            ex.close()
+    # the runner: 1,000 px stop the 12 x 16 count at once (64 cells), not the full one
+    ep = _ep(
+        ScriptedExecutor(1000, [(10.0, 900)] * 2), CountingPlanner(), q_th_shape=None, max_strokes=2
+    )
+    assert ep.strokes == 2 and not ep.completed
+
+
+def test_markdown_names_the_stop_rule_resolution():
+    res = [_fake_result({"fc": 10.0, "po": 20.0, "push_wiper": 30.0})]
+    md = markdown_tables(summarise(res), EvalConfig(tables=("main",)))
+    assert "stop rule < 100 px on the 96 x 96 map" in md
+    md = markdown_tables(summarise(res), EvalConfig(tables=("main",), q_th_shape=None))
+    assert "on the full-resolution mask" in md and "96 x 96" not in md

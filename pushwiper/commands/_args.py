@@ -54,3 +54,19 @@ def float_in(lo: float, hi: float, *, open_lo: bool = False) -> Callable[[str], 
 #: ``--seed``: 0 .. 2**32 - 1.
 seed = int_in(0, MAX_SEED)
 seed.__name__ = "seed"
+
+
+def stop_map(text: str) -> tuple[int, int] | None:
+    """``--q_th_shape``: "H,W" (the map the stop rule counts on) or "full" (None)."""
+    if text.strip().lower() == "full":
+        return None
+    try:
+        h, w = (int(v, 10) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected H,W or 'full', got {text!r}") from None
+    if not (1 <= h <= 100_000 and 1 <= w <= 100_000):
+        raise argparse.ArgumentTypeError(f"H and W must be in [1, 100000], got {text!r}")
+    return h, w
+
+
+stop_map.__name__ = "H,W or full"

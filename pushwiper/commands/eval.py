@@ -70,6 +70,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="Push-Wiper stroke cap (default 25; quick 4)",
     )
     parser.add_argument(
+        "--q_th_shape",
+        type=_args.stop_map,
+        default=(96, 96),
+        help="H,W of the map the stop rule (< 100 px) counts on, or 'full' for the "
+        "full-resolution mask (default 96,96: the policy's map)",
+    )
+    parser.add_argument(
         "--resume",
         action="store_true",
         help="reuse the finished cases in --output_dir/cases (same flags) and run the rest",
@@ -88,6 +95,7 @@ def run(args: argparse.Namespace) -> int:
         "jobs": args.jobs,
         "push_wiper": args.push_wiper,
         "po": args.po,
+        "q_th_shape": args.q_th_shape,
     }
     if args.trials is not None:
         overrides["trials"] = args.trials
