@@ -6,7 +6,10 @@ fewer than 100 px left means the stain covered only about 700-1,700 px at the st
 (``100 / (1 - CS/100)``), far fewer than a 480 x 640 camera mask of the same stains
 holds.  The count is therefore taken on a low-resolution map; the most likely one is the
 policy's own 96 x 96 observation map, and that is the default (:data:`Q_TH_SHAPE`).
-``None`` counts on the full-resolution mask.
+``None`` counts on the full-resolution mask.  The proxy's layouts cover a median ~410 px
+of that map, fewer than the paper's implied sizes (~1,600 of a 192 x 192 map), so the
+rule fires early; ``pushwiper eval --q_th_shape H,W|full`` (``EvalConfig.q_th_shape``)
+gives every table under another count (docs/evaluation.md).
 
 The map is made the way the policy makes its observation (area average, a cell is stain
 when more than half of it is): :func:`pushwiper.maskops.resize_mask`.
