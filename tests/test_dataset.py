@@ -395,8 +395,11 @@ def test_lerobot_loads_it_and_iterates_a_batch(tmp_path):
 
 # -- crash safety: a child process killed by PID ---------------------------------------
 CHILD = """
-import sys, time
+import signal, sys, time
 from pathlib import Path
+# Ctrl-C as in a terminal, even when the test run itself was started in the background
+# of a non-interactive shell (which starts it with SIGINT ignored)
+signal.signal(signal.SIGINT, signal.default_int_handler)
 from pushwiper.policy import dataset as D
 mode, ready = sys.argv[2], Path(sys.argv[3])
 

@@ -178,8 +178,11 @@ def test_save_pretrained_round_trip(tmp_path, planners):
         torch.testing.assert_close(saved[k], shipped[k], atol=0, rtol=0)
     a = json.loads((out / "config.json").read_text())
     b = json.loads((fast.checkpoint_dir / "config.json").read_text())
-    for key in ("policy", "normalizer", "capture_frame", "format_version"):
+    for key in ("normalizer", "capture_frame", "format_version"):
         assert a[key] == b[key]
+    # the same network: a field added since the shipped config was written reads as its
+    # default there (encoder_blocks = 0)
+    assert PolicyConfig.from_dict(a["policy"]) == PolicyConfig.from_dict(b["policy"])
     again = Planner.from_pretrained(out, seed=0)
     for k in (1, 4):
         np.testing.assert_array_equal(

@@ -350,6 +350,7 @@ def test_second_ctrl_c_during_the_stop_still_retracts_and_stops_the_script(how):
 
 def test_ctrl_c_during_the_stop_of_a_fault_is_raised_after_the_stop():
     # a fault (force spike) starts the safety stop; a Ctrl-C arrives during servoStop
+    before = signal.getsignal(signal.SIGINT)
     cell = _SecondInterruptCell(
         START,
         stiffness_n_per_m=K_TABLE,
@@ -360,5 +361,5 @@ def test_ctrl_c_during_the_stop_of_a_fault_is_raised_after_the_stop():
     with pytest.raises(KeyboardInterrupt, match="safety stop"):
         ex.execute(push())
     assert _motion_tail(cell) == ["servoStop", "moveL", "stopScript"]
-    # the handler is restored: a later Ctrl-C interrupts normally
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    # the handler is restored: a later Ctrl-C acts as it did before
+    assert signal.getsignal(signal.SIGINT) is before
