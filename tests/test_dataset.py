@@ -514,3 +514,21 @@ def test_an_episode_killed_during_its_commit_keeps_its_results(tmp_path, monkeyp
         ds.arrays().actions[1:], np.stack([a for _, a in pushes]).astype(np.float32)
     )
     check_v3(tmp_path)
+
+
+def test_collect_counts_the_stop_rule_where_it_is_told(tmp_path):
+    """``q_th_shape`` reaches the episodes: on an 8 x 8 map every stain is below 100 px
+    from the start, so the episodes end before a push; on the default map they push."""
+    import json
+
+    from pushwiper.commands.collect import collect
+
+    tiny = collect(tmp_path / "tiny", tasks=2, max_strokes=2, progress=False, q_th_shape=(8, 8))
+    assert tiny["episodes"] == 2 and tiny["pushes"] == 0
+    reasons = [
+        json.loads(e["meta"])["stop_reason"] for e in DemoDataset(tmp_path / "tiny").episodes
+    ]
+    assert reasons == ["q_th", "q_th"]
+    assert collect(tmp_path / "default", tasks=2, max_strokes=2, progress=False)["pushes"] > 0
+    with pytest.raises(InvalidInputError, match="q_th_shape"):
+        collect(tmp_path / "bad", tasks=1, progress=False, q_th_shape=(0, 8))

@@ -64,6 +64,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "episodes are keyed dagger/s<seed>/..., so they join an existing dataset (use a "
         "seed block of their own)",
     )
+    parser.add_argument(
+        "--q_th_shape",
+        type=_args.stop_map,
+        default=(96, 96),
+        help="H,W of the map the episodes' stop rule (< 100 px) counts on, or 'full' "
+        "(default 96,96; the teacher simulates the same rule)",
+    )
     parser.add_argument("--no_progress", action="store_true", help="no progress bar")
 
 
@@ -76,8 +83,10 @@ _POLICIES: dict = {}
 
 def _episode(args: tuple):
     from pushwiper.policy.closed_loop import run_episode
+    from pushwiper.sim import SimConfig
 
-    task, max_strokes, teacher, dagger, policy = args
+    task, max_strokes, teacher, dagger, policy, q_th_shape = args
+    sim_config = SimConfig(q_th_shape=q_th_shape)
     if teacher == "policy_proxy":
         key = ("policy_proxy", policy)
         if key not in _POLICIES:  # one load per worker process
@@ -96,14 +105,16 @@ def _episode(args: tuple):
 
         demonstrator = ExpertPlanner(seed=task.seed)
     if dagger is None:
-        return run_episode(task, demonstrator, max_strokes=max_strokes)
+        return run_episode(task, demonstrator, max_strokes=max_strokes, sim_config=sim_config)
     if dagger not in _POLICIES:  # one load per worker process
         from pushwiper.policy.planner import Planner
 
         _POLICIES[dagger] = Planner(dagger, num_threads=1)
     rollout = _POLICIES[dagger]
     rollout.reset(task.seed)  # the rollout is deterministic per task (resumable)
-    return run_episode(task, rollout, max_strokes=max_strokes, labeler=demonstrator)
+    return run_episode(
+        task, rollout, max_strokes=max_strokes, labeler=demonstrator, sim_config=sim_config
+    )
 
 
 def collect(
@@ -118,6 +129,7 @@ def collect(
     capture: str = "varied",
     dagger=None,
     policy=None,
+    q_th_shape: tuple[int, int] | None = (96, 96),
 ) -> dict:
     """Run a demonstrator (``teacher``: "expert", "lookahead" or "policy_proxy") on the
     protocol tasks and write the dataset; returns totals.  Each is deterministic per task
@@ -128,7 +140,8 @@ def collect(
     labels every visited state (a DAgger round; episode keys ``dagger/<task key>``).
     ``policy``: the checkpoint whose samples ``teacher="policy_proxy"`` scores (None: the
     shipped one); that demonstrator depends on it, so a dataset it writes is one round of
-    self-distillation of that checkpoint."""
+    self-distillation of that checkpoint.  ``q_th_shape``: where the episodes' stop rule
+    counts (:attr:`pushwiper.sim.SimConfig.q_th_shape`; None = the full mask)."""
     from pushwiper.errors import InvalidInputError
     from pushwiper.policy.closed_loop import protocol_tasks
     from pushwiper.policy.dataset import DemoWriter
@@ -138,6 +151,9 @@ def collect(
         raise InvalidInputError(f"teacher must be one of {TEACHERS}, got {teacher!r}")
     if capture not in ("varied", "fixed"):
         raise InvalidInputError(f"capture must be 'varied' or 'fixed', got {capture!r}")
+    from pushwiper.stop_rule import check_shape
+
+    q_th_shape = check_shape(q_th_shape)
     if tasks < 1 or jobs < 1 or max_strokes < 1:
         raise InvalidInputError(
             f"tasks, jobs and max_strokes must be >= 1, got {tasks}, {jobs}, {max_strokes}"
@@ -169,7 +185,7 @@ def collect(
         from tqdm import tqdm
 
         bar = tqdm(total=len(todo), desc="collect", unit="task")
-    work = [(t, max_strokes, teacher, dagger, policy) for t in todo]
+    work = [(t, max_strokes, teacher, dagger, policy, q_th_shape) for t in todo]
     if jobs > 1:
         import multiprocessing as mp
 
@@ -242,6 +258,7 @@ def run(args: argparse.Namespace) -> int:
             capture=args.capture,
             dagger=args.dagger,
             policy=args.policy,
+            q_th_shape=args.q_th_shape,
         )
         log.info("collected", extra={"data": totals})
     print(
