@@ -70,3 +70,15 @@ def stop_map(text: str) -> tuple[int, int] | None:
 
 
 stop_map.__name__ = "H,W or full"
+
+
+def add_stop_map_argument(parser: argparse.ArgumentParser) -> None:
+    """``--q_th_shape H,W|full`` (default 96,96): where the stop rule counts."""
+    parser.add_argument(
+        "--q_th_shape",
+        type=stop_map,
+        default=(96, 96),
+        help="H,W of the map the stop rule (< 100 px) counts on, or 'full' for the "
+        "full-resolution mask (default 96,96: the policy's map; the teacher and "
+        "policy_proxy simulate the same rule)",
+    )

@@ -64,13 +64,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "episodes are keyed dagger/s<seed>/..., so they join an existing dataset (use a "
         "seed block of their own)",
     )
-    parser.add_argument(
-        "--q_th_shape",
-        type=_args.stop_map,
-        default=(96, 96),
-        help="H,W of the map the episodes' stop rule (< 100 px) counts on, or 'full' "
-        "(default 96,96; the teacher simulates the same rule)",
-    )
+    _args.add_stop_map_argument(parser)
     parser.add_argument("--no_progress", action="store_true", help="no progress bar")
 
 

@@ -69,13 +69,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="Push-Wiper stroke cap (default 25; quick 4)",
     )
-    parser.add_argument(
-        "--q_th_shape",
-        type=_args.stop_map,
-        default=(96, 96),
-        help="H,W of the map the stop rule (< 100 px) counts on, or 'full' for the "
-        "full-resolution mask (default 96,96: the policy's map)",
-    )
+    _args.add_stop_map_argument(parser)
     parser.add_argument(
         "--resume",
         action="store_true",
