@@ -140,13 +140,12 @@ def collect(
     from pushwiper.policy.closed_loop import protocol_tasks
     from pushwiper.policy.dataset import DemoWriter
     from pushwiper.sim import SimConfig
+    from pushwiper.stop_rule import check_shape
 
     if teacher not in TEACHERS:
         raise InvalidInputError(f"teacher must be one of {TEACHERS}, got {teacher!r}")
     if capture not in ("varied", "fixed"):
         raise InvalidInputError(f"capture must be 'varied' or 'fixed', got {capture!r}")
-    from pushwiper.stop_rule import check_shape
-
     q_th_shape = check_shape(q_th_shape)
     if tasks < 1 or jobs < 1 or max_strokes < 1:
         raise InvalidInputError(
