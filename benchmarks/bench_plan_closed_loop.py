@@ -26,7 +26,8 @@ import time
 
 from _timing import machine_line  # benchmarks/ is on sys.path as a script
 
-from pushwiper.commands._args import stop_map
+from pushwiper.commands._args import add_stop_map_argument
+from pushwiper.stop_rule import describe
 
 CELLS = [(m, lay) for m in ("ketchup", "peanut_butter") for lay in ("simple", "complex")]
 
@@ -37,6 +38,8 @@ def _one(job: tuple) -> tuple:
 
     torch.set_num_threads(1)
     from pushwiper.policy.closed_loop import run_episode
+    from pushwiper.sim import SimConfig
+    from pushwiper.stop_rule import stop_pixels
 
     if name == "teacher":
         if args.teacher == "expert":
@@ -62,12 +65,8 @@ def _one(job: tuple) -> tuple:
         )
     else:
         planner = _policy(args.checkpoint, task.seed, args.num_samples)
-    from pushwiper.sim import SimConfig
-
     sim_config = SimConfig(q_th_shape=args.q_th_shape)
     r = run_episode(task, planner, max_strokes=args.max_strokes, sim_config=sim_config)
-    from pushwiper.stop_rule import stop_pixels
-
     # the stop map (at the episode's stop-rule resolution) before the last push
     last = stop_pixels(r.masks[-1], args.q_th_shape) if r.masks else None
     return name, task, r.cs, len(r.actions), r.stop_reason, r.plan_seconds, last
@@ -145,12 +144,7 @@ def main() -> None:
     p.add_argument(
         "--width", type=int, default=None, help="--select proxy: first strokes expanded (beam)"
     )
-    p.add_argument(
-        "--q_th_shape",
-        type=stop_map,
-        default=(96, 96),
-        help="H,W of the map the stop rule counts on, or 'full' (the full-resolution mask)",
-    )
+    add_stop_map_argument(p)
     args = p.parse_args()
 
     print(machine_line())
@@ -219,7 +213,7 @@ def main() -> None:
         )
     print(
         f"\nmax_strokes {args.max_strokes}, held-out seed block {args.seed}, stop rule on "
-        f"{_stop_label(args)}, capture "
+        f"{describe(args.q_th_shape)}, capture "
         f"{args.capture}, plan median teacher {statistics.median(plan_times['teacher']):.2f} s, "
         f"policy {statistics.median(plan_times['policy']) * 1e3:.0f} ms, "
         f"{args.jobs} job(s), total {wall:.0f} s"
@@ -234,12 +228,6 @@ def _last_px(rows: list, name: str) -> str:
     if not v:
         return "-"
     return f"{statistics.median(v):.0f} (< 120: {sum(x < 120 for x in v) / len(v):.0%})"
-
-
-def _stop_label(args) -> str:
-    if args.q_th_shape is None:
-        return "the full-resolution mask"
-    return f"the {args.q_th_shape[0]} x {args.q_th_shape[1]} map"
 
 
 def _policy_label(args) -> str:
@@ -271,7 +259,7 @@ def _policy_table(results: list, args, wall: float) -> None:
     plans = [t for r in results for t in r[5]]
     print(
         f"\ncheckpoint {args.checkpoint or 'shipped'}, max_strokes {args.max_strokes}, held-out "
-        f"seed block {args.seed}, stop rule on {_stop_label(args)}, capture {args.capture}, "
+        f"seed block {args.seed}, stop rule on {describe(args.q_th_shape)}, capture {args.capture}, "
         "plan median "
         f"{statistics.median(plans) * 1e3:.0f} ms, {args.jobs} job(s), total {wall:.0f} s"
     )

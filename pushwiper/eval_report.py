@@ -14,6 +14,7 @@ import numpy as np
 
 from pushwiper.eval_cases import MAIN_METHODS, METHOD_LABELS, TRAINING_MATERIALS, EvalConfig
 from pushwiper.paper import PAPER, RUNTIME_S
+from pushwiper.stop_rule import describe
 
 
 def _fmt(s: dict | None) -> str:
@@ -26,11 +27,6 @@ def _fmt_paper(p: tuple[float, float] | None) -> str:
     return "-" if p is None else f"{p[0]:.2f} ± {p[1]:.2f}"
 
 
-def _stop_map(config: EvalConfig) -> str:
-    s = config.q_th_shape
-    return "the full-resolution mask" if s is None else f"the {s[0]} x {s[1]} map"
-
-
 def markdown_tables(summary: dict, config: EvalConfig, curved: dict | None = None) -> str:
     """Markdown: the proxy's tables with the paper's real-robot numbers beside them."""
     lines = [
@@ -38,7 +34,7 @@ def markdown_tables(summary: dict, config: EvalConfig, curved: dict | None = Non
         "",
         f"Proxy results (this run: seed {config.seed}, {config.trials} trials per cell, "
         f"Push-Wiper = `{config.push_wiper}`, PO = `{config.po}`, stop rule < {config.q_th_px} "
-        f"px on {_stop_map(config)}). Rows marked *paper* are the "
+        f"px on {describe(config.q_th_shape)}). Rows marked *paper* are the "
         "paper's real-robot UR7e numbers, printed for comparison only; the proxy was "
         "calibrated against the paper's FC row alone.",
         "",
@@ -89,7 +85,7 @@ def markdown_tables(summary: dict, config: EvalConfig, curved: dict | None = Non
             "per trial.",
             "",
             f"| Method | Material | Layout | sim time [s] | strokes | completed (area < q_th on "
-            f"{_stop_map(config)}) | wall [s] |",
+            f"{describe(config.q_th_shape)}) | wall [s] |",
             "|---|---|---|---|---|---|---|",
         ]
         for method in MAIN_METHODS:

@@ -20,7 +20,6 @@ import numpy as np
 from pushwiper.errors import UnknownNameError
 from pushwiper.eval_cases import MAIN_METHODS, Case, EvalConfig, derive_seed
 from pushwiper.paper import Q_TH_PX, RUNTIME_S
-from pushwiper.stop_rule import Q_TH_SHAPE
 
 #: the harness logs under one name, ``pushwiper.evaluation`` (job logs filter on it)
 logger = logging.getLogger("pushwiper.evaluation")
@@ -254,13 +253,10 @@ def make_case_executor(case: Case):
 
     cfg = case.config
     material: object = case.material
-    config = None
-    if cfg.sim_overrides or cfg.q_th_px != Q_TH_PX or cfg.q_th_shape != Q_TH_SHAPE:
-        from pushwiper.sim import SimConfig
+    from pushwiper.sim import SimConfig
 
-        config = SimConfig(
-            **dict(cfg.sim_overrides), q_th_px=cfg.q_th_px, q_th_shape=cfg.q_th_shape
-        )
+    # the proxy counts the stop rule as the runner does (the teacher's clones use it)
+    config = SimConfig(**dict(cfg.sim_overrides), q_th_px=cfg.q_th_px, q_th_shape=cfg.q_th_shape)
     if cfg.material_scales:
         from pushwiper.sim import get_material
 

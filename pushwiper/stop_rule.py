@@ -57,6 +57,11 @@ def gathered(mask: np.ndarray, max_regions: int = 1, *, min_area: int = 1) -> bo
     return 1 <= k <= int(max_regions)
 
 
+def describe(shape: tuple[int, int] | None) -> str:
+    """Where a stop-rule count of resolution ``shape`` is taken, in words for reports."""
+    return "the full-resolution mask" if shape is None else f"the {shape[0]} x {shape[1]} map"
+
+
 def check_shape(shape: object, name: str = "q_th_shape") -> tuple[int, int] | None:
     """Validate a stop-rule resolution: None or two integers >= 1 (H, W)."""
     return hw_shape(shape, name, allow_none=True)
