@@ -51,10 +51,12 @@ class Episode:
 def _score(before: np.ndarray, after: np.ndarray, material: str) -> float:
     from pushwiper.mask import cleaning_score, solid_cleaning_score
 
-    if material == "solid":  # K as the detector counts it (specks below its minimum dropped)
+    if material == "solid":  # regions as the detector counts them (its closing, its minimum)
         from pushwiper.mask import DetectorConfig
 
-        return solid_cleaning_score(after, min_area=DetectorConfig.min_area_px)
+        return solid_cleaning_score(
+            after, min_area=DetectorConfig.min_area_px, close_px=DetectorConfig.close_px
+        )
     return cleaning_score(before, after)
 
 

@@ -585,10 +585,15 @@ def cleaning_score(before: np.ndarray, after: np.ndarray) -> float:
     return float((1.0 - np.count_nonzero(a) / np.count_nonzero(b)) * 100.0)
 
 
-def solid_cleaning_score(after: np.ndarray, *, min_area: int = 1) -> float:
+def solid_cleaning_score(after: np.ndarray, *, min_area: int = 1, close_px: int = 0) -> float:
     """CS for solid pieces, which a sponge gathers but cannot remove: 100 if the final
-    mask is exactly one 8-connected region (of at least ``min_area`` px), else 0."""
-    return 100.0 if _components(as_mask(after, "after"), min_area=min_area) == 1 else 0.0
+    mask is exactly one 8-connected region (of at least ``min_area`` px), counted after
+    a closing with an elliptic kernel of ``close_px`` px (0: none; the detector's is
+    :attr:`DetectorConfig.close_px`), else 0."""
+    from pushwiper.maskops import close_gaps
+
+    m = close_gaps(as_mask(after, "after"), close_px)
+    return 100.0 if _components(m, min_area=min_area) == 1 else 0.0
 
 
 def classify_layout(mask: np.ndarray, *, min_area: int = 1) -> Literal["simple", "complex"]:

@@ -116,6 +116,24 @@ def start_overlap(
 # ---------------------------------------------------------------------------------------
 # Kernels: trust their inputs (validated bool mask, float (n, 3) actions)
 # ---------------------------------------------------------------------------------------
+def close_gaps(mask: np.ndarray, kernel_px: int) -> np.ndarray:
+    """Morphological closing of ``mask`` (bool (H, W)) with an elliptic kernel of
+    ``kernel_px`` px, as :func:`pushwiper.mask.detect_stain` closes its mask: gaps
+    narrower than about the kernel between two regions are bridged.  ``kernel_px`` <= 1:
+    the mask unchanged (a copy).  Returns a new bool (H, W) mask."""
+    m = as_mask(mask)
+    if isinstance(kernel_px, bool) or not isinstance(kernel_px, int | np.integer):
+        raise InvalidTypeError(f"kernel_px must be an integer, got {type(kernel_px).__name__}")
+    if kernel_px < 0:
+        raise InvalidInputError(f"kernel_px must be >= 0, got {kernel_px}")
+    if kernel_px <= 1:
+        return m.copy()
+    import cv2
+
+    se = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (int(kernel_px), int(kernel_px)))
+    return cv2.morphologyEx(m.view(np.uint8), cv2.MORPH_CLOSE, se).view(np.bool_)
+
+
 def _resize(m: np.ndarray, shape: tuple[int, int], threshold: float = RESIZE_THRESHOLD):
     """:func:`resize_mask` of a validated bool mask."""
     import cv2

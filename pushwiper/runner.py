@@ -356,8 +356,9 @@ def clean(
         q_th_shape: (H, W) the stop rule counts at (default the policy's 96 x 96 map;
             :mod:`pushwiper.stop_rule` gives the reasoning); None: the full mask.
         stop_regions: also stop gathering (reason ``"gathered"``) once the stain forms at
-            most this many 8-connected regions of at least the detector's minimum area
-            (:func:`pushwiper.stop_rule.gathered`); None: off.  For solid pieces, whose
+            most this many 8-connected regions of at least the detector's minimum area,
+            counted after the detector's closing (:func:`pushwiper.stop_rule.gathered`);
+            None: off.  For solid pieces, whose
             area a sponge cannot shrink, pass ``q_th_px=0, stop_regions=1``.
         max_strokes: stroke cap of the gathering phase.
         time_budget_s: executor seconds available to the gathering phase; a stroke whose

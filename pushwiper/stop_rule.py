@@ -21,7 +21,12 @@ layouts), so a push that moves one disk across a cell boundary can end the gathe
 with five pieces apart.  For them the gathering is done when the pieces form one region,
 the paper's own success rule for solids (Sec. IV-D: "if the final number of connected
 regions is one, the CS is set to 100"): :func:`gathered`, used by
-:func:`pushwiper.runner.clean` through ``stop_regions``.
+:func:`pushwiper.runner.clean` through ``stop_regions``.  Regions are counted as the
+detector sees them, after its closing (:data:`SOLID_CLOSE_PX`, the 7-px kernel of
+:class:`pushwiper.mask.DetectorConfig`).  Each proxy piece collides with its
+circumcircle plus a pixel, so that pieces never overlap, and two pieces pressed together
+keep a gap in the raw mask (nearest pixels 2-5 px apart) that neither a camera nor the
+detector would resolve; counted raw, five disks pushed into one cluster stayed five.
 """
 
 from __future__ import annotations
@@ -36,6 +41,9 @@ from pushwiper.maskops import _resize
 Q_TH_PX = paper.Q_TH_PX
 #: (H, W) of the map the stop rule counts on: the policy's observation map.
 Q_TH_SHAPE: tuple[int, int] = (96, 96)
+#: Kernel [px] of the closing before the solid rule counts regions: the detector's
+#: (:attr:`pushwiper.mask.DetectorConfig.close_px`).
+SOLID_CLOSE_PX = 7
 
 
 def stop_pixels(mask: np.ndarray, shape: tuple[int, int] | None = Q_TH_SHAPE) -> int:
@@ -46,13 +54,18 @@ def stop_pixels(mask: np.ndarray, shape: tuple[int, int] | None = Q_TH_SHAPE) ->
     return int(np.count_nonzero(m if shape is None else _resize(m, shape)))
 
 
-def gathered(mask: np.ndarray, max_regions: int = 1, *, min_area: int = 1) -> bool:
+def gathered(
+    mask: np.ndarray, max_regions: int = 1, *, min_area: int = 1, close_px: int = SOLID_CLOSE_PX
+) -> bool:
     """True when the stain of ``mask`` (bool (H, W)) forms at most ``max_regions``
-    8-connected regions of at least ``min_area`` px (full resolution), and at least one:
-    the stop rule for pieces a sponge cannot shrink (solids)."""
+    8-connected regions of at least ``min_area`` px (full resolution), and at least one,
+    counted after a closing with an elliptic kernel of ``close_px`` px (default the
+    detector's; 0: the mask as it is): the stop rule for pieces a sponge cannot shrink
+    (solids)."""
+    from pushwiper.maskops import close_gaps
     from pushwiper.objective import _components
 
-    m = as_mask(mask)
+    m = close_gaps(as_mask(mask), close_px)
     k = _components(m, min_area=int(min_area))
     return 1 <= k <= int(max_regions)
 

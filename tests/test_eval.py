@@ -157,7 +157,8 @@ def test_stop_rule_counts_at_the_policy_map_resolution():
 class PiecesExecutor(ScriptedExecutor):
     """Solid pieces: ``script`` is (duration_s, regions) per trajectory; the pieces are
     7 x 7 px squares (49 px each, above the detector's 40 px minimum; 245 px for five),
-    set apart or side by side (a merged pile of the same area)."""
+    set apart (13 px between groups: more than the detector's closing bridges) or side by
+    side (a merged pile of the same area)."""
 
     def __init__(self, regions0: int, script: list[tuple[float, int]], pieces: int = 5):
         super().__init__(0, script)
@@ -167,7 +168,7 @@ class PiecesExecutor(ScriptedExecutor):
         m = np.zeros(self.frame.image_shape, bool)
         groups = np.array_split(np.arange(self.pieces), self.regions)
         for g_i, g in enumerate(groups):  # a group: squares side by side in one row
-            r = 1 + 9 * g_i
+            r = 1 + 20 * g_i
             m[r : r + 7, 2 : 2 + 7 * len(g)] = True
         return Observation(m, default_capture_pose(), self.frame, self.t)
 

@@ -189,3 +189,33 @@ def test_geometry_refuses_bad_input_naming_the_argument():
         start_overlap(np.zeros((48, 48), bool), a, f)
     with pytest.raises(InvalidTypeError, match="mask"):
         predict_push(m.astype(np.int64), a, f)
+
+
+# -- close_gaps: the detector's closing ---------------------------------------------------
+
+
+def test_close_gaps_bridges_a_narrow_gap_and_keeps_a_wide_one():
+    """Two squares 2 px apart become one region after the detector's 7-px closing; 12 px
+    apart they stay two; a kernel of 0 or 1 returns the mask unchanged (a copy)."""
+    from pushwiper.maskops import close_gaps
+    from pushwiper.objective import components
+
+    for gap, want in ((2, 1), (4, 1), (12, 2)):
+        m = np.zeros((40, 60), bool)
+        m[10:30, 5:20] = True
+        m[10:30, 20 + gap : 35 + gap] = True
+        assert components(m) == 2
+        out = close_gaps(m, 7)
+        assert components(out) == want, gap
+        assert out[m].all()  # a closing only adds pixels (it is extensive)
+        np.testing.assert_array_equal(close_gaps(out, 7), out)  # and idempotent
+    for k in (0, 1):
+        same = close_gaps(m, k)
+        np.testing.assert_array_equal(same, m)
+        assert same is not m
+    with pytest.raises(InvalidInputError, match="kernel_px"):
+        close_gaps(m, -1)
+    with pytest.raises(InvalidTypeError, match="kernel_px"):
+        close_gaps(m, 7.0)
+    with pytest.raises(InvalidTypeError):
+        close_gaps(m.astype(np.int64), 7)

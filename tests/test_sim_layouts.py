@@ -109,3 +109,13 @@ def test_env_layouts_follow_the_configured_border_and_user_masks_are_kept():
     assert np.array_equal(obs["mask"], edge)
     with pytest.raises(InvalidInputError):
         SimConfig(layout_border_m=0.2)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_solid_layout_starts_apart_as_the_detector_counts(seed):
+    """The five disks stay five regions after the detector's closing: a solid episode
+    never starts gathered."""
+    from pushwiper.stop_rule import gathered
+
+    m = make_layout("solid", seed=seed)
+    assert not gathered(m, 4, min_area=40)

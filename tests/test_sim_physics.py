@@ -326,3 +326,31 @@ def test_components_are_counted_as_the_detector_would():
     info = env._info(m)
     assert components(m) == 5
     assert info["components"] == 1 == components(m, min_area=DetectorConfig.min_area_px)
+
+
+def test_solid_pieces_pushed_together_count_as_one_region_as_the_detector_sees_them():
+    """Two disks pushed into contact: each collides with its circumcircle plus a pixel,
+    so the raw mask keeps a gap between them (nearest pixels 2-5 px apart) (two regions, each piece its own
+    area); counted after the detector's closing, as the solid rule and score count,
+    they are one.  The same disks 20 px apart stay two under either count."""
+    from pushwiper.mask import DetectorConfig, solid_cleaning_score
+    from pushwiper.objective import components
+    from pushwiper.stop_rule import gathered
+
+    env = StainEnv()
+    r = 0.012
+    apart = disk_mask([(-0.02, 0.0), (0.02 + 2 * r, 0.0)], r, env)
+    _, info0 = env.reset(seed=0, options={"layout": apart, "material": "solid"})
+    assert components(env.mask()) == 2 and not gathered(env.mask(), 1, min_area=40)
+    env.step(line_path((-0.12, 0.0), (-0.02 + r, 0.0)))  # push the left disk into the right
+    w = env.world
+    p = w.pos[w.alive]
+    assert np.hypot(*(p[0] - p[1])) == pytest.approx(w.r_col[w.alive].sum(), abs=3e-4)  # touching
+    m = env.mask()
+    assert int(m.sum()) == info0["stain_pixels"]  # no overlap: both keep their area
+    assert components(m) == 2  # the raw render keeps the collision gap
+    assert gathered(m, 1, min_area=40)
+    kw = {"min_area": DetectorConfig.min_area_px}
+    assert solid_cleaning_score(m, close_px=DetectorConfig.close_px, **kw) == 100.0
+    assert solid_cleaning_score(m, **kw) == 0.0  # without the closing: two regions
+    assert not gathered(m, 1, min_area=40, close_px=0)
