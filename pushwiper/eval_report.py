@@ -14,7 +14,7 @@ import numpy as np
 
 from pushwiper.eval_cases import MAIN_METHODS, METHOD_LABELS, TRAINING_MATERIALS, EvalConfig
 from pushwiper.paper import PAPER, RUNTIME_S
-from pushwiper.stop_rule import describe
+from pushwiper.stop_rule import SOLID_CLOSE_PX, describe
 
 
 def _fmt(s: dict | None) -> str:
@@ -117,7 +117,9 @@ def markdown_tables(summary: dict, config: EvalConfig, curved: dict | None = Non
             )
             + " |",
             "",
-            "Solid: CS = 100 iff the final mask is one connected region, else 0.",
+            "Solid: CS = 100 iff the final mask is one connected region (counted after the "
+            f"detector's {SOLID_CLOSE_PX}-px closing, as a camera mask shows touching "
+            "pieces), else 0.",
             "",
         ]
     if "post" in summary:
