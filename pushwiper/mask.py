@@ -31,6 +31,7 @@ import numpy as np
 from pushwiper import paper
 from pushwiper._validate import as_mask, in_range
 from pushwiper.errors import InvalidInputError, InvalidTypeError
+from pushwiper.maskops import close_gaps
 from pushwiper.objective import _components
 
 ColourSpace = Literal["hsv", "lab", "gray"]
@@ -350,7 +351,7 @@ def detect_stain(image_bgr: np.ndarray, config: DetectorConfig | None = None) ->
     if cfg.open_px > 1:
         m = cv2.morphologyEx(m, cv2.MORPH_OPEN, _ellipse(cfg.open_px))
     if cfg.close_px > 1:
-        m = cv2.morphologyEx(m, cv2.MORPH_CLOSE, _ellipse(cfg.close_px))
+        m = close_gaps(m.view(np.bool_), cfg.close_px).view(np.uint8)
     if cfg.max_hole_px > 0:
         m = _fill_holes(m, cfg.max_hole_px)
     out = m.view(np.bool_)
@@ -590,8 +591,6 @@ def solid_cleaning_score(after: np.ndarray, *, min_area: int = 1, close_px: int 
     mask is exactly one 8-connected region (of at least ``min_area`` px), counted after
     a closing with an elliptic kernel of ``close_px`` px (0: none; the detector's is
     :attr:`DetectorConfig.close_px`), else 0."""
-    from pushwiper.maskops import close_gaps
-
     m = close_gaps(as_mask(after, "after"), close_px)
     return 100.0 if _components(m, min_area=min_area) == 1 else 0.0
 
