@@ -234,3 +234,26 @@ def test_a_dagger_episode_executes_the_planner_and_records_the_labels():
         np.testing.assert_array_equal(a, b)  # the same visited states
     short = run_episode(task, ExpertPlanner(seed=7), max_strokes=3, labeler=_Labeler(n=1))
     assert len(short.actions) == 1 and short.stop_reason == "nothing_to_clean"
+
+
+def test_teacher_gathers_two_solid_pieces_into_one_region_as_the_detector_counts():
+    """The solid path end to end: two disks 0.06 m apart; the teacher's lines end at the
+    solid rule (one region after the detector's closing), and playing them gathers the
+    pieces within a few pushes, both pieces keeping their area."""
+    from pushwiper.objective import components
+    from pushwiper.stop_rule import gathered
+
+    env = StainEnv()
+    frame = env.frame
+    rows, cols = np.mgrid[0 : frame.image_shape[0], 0 : frame.image_shape[1]]
+    x, y = (cols - frame.cx) * frame.sx, (rows - frame.cy) * frame.sy
+    m = ((x + 0.03) ** 2 + y**2 <= 0.012**2) | ((x - 0.03) ** 2 + y**2 <= 0.012**2)
+    _, info = env.reset(seed=0, options={"layout": m, "material": "solid"})
+    assert components(env.mask()) == 2 and not gathered(env.mask(), 1, min_area=40)
+    teacher = LookaheadTeacher(env, FAST, seed=0)
+    for _ in range(4):
+        env.step(teacher.plan(env.observation()))
+        if gathered(env.mask(), 1, min_area=40):
+            break
+    assert gathered(env.mask(), 1, min_area=40)
+    assert int(env.mask().sum()) == info["stain_pixels"]  # rigid: no piece shrinks or overlaps
