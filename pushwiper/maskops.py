@@ -119,8 +119,10 @@ def start_overlap(
 def close_gaps(mask: np.ndarray, kernel_px: int) -> np.ndarray:
     """Morphological closing of ``mask`` (bool (H, W)) with an elliptic kernel of
     ``kernel_px`` px, as :func:`pushwiper.mask.detect_stain` closes its mask: gaps
-    narrower than about the kernel between two regions are bridged.  ``kernel_px`` <= 1:
-    the mask unchanged (a copy).  Returns a new bool (H, W) mask."""
+    narrower than about the kernel between two regions are bridged.  A true closing for
+    every kernel size (extensive and idempotent; for odd sizes it equals OpenCV's
+    ``MORPH_CLOSE``).  ``kernel_px`` <= 1: the mask unchanged (a copy).  Returns a new
+    bool (H, W) mask."""
     m = as_mask(mask)
     if isinstance(kernel_px, bool) or not isinstance(kernel_px, int | np.integer):
         raise InvalidTypeError(f"kernel_px must be an integer, got {type(kernel_px).__name__}")
@@ -130,8 +132,16 @@ def close_gaps(mask: np.ndarray, kernel_px: int) -> np.ndarray:
         return m.copy()
     import cv2
 
-    se = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (int(kernel_px), int(kernel_px)))
-    return cv2.morphologyEx(m.view(np.uint8), cv2.MORPH_CLOSE, se).view(np.bool_)
+    k = int(kernel_px)
+    se = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+    # a closing erodes by the offsets it dilated by.  cv2.dilate with kernel K anchored
+    # at a adds the offsets a - b (b in K); cv2.erode tests b - a', so it takes K flipped,
+    # anchored at the mirrored cell.  For odd sizes that is cv2.MORPH_CLOSE; OpenCV's even
+    # ellipses are not symmetric, and MORPH_CLOSE with one can drop stain pixels.
+    a = k // 2
+    grown = cv2.dilate(m.view(np.uint8), se, anchor=(a, a))
+    flipped = np.ascontiguousarray(se[::-1, ::-1])
+    return cv2.erode(grown, flipped, anchor=(k - 1 - a, k - 1 - a)).view(np.bool_)
 
 
 def _resize(m: np.ndarray, shape: tuple[int, int], threshold: float = RESIZE_THRESHOLD):

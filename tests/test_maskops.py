@@ -219,3 +219,27 @@ def test_close_gaps_bridges_a_narrow_gap_and_keeps_a_wide_one():
         close_gaps(m, 7.0)
     with pytest.raises(InvalidTypeError):
         close_gaps(m.astype(np.int64), 7)
+
+
+@settings(max_examples=60, deadline=None)
+@given(arrays(np.bool_, st.tuples(st.integers(1, 24), st.integers(1, 24))), st.integers(0, 9))
+def test_close_gaps_is_extensive_idempotent_and_never_splits_a_region(m, k):
+    """Properties of a morphological closing: it only adds pixels, a second closing
+    changes nothing, and it can join regions but never make more of them; for odd
+    kernels it is OpenCV's MORPH_CLOSE (even ones: OpenCV's ellipse is not symmetric and
+    MORPH_CLOSE can drop pixels: it erases the mask [[0, 1]] with a 2-px kernel)."""
+    import cv2
+
+    from pushwiper.maskops import close_gaps
+    from pushwiper.objective import components
+
+    out = close_gaps(m, k)
+    assert out.shape == m.shape and out.dtype == np.bool_
+    assert out[m].all()
+    if k % 2 == 1 and k > 1:  # odd kernels: OpenCV's own closing, as detect_stain had it
+        se = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+        ref = cv2.morphologyEx(m.view(np.uint8), cv2.MORPH_CLOSE, se).view(np.bool_)
+        np.testing.assert_array_equal(out, ref)
+    np.testing.assert_array_equal(close_gaps(out, k), out)
+    if m.any():
+        assert components(out) <= components(m)
