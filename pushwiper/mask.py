@@ -31,7 +31,7 @@ import numpy as np
 from pushwiper import paper
 from pushwiper._validate import as_mask, in_range
 from pushwiper.errors import InvalidInputError, InvalidTypeError
-from pushwiper.maskops import close_gaps
+from pushwiper.maskops import close_gaps, open_specks
 from pushwiper.objective import _components
 
 ColourSpace = Literal["hsv", "lab", "gray"]
@@ -349,7 +349,7 @@ def detect_stain(image_bgr: np.ndarray, config: DetectorConfig | None = None) ->
             votes += other & 1
         m = (votes >= cfg.min_votes).view(np.uint8)
     if cfg.open_px > 1:
-        m = cv2.morphologyEx(m, cv2.MORPH_OPEN, _ellipse(cfg.open_px))
+        m = open_specks(m.view(np.bool_), cfg.open_px).view(np.uint8)
     if cfg.close_px > 1:
         m = close_gaps(m.view(np.bool_), cfg.close_px).view(np.uint8)
     if cfg.max_hole_px > 0:

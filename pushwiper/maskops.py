@@ -123,7 +123,19 @@ def close_gaps(mask: np.ndarray, kernel_px: int) -> np.ndarray:
     every kernel size (extensive and idempotent; for odd sizes it equals OpenCV's
     ``MORPH_CLOSE``).  ``kernel_px`` <= 1: the mask unchanged (a copy).  Returns a new
     bool (H, W) mask."""
-    m = as_mask(mask)
+    return _morphology(as_mask(mask), kernel_px, close=True)
+
+
+def open_specks(mask: np.ndarray, kernel_px: int) -> np.ndarray:
+    """Morphological opening of ``mask`` (bool (H, W)) with an elliptic kernel of
+    ``kernel_px`` px, as :func:`pushwiper.mask.detect_stain` opens its mask: specks and
+    threads thinner than about the kernel are removed.  A true opening for every kernel
+    size (anti-extensive and idempotent; for odd sizes it equals OpenCV's
+    ``MORPH_OPEN``).  ``kernel_px`` <= 1: the mask unchanged (a copy)."""
+    return _morphology(as_mask(mask), kernel_px, close=False)
+
+
+def _morphology(m: np.ndarray, kernel_px: object, *, close: bool) -> np.ndarray:
     if isinstance(kernel_px, bool) or not isinstance(kernel_px, int | np.integer):
         raise InvalidTypeError(f"kernel_px must be an integer, got {type(kernel_px).__name__}")
     if kernel_px < 0:
@@ -134,14 +146,19 @@ def close_gaps(mask: np.ndarray, kernel_px: int) -> np.ndarray:
 
     k = int(kernel_px)
     se = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
-    # a closing erodes by the offsets it dilated by.  cv2.dilate with kernel K anchored
-    # at a adds the offsets a - b (b in K); cv2.erode tests b - a', so it takes K flipped,
-    # anchored at the mirrored cell.  For odd sizes that is cv2.MORPH_CLOSE; OpenCV's even
-    # ellipses are not symmetric, and MORPH_CLOSE with one can drop stain pixels.
-    a = k // 2
-    grown = cv2.dilate(m.view(np.uint8), se, anchor=(a, a))
+    # the second operation must use the offsets of the first.  cv2.dilate with kernel K
+    # anchored at a adds the offsets a - b (b in K), cv2.erode tests b - a: so the second
+    # takes K flipped, anchored at the mirrored cell.  For odd sizes that is OpenCV's
+    # MORPH_CLOSE / MORPH_OPEN; OpenCV's even ellipses are not symmetric, and those would
+    # drop (closing) or add (opening) stain pixels.
+    a, b = k // 2, k - 1 - k // 2
     flipped = np.ascontiguousarray(se[::-1, ::-1])
-    return cv2.erode(grown, flipped, anchor=(k - 1 - a, k - 1 - a)).view(np.bool_)
+    u8 = m.view(np.uint8)
+    if close:
+        out = cv2.erode(cv2.dilate(u8, se, anchor=(a, a)), flipped, anchor=(b, b))
+    else:
+        out = cv2.dilate(cv2.erode(u8, se, anchor=(a, a)), flipped, anchor=(b, b))
+    return out.view(np.bool_)
 
 
 def _resize(m: np.ndarray, shape: tuple[int, int], threshold: float = RESIZE_THRESHOLD):

@@ -243,3 +243,35 @@ def test_close_gaps_is_extensive_idempotent_and_never_splits_a_region(m, k):
     np.testing.assert_array_equal(close_gaps(out, k), out)
     if m.any():
         assert components(out) <= components(m)
+
+
+@settings(max_examples=60, deadline=None)
+@given(arrays(np.bool_, st.tuples(st.integers(1, 24), st.integers(1, 24))), st.integers(0, 9))
+def test_open_specks_is_anti_extensive_idempotent_and_opencvs_for_odd_kernels(m, k):
+    """Properties of a morphological opening: it only removes pixels and a second
+    opening changes nothing; for odd kernels it is OpenCV's MORPH_OPEN (which, with an
+    even kernel, adds pixels: OpenCV's even ellipses are not symmetric)."""
+    import cv2
+
+    from pushwiper.maskops import open_specks
+
+    out = open_specks(m, k)
+    assert out.shape == m.shape and out.dtype == np.bool_
+    assert not (out & ~m).any()
+    np.testing.assert_array_equal(open_specks(out, k), out)
+    if k % 2 == 1 and k > 1:
+        se = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+        ref = cv2.morphologyEx(m.view(np.uint8), cv2.MORPH_OPEN, se).view(np.bool_)
+        np.testing.assert_array_equal(out, ref)
+
+
+def test_open_specks_removes_a_speck_and_keeps_a_blob():
+    from pushwiper.maskops import open_specks
+
+    m = np.zeros((30, 30), bool)
+    m[5:20, 5:20] = True  # a 15 x 15 blob
+    m[25, 25] = True  # a one-pixel speck
+    out = open_specks(m, 3)
+    assert not out[25, 25] and out[6:19, 6:19].all()
+    with pytest.raises(InvalidInputError, match="kernel_px"):
+        open_specks(m, -2)
