@@ -52,6 +52,12 @@ def _one(job: tuple) -> tuple:
             from pushwiper.teacher import LookaheadTeacher
 
             planner = LookaheadTeacher(seed=task.seed)  # the demonstrator's settings
+    elif args.select == "guard":
+        from pushwiper.guarded_policy import GuardedPolicy
+
+        planner = GuardedPolicy(
+            args.checkpoint, num_samples=args.num_samples, max_left=args.max_left, seed=task.seed
+        )
     elif args.select == "proxy":
         from pushwiper.proxy_scored import ProxyScoredPolicy
 
@@ -132,10 +138,17 @@ def main() -> None:
     p.add_argument("--no_teacher", action="store_true", help="run the policy alone")
     p.add_argument(
         "--select",
-        choices=("predicted", "proxy"),
+        choices=("predicted", "proxy", "guard"),
         default="predicted",
         help="how the policy picks among its K samples: the mask-space predicted J "
-        "(Planner), or one push each in a proxy rebuilt from the mask (ProxyScoredPolicy)",
+        "(Planner), one push each in a proxy rebuilt from the mask (ProxyScoredPolicy), "
+        "or the first that does not end the gathering early in that proxy (GuardedPolicy)",
+    )
+    p.add_argument(
+        "--max_left",
+        type=float,
+        default=0.10,
+        help="--select guard: share of the stain a push may leave when it ends the gathering",
     )
     p.add_argument("--depth", type=int, default=2, help="--select proxy: pushes looked ahead")
     p.add_argument(
@@ -231,6 +244,8 @@ def _last_px(rows: list, name: str) -> str:
 
 
 def _policy_label(args) -> str:
+    if args.select == "guard":
+        return f"policy guarded (<= {args.num_samples} draws, max_left {args.max_left:g})"
     if args.select != "proxy":
         return f"policy K={args.num_samples}"
     beam = "" if args.width is None else f", width {args.width}"

@@ -10,6 +10,8 @@ plan on ``--layouts`` complex layouts (ketchup and peanut butter in turn, task s
 * policy_proxy at its defaults (8 samples, depth 2, 4 children each: up to 40 simulated
   pushes), with a beam of 3 (``width=3``: up to 20), with 4 samples and 2 children (up
   to 12), and at depth 1 (8);
+* the guarded policy (``GuardedPolicy``, policy_guard: up to 4 draws, one simulated push
+  each, the first that does not end the gathering early is played);
 
 with the settings a user gets (the planners' own thread count: one intra-op thread),
 and prints the median per plan, its ratio to the plain policy and to the default, and
@@ -31,6 +33,8 @@ SETTINGS = {
     "K 4, 2 children": {"num_samples": 4, "child_samples": 2},
     "depth 1 (K 8)": {"depth": 1},
 }
+#: GuardedPolicy settings (a ProxyScoredPolicy that stops at the first acceptable draw)
+GUARDED = {"guarded (<= 4 draws)": {}}
 
 
 def main() -> None:
@@ -39,6 +43,7 @@ def main() -> None:
     p.add_argument("--rounds", type=int, default=3, help="alternating rounds")
     args = p.parse_args()
 
+    from pushwiper.guarded_policy import GuardedPolicy
     from pushwiper.policy.planner import Planner
     from pushwiper.proxy_scored import ProxyScoredPolicy
     from pushwiper.sim import StainEnv
@@ -51,6 +56,7 @@ def main() -> None:
         envs.append(env)
     planners = {"plain policy (K 1)": Planner(seed=0, num_threads=None)}
     planners.update({k: ProxyScoredPolicy(seed=0, **kw) for k, kw in SETTINGS.items()})
+    planners.update({k: GuardedPolicy(seed=0, **kw) for k, kw in GUARDED.items()})
     for pl in planners.values():  # warm-up: load, trace, first rebuild
         if isinstance(pl, ProxyScoredPolicy):
             pl.bind(envs[0])
@@ -79,7 +85,7 @@ def main() -> None:
     default = statistics.median(times[default_name])
     print(f"\nfirst plan of {args.layouts} complex layouts x {args.rounds} rounds, medians:")
     print(ratio_line(base_name, base, base_name, base))
-    for name in SETTINGS:
+    for name in (*SETTINGS, *GUARDED):
         t = statistics.median(times[name])
         pl = planners[name]
         sims = pl.stats["simulated_strokes"] / max(pl.stats["plans"], 1)

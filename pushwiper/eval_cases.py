@@ -50,7 +50,9 @@ class EvalConfig:
             ``"expert"`` = the scripted demonstrator, ``"teacher"`` = the look-ahead
             teacher of :mod:`pushwiper.teacher`, which simulates its candidates in copies
             of the case's proxy episode, ``"policy_proxy"`` = the policy's samples scored
-            in a proxy rebuilt from the mask, :mod:`pushwiper.proxy_scored`).
+            in a proxy rebuilt from the mask, :mod:`pushwiper.proxy_scored`,
+            ``"policy_guard"`` = its first sample that does not end the gathering
+            early in that proxy, :mod:`pushwiper.guarded_policy`).
         po: ``"po"`` (the PO checkpoint) or ``"po_synth"`` (the synthesis tool directly).
         fc: planner name of the Full-Cover baseline.
         strip_case: (material, layout, trial) whose masks per step are kept for the strip.

@@ -94,6 +94,10 @@ def make_method_planner(method: str, config: EvalConfig, seed: int):
         from pushwiper.proxy_scored import ProxyScoredPolicy
 
         return ProxyScoredPolicy(seed=seed)  # bound to the case's material in run_case
+    if name == "policy_guard":
+        from pushwiper.guarded_policy import GuardedPolicy
+
+        return GuardedPolicy(seed=seed)  # a ProxyScoredPolicy: bound in run_case
     if name == "teacher":
         from pushwiper.teacher import LookaheadTeacher
 

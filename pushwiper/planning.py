@@ -40,11 +40,12 @@ PLANNERS: dict[str, str] = {
     "fc": "pushwiper.baselines.full_cover:FullCoverPlanner",
     "teacher": "pushwiper.teacher:LookaheadTeacher",
     "policy_proxy": "pushwiper.proxy_scored:ProxyScoredPolicy",
+    "policy_guard": "pushwiper.guarded_policy:GuardedPolicy",
 }
 
 
 #: Planners the evaluation runs as Push-Wiper (``pushwiper eval --push_wiper``).
-PUSH_WIPER_PLANNERS = ("policy", "policy_proxy", "expert", "teacher")
+PUSH_WIPER_PLANNERS = ("policy", "policy_proxy", "policy_guard", "expert", "teacher")
 
 #: The entry-point group planners register in.
 GROUP = "pushwiper.planners"

@@ -24,6 +24,7 @@ def test_builtin_planners_are_entry_points_and_listed(capsys):
     assert set(planner_names()) == {
         "policy",
         "policy_proxy",
+        "policy_guard",
         "expert",
         "teacher",
         "po",
@@ -47,6 +48,8 @@ def test_sim_builds_any_registered_planner_and_binds_the_teacher():
     assert type(make_sim_planner("full_cover", env, 0)).__name__ == "FullCoverPlanner"
     scored = make_sim_planner("policy_proxy", env, seed=3)
     assert scored.material is env.material  # bound to the episode's stain
+    guarded = make_sim_planner("policy_guard", env, seed=3)
+    assert type(guarded).__name__ == "GuardedPolicy" and guarded.material is env.material
     assert type(make_sim_planner("auto", env, 0)).__name__ == "ExpertPlanner"
     assert type(make_sim_planner("inward", env, 0)).__name__ == "InwardPlanner"
 

@@ -1,0 +1,114 @@
+"""The diffusion policy with a one-push guard against ending the gathering early.
+
+Where the plain policy loses its peanut-butter points (docs/policy.md, "Where the plain
+policy's peanut-butter points go"): a third of its first pushes bring the stain below
+the stop rule's threshold in one push while a quarter of it is still on the table, and
+the gathering ends there with a large pile.  :class:`GuardedPolicy` draws policy
+samples one at a time (at most ``num_samples``), pushes each (push + scrape) in a
+proxy rebuilt from the binary mask, as :class:`~pushwiper.proxy_scored.ProxyScoredPolicy`
+does, and plays the first one that does not end the gathering with more than
+``max_left`` of the current stain pixels left; if every draw would, the one that leaves
+the fewest.  Solid pieces keep their area, and for them ending the gathering (the
+pieces forming one region) is the goal: no solid push is refused.
+
+Like ProxyScoredPolicy it reads only what a camera gives (the mask, the capture pose,
+the material's name), so a robot could run it; it is not the paper's one-sample policy,
+which stays the default Push-Wiper planner.  Cost per plan: one rebuild plus 1 to
+``num_samples`` simulated pushes, against ``num_samples`` for ProxyScoredPolicy at
+depth 1 and ``num_samples x (1 + child_samples)`` at depth 2.  Measured in
+docs/policy.md ("Closed loop in the proxy").
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pushwiper._validate import in_range
+from pushwiper.errors import InvalidTypeError, NothingToClean
+from pushwiper.frames import map_actions
+from pushwiper.objective import _cost
+from pushwiper.proxy_scored import MIN_REGION_PX, ProxyScoredPolicy
+from pushwiper.stroke import Stroke
+
+#: Default share of the current stain a push may leave when it ends the gathering.
+MAX_LEFT = 0.10
+
+
+class GuardedPolicy(ProxyScoredPolicy):
+    """Diffusion-policy samples, the first that does not end the gathering early.
+
+    Args:
+        checkpoint_dir: policy checkpoint (None: the shipped one).
+        num_samples: most samples drawn per plan, 1..256.
+        max_left: a paste push that ends the gathering (the stop rule holds after it in
+            the rebuilt proxy) is refused when it leaves more than this fraction of the
+            current stain pixels, in [0, 1] (1: nothing is refused, the plain policy's
+            first sample).
+        material: stain material the proxy is rebuilt with; None: the bound
+            environment's (:meth:`bind`).
+        seed: seeds the policy's noise.
+        env: a StainEnv (or sim executor) to :meth:`bind` to now.
+    """
+
+    name = "policy_guard"
+
+    def __init__(
+        self,
+        checkpoint_dir=None,
+        *,
+        num_samples: int = 4,
+        max_left: float = MAX_LEFT,
+        material=None,
+        seed: int | None = None,
+        env=None,
+    ) -> None:
+        self.max_left = in_range(max_left, "max_left", 0.0, 1.0)
+        super().__init__(
+            checkpoint_dir,
+            num_samples=num_samples,
+            depth=1,
+            material=material,
+            seed=seed,
+            env=env,
+        )
+        self.stats["refused"] = 0
+
+    def plan(self, obs) -> Stroke:
+        """The first policy sample that does not end the gathering early (see the module)."""
+        mask = np.asarray(obs.mask)
+        if mask.dtype != bool:
+            raise InvalidTypeError(f"obs.mask must be a bool array, got {mask.dtype}")
+        if not mask.any():
+            raise NothingToClean("the mask holds no stain pixel: nothing to plan")
+        base = self._rebuild(obs)
+        view = base.frame
+        n_now = int(mask.sum())
+        ref = (n_now, max(float(_cost(mask, None, view, MIN_REGION_PX, 8)), 1e-9))
+        rigid = bool(base.material.rigid)
+        first = fewest = None
+        for k in range(self.num_samples):
+            a = self._samples(mask, obs, 1)[0]
+            first = a if first is None else first
+            a_view = a if view == obs.frame else map_actions(a, obs.frame, view)
+            twin, _, terminal = self._simulate(base, Stroke(a_view, view.bounds_m), ref)
+            if twin is None:  # the proxy refused it (it leaves the work area)
+                continue
+            left = int(np.count_nonzero(twin.mask())) / n_now
+            if rigid or not terminal or left <= self.max_left:
+                return self._stroke(a, obs, k + 1, left)
+            self.stats["refused"] += 1
+            if fewest is None or left < fewest[0]:
+                fewest = (left, a, k + 1)
+        if fewest is None:  # every draw left the work area in the proxy: the first one
+            return self._stroke(first, obs, self.num_samples, None)
+        return self._stroke(fewest[1], obs, self.num_samples, fewest[0])
+
+    def _stroke(self, a: np.ndarray, obs, draws: int, left: float | None) -> Stroke:
+        self.stats["plans"] += 1
+        meta = {"planner": self.name, "draws": int(draws), "max_left": self.max_left}
+        if left is not None:
+            meta["left_in_proxy"] = float(left)
+        return Stroke(a, obs.frame.bounds_m, meta)
+
+
+__all__ = ["MAX_LEFT", "GuardedPolicy"]
