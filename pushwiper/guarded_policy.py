@@ -24,7 +24,6 @@ from __future__ import annotations
 import numpy as np
 
 from pushwiper._validate import in_range
-from pushwiper.errors import InvalidTypeError, NothingToClean
 from pushwiper.frames import map_actions
 from pushwiper.objective import _cost
 from pushwiper.proxy_scored import MIN_REGION_PX, ProxyScoredPolicy
@@ -44,10 +43,7 @@ class GuardedPolicy(ProxyScoredPolicy):
             the rebuilt proxy) is refused when it leaves more than this fraction of the
             current stain pixels, in [0, 1] (1: nothing is refused, the plain policy's
             first sample).
-        material: stain material the proxy is rebuilt with; None: the bound
-            environment's (:meth:`bind`).
-        seed: seeds the policy's noise.
-        env: a StainEnv (or sim executor) to :meth:`bind` to now.
+        material, seed, env: as for :class:`~pushwiper.proxy_scored.ProxyScoredPolicy`.
     """
 
     name = "policy_guard"
@@ -75,11 +71,7 @@ class GuardedPolicy(ProxyScoredPolicy):
 
     def plan(self, obs) -> Stroke:
         """The first policy sample that does not end the gathering early (see the module)."""
-        mask = np.asarray(obs.mask)
-        if mask.dtype != bool:
-            raise InvalidTypeError(f"obs.mask must be a bool array, got {mask.dtype}")
-        if not mask.any():
-            raise NothingToClean("the mask holds no stain pixel: nothing to plan")
+        mask = self._stain_mask(obs)
         base = self._rebuild(obs)
         view = base.frame
         n_now = int(mask.sum())

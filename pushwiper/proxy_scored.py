@@ -125,11 +125,7 @@ class ProxyScoredPolicy:
     # -- the planner protocol ----------------------------------------------------------
     def plan(self, obs) -> Stroke:
         """The policy sample whose simulated line scores lowest (see the module)."""
-        mask = np.asarray(obs.mask)
-        if mask.dtype != bool:
-            raise InvalidTypeError(f"obs.mask must be a bool array, got {mask.dtype}")
-        if not mask.any():
-            raise NothingToClean("the mask holds no stain pixel: nothing to plan")
+        mask = self._stain_mask(obs)
         base = self._rebuild(obs)
         view = base.frame  # the proxy's view: the same pixels as obs.frame
         if view == obs.frame:
@@ -162,6 +158,16 @@ class ProxyScoredPolicy:
         self.stats["plans"] += 1
         meta = {"planner": self.name, "proxy_score": float(scores[i])}
         return Stroke(firsts[i], obs.frame.bounds_m, {**meta, "num_samples": self.num_samples})
+
+    @staticmethod
+    def _stain_mask(obs) -> np.ndarray:
+        """``obs.mask`` checked: a bool array holding stain (NothingToClean if none)."""
+        mask = np.asarray(obs.mask)
+        if mask.dtype != bool:
+            raise InvalidTypeError(f"obs.mask must be a bool array, got {mask.dtype}")
+        if not mask.any():
+            raise NothingToClean("the mask holds no stain pixel: nothing to plan")
+        return mask
 
     def _samples(self, mask: np.ndarray, obs, k: int) -> np.ndarray:
         """(k, 16, 3) policy strokes for ``mask`` in metres of ``obs.frame``."""
