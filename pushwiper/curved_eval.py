@@ -262,8 +262,19 @@ def curved_table(
         run_root: if given, every trial logs a run folder under it.
         progress: optional callable ``(surface, material, trial, result, stats)``.
     """
-    from pushwiper.planning import make_planner
+    import inspect
 
+    from pushwiper.planning import load_planner
+
+    factory = load_planner(planner)
+    if planner == "teacher":
+        raise InvalidInputError(
+            "the look-ahead teacher plans in copies of a flat proxy episode; the curved "
+            "table runs the planners that see only the camera's mask"
+        )
+    # a planner that rebuilds a proxy from the mask (policy_proxy, policy_guard) is told
+    # the stain's material, as a robot would be, and sees the scene through the camera
+    takes_material = "material" in inspect.signature(factory).parameters
     for s in surfaces:
         if s not in SURFACE_KINDS + CONTROL_KINDS:
             raise InvalidInputError(
@@ -278,12 +289,14 @@ def curved_table(
             for i in range(trials):
                 kw = dict(planner_kwargs or {})
                 kw.setdefault("seed", seed + i)
+                if takes_material:
+                    kw.setdefault("material", m)
                 run_dir = None if run_root is None else Path(run_root) / f"{s}_{m}_{i:02d}"
                 res, stats = run_trial(
                     s,
                     m,
                     seed + i,
-                    planner=make_planner(planner, **kw),
+                    planner=factory(**kw),
                     layout=layout,
                     radius_m=radius_m,
                     max_strokes=max_strokes,

@@ -50,3 +50,21 @@ def test_curved_table_validates_its_arguments():
         curved_table(surfaces=("saddle",), trials=1)
     with pytest.raises(InvalidInputError, match="trials"):
         curved_table(trials=0)
+
+
+def test_curved_table_runs_a_planner_that_rebuilds_its_proxy_and_refuses_the_teacher():
+    """policy_guard rebuilds its proxy from the camera's mask and is given the stain's
+    material per trial (it raised 'needs the stain's material' before); the teacher,
+    which plans in copies of a flat episode, is refused with a reason."""
+    pytest.importorskip("torch")
+    table = curved_table(
+        surfaces=("convex",),
+        materials=("peanut_butter",),
+        trials=1,
+        planner="policy_guard",
+        max_strokes=1,
+    )
+    cell = table.cells[("convex", "peanut_butter")]
+    assert cell.strokes == [1] and math.isfinite(cell.cs[0])
+    with pytest.raises(InvalidInputError, match="teacher"):
+        curved_table(surfaces=("convex",), trials=1, planner="teacher")
