@@ -25,8 +25,7 @@ import numpy as np
 
 from pushwiper._validate import in_range
 from pushwiper.frames import map_actions
-from pushwiper.objective import _cost
-from pushwiper.proxy_scored import MIN_REGION_PX, ProxyScoredPolicy
+from pushwiper.proxy_scored import ProxyScoredPolicy
 from pushwiper.stroke import Stroke
 
 #: Default share of the current stain a push may leave when it ends the gathering.
@@ -75,7 +74,7 @@ class GuardedPolicy(ProxyScoredPolicy):
         base = self._rebuild(obs)
         view = base.frame
         n_now = int(mask.sum())
-        ref = (n_now, max(float(_cost(mask, None, view, MIN_REGION_PX, 8)), 1e-9))
+        ref = (n_now, 1.0)  # the teacher's score is not used here: no J of the mask now
         rigid = bool(base.material.rigid)
         first = fewest = None
         for k in range(self.num_samples):
