@@ -35,7 +35,7 @@ import numpy as np
 
 from pushwiper import paper
 from pushwiper._validate import as_mask, hw_shape
-from pushwiper.maskops import _resize
+from pushwiper.maskops import _resize, close_gaps
 
 #: Stop gathering when fewer stain pixels remain (:data:`pushwiper.paper.Q_TH_PX`: 100).
 Q_TH_PX = paper.Q_TH_PX
@@ -62,7 +62,6 @@ def gathered(
     counted after a closing with an elliptic kernel of ``close_px`` px (default the
     detector's; 0: the mask as it is): the stop rule for pieces a sponge cannot shrink
     (solids)."""
-    from pushwiper.maskops import close_gaps
     from pushwiper.objective import _components
 
     m = close_gaps(as_mask(mask), close_px)
