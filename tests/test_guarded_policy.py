@@ -66,16 +66,55 @@ def test_plays_the_first_draw_that_does_not_end_the_gathering_early(seed):
     assert len(picked) > 1
 
 
-def test_solid_pieces_are_never_refused_and_the_episode_is_untouched():
-    """For solids ending the gathering (one region) is the goal: the first draw is played
-    whatever max_left; the bound episode itself never moves."""
-    env = _env(0, layout="solid", material="solid")
+def _solid_brute(obs, k: int, seed: int) -> list[tuple[np.ndarray, float, int]]:
+    """The first ``k`` policy draws on solid pieces, each pushed in its own fresh proxy of
+    the mask: (actions, J after - J before [m], regions after), J and the regions counted
+    after OpenCV's closing with the detector's 7-px ellipse (odd: a true closing)."""
+    import cv2
+
+    from pushwiper.objective import aggregation_cost
+    from pushwiper.policy.planner import Planner
+    from pushwiper.stroke import Stroke
+
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7))
+
+    def closed(m):
+        return cv2.morphologyEx(m.astype(np.uint8), cv2.MORPH_CLOSE, kernel).astype(bool)
+
+    pol = Planner(seed=seed, num_threads=1)
+    out = []
+    for _ in range(k):
+        a = pol.sample_strokes(obs.mask, obs.T_base_cap, obs.frame, num_samples=1)[0]
+        twin = StainEnv()
+        twin.reset(seed=0, options={"layout": obs.mask, "material": "solid"})
+        j0 = aggregation_cost(closed(twin.mask()), frame=obs.frame)
+        twin.step(Stroke(a, obs.frame.bounds_m))
+        after = closed(twin.mask())
+        regions = cv2.connectedComponents(after.astype(np.uint8), connectivity=8)[0] - 1
+        out.append((a, aggregation_cost(after, frame=obs.frame) - j0, regions))
+    return out
+
+
+@pytest.mark.parametrize(("seed", "want"), [(0, 1), (5, 0), (2, 0)])
+def test_solid_pieces_the_first_draw_that_gathers_them(seed, want):
+    """Solid pieces keep their area, so the guard plays the first draw that lowers
+    J = D + lambda K (or joins the pieces into one region), else the one that leaves the
+    lowest J.  Layout 0: draw 1 moves no piece, draw 2 joins two; layout 5: the first
+    draw gathers; layout 2: no draw moves a piece, so the first of the equal ones is
+    played after all 4 were tried.  max_left does not matter for pieces; the bound
+    episode never moves."""
+    env = _env(seed, layout="solid", material="solid")
     obs = env.observation()
     before = env.mask().copy()
-    draws = _brute(obs, "solid", 1, seed=5)
-    stroke = GuardedPolicy(num_samples=4, max_left=0.0, seed=5).bind(env).plan(obs)
-    np.testing.assert_allclose(stroke.actions, draws[0][0], atol=1e-9)
-    assert stroke.meta["draws"] == 1
+    draws = _solid_brute(obs, 4, seed=5)
+    gathers = [dj < 0 or regions == 1 for _, dj, regions in draws]
+    first = next((i for i, g in enumerate(gathers) if g), None)
+    expected = first if first is not None else int(np.argmin([d[1] for d in draws]))
+    assert expected == want  # the layouts cover the three branches
+    for max_left in (0.0, 1.0):
+        stroke = GuardedPolicy(num_samples=4, max_left=max_left, seed=5).bind(env).plan(obs)
+        np.testing.assert_allclose(stroke.actions, draws[want][0], atol=1e-9)
+        assert stroke.meta["draws"] == (want + 1 if first is not None else 4)
     np.testing.assert_array_equal(env.mask(), before)
     assert env.sim_time_s == 0.0
 
