@@ -7,6 +7,7 @@ then the post-processing primitives.  Every step is logged to a run folder that
 
     python examples/01_clean_in_proxy.py                       # policy planner, ketchup
     python examples/01_clean_in_proxy.py --planner expert --material peanut_butter
+    python examples/01_clean_in_proxy.py --planner policy_guard --material solid --layout solid
 """
 
 from __future__ import annotations
@@ -18,7 +19,11 @@ from pathlib import Path
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--planner", default="policy", help="policy | expert | po | fc")
+    ap.add_argument(
+        "--planner",
+        default="policy",
+        help="policy | policy_guard | policy_proxy | expert | po | fc",
+    )
     ap.add_argument("--layout", default="simple", help="simple | complex | solid | a mask PNG")
     ap.add_argument("--material", default="ketchup")
     ap.add_argument("--seed", type=int, default=0)
@@ -31,6 +36,8 @@ def main() -> None:
     from pushwiper.registry import make_executor
     from pushwiper.run_report import load_run, summary_text, write_pictures
     from pushwiper.runner import clean
+    from pushwiper.sim import get_material
+    from pushwiper.stop_rule import clean_kwargs
 
     run_dir = (
         Path(args.output_dir)
@@ -38,14 +45,18 @@ def main() -> None:
     )
     executor = make_executor("sim", seed=args.seed, layout=args.layout, material=args.material)
     planner = make_planner(args.planner, seed=args.seed)
+    if hasattr(planner, "bind"):  # policy_proxy / policy_guard: the stain's material
+        planner.bind(executor)
     t0 = time.perf_counter()
     result = clean(
         executor,
         planner,
         max_strokes=args.max_strokes,
-        post_process=not args.no_post,
+        # solid pieces are gathered, not wiped off (paper Sec. IV-D)
+        post_process=not args.no_post and not get_material(args.material).rigid,
         run_dir=run_dir,
         meta={"layout": args.layout, "material": args.material, "seed": args.seed},
+        **clean_kwargs(args.material),  # solids: done once the pieces form one region
     )
     wall = time.perf_counter() - t0
     run = load_run(run_dir)

@@ -49,14 +49,11 @@ class Episode:
 
 
 def _score(before: np.ndarray, after: np.ndarray, material: str) -> float:
-    from pushwiper.mask import cleaning_score, solid_cleaning_score
+    from pushwiper.mask import cleaning_score
+    from pushwiper.stop_rule import solid_score
 
     if material == "solid":  # regions as the detector counts them (its closing, its minimum)
-        from pushwiper.mask import DetectorConfig
-
-        return solid_cleaning_score(
-            after, min_area=DetectorConfig.min_area_px, close_px=DetectorConfig.close_px
-        )
+        return solid_score(before, after)
     return cleaning_score(before, after)
 
 

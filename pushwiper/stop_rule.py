@@ -69,6 +69,32 @@ def gathered(
     return 1 <= k <= int(max_regions)
 
 
+def solid_score(before: np.ndarray, after: np.ndarray) -> float:
+    """CS of solid pieces, as :func:`pushwiper.runner.clean`'s ``score`` callback: 100 if
+    ``after`` (bool (H, W)) is one region as the detector counts them (its closing and
+    its minimum area, :class:`pushwiper.mask.DetectorConfig`), else 0 (paper Sec. IV-D).
+    ``before`` is not used: pieces keep their area."""
+    from pushwiper.mask import DetectorConfig, solid_cleaning_score
+
+    return solid_cleaning_score(
+        after, min_area=DetectorConfig.min_area_px, close_px=DetectorConfig.close_px
+    )
+
+
+def clean_kwargs(material: object) -> dict:
+    """The stop rule and CS of :func:`pushwiper.runner.clean` for a stain of ``material``
+    (a name of :func:`pushwiper.sim.get_material` or a
+    :class:`~pushwiper.sim.Material`): ``{}`` (the area rule and the paper's CS) for
+    anything a sponge can shrink; for rigid pieces the area rule off, the gathering done
+    once they form one region, and :func:`solid_score`."""
+    from pushwiper.sim.materials import Material, get_material
+
+    mat = material if isinstance(material, Material) else get_material(str(material))
+    if not mat.rigid:
+        return {}
+    return {"q_th_px": 0, "stop_regions": 1, "score": solid_score}
+
+
 def describe(shape: tuple[int, int] | None) -> str:
     """Where a stop-rule count of resolution ``shape`` is taken, in words for reports."""
     return "the full-resolution mask" if shape is None else f"the {shape[0]} x {shape[1]} map"

@@ -57,3 +57,38 @@ def test_sim_builds_any_registered_planner_and_binds_the_teacher():
 def test_sim_runs_the_fc_planner(capsys):
     assert main(["sim", "--planner", "fc", "--strokes", "1", "--layout", "simple"]) == 0
     assert "planner FullCoverPlanner" in capsys.readouterr().out
+
+
+def test_sim_gathers_solid_pieces_by_the_region_rule(capsys):
+    """Five disks cover about the area rule's 100 px, so without the region rule the
+    gathering would end at once; with it the guarded policy pushes until they are one
+    region (seed 1: 7 pushes) and the CS is the solid rule's 100."""
+    argv = ["sim", "--planner", "policy_guard", "--layout", "solid", "--material", "solid"]
+    assert main([*argv, "--seed", "1", "--strokes", "25"]) == 0
+    out = capsys.readouterr().out
+    assert "stop: gathered" in out and out.splitlines()[-1].startswith("CS 100.00")
+    assert out.count("  stroke ") > 1
+
+
+def test_demo_binds_a_planner_that_needs_the_stain(tmp_path, capsys):
+    """The proxy planners read the stain's material from the episode (they used to fail
+    in the demo with "needs the stain's material"); solids stop by the region rule and
+    are not post-processed (a sponge cannot remove them)."""
+    argv = ["demo", "--planner", "policy_guard", "--material", "solid", "--layout", "solid"]
+    rc = main(
+        [
+            *argv,
+            "--seed",
+            "1",
+            "--max_strokes",
+            "25",
+            "--video",
+            "none",
+            "--output_dir",
+            str(tmp_path),
+        ]
+    )
+    assert rc == 0
+    out = capsys.readouterr().out
+    assert "done (gathered)" in out and "CS gathering 100.00" in out
+    assert "CS final" not in out and "stain px     3545 -> 3545\n" in out

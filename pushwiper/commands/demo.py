@@ -4,7 +4,9 @@ The whole Push-Wiper cycle through the same runner that drives a real UR7e: the
 shipped diffusion-policy checkpoint plans each stroke from the 96x96 mask, ASPI turns
 it into a 100 Hz trajectory, the pymunk proxy executes it pressed at 20 N, the sponge is
 scraped, and so on until fewer than 100 stain pixels remain (or the stroke cap); then
-the post-processing primitives (dab, scrape, rinse, squeeze, final wipe).
+the post-processing primitives (dab, scrape, rinse, squeeze, final wipe).  Solid pieces
+(``--material solid``) are gathered until they form one region, and not post-processed:
+a sponge cannot remove them (paper Sec. IV-D).
 
 Writes ``OUTPUT_DIR/run_...`` (every mask, stroke and report; ``pushwiper report`` reads
 it), a video ``OUTPUT_DIR/run_....mp4`` (or ``.gif``) beside it, and prints the cleaning
@@ -14,10 +16,13 @@ score before and after post-processing.  Earlier runs are never overwritten.
 from __future__ import annotations
 
 import argparse
+import logging
 import time
 from pathlib import Path
 
 from pushwiper.commands import _args
+
+log = logging.getLogger(__name__)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -28,7 +33,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--layout", default="complex", help="simple, complex, solid or a mask PNG")
     parser.add_argument("--seed", type=_args.seed, default=0)
-    parser.add_argument("--planner", default="policy", help="policy (default), expert, po or fc")
+    parser.add_argument(
+        "--planner",
+        default="policy",
+        help="a registered planner (pushwiper planners): policy (default), policy_guard, "
+        "policy_proxy, teacher, expert, po or fc",
+    )
     parser.add_argument(
         "--policy.path",
         dest="policy_path",
@@ -58,22 +68,23 @@ def run(args: argparse.Namespace) -> int:
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
 
-    from pushwiper.planning import make_planner
+    from pushwiper.commands.sim import make_sim_planner
     from pushwiper.registry import make_executor
     from pushwiper.run_report import load_run, summary_text, write_pictures
     from pushwiper.runner import clean
     from pushwiper.sim.render import recording_sink
     from pushwiper.sim.video import VideoWriter
+    from pushwiper.stop_rule import clean_kwargs
 
     out = Path(args.output_dir)
     run_dir = (
         out / f"run_{args.material}_{args.layout}_{args.seed}_{time.strftime('%Y%m%d-%H%M%S')}"
     )
     executor = make_executor("sim", seed=args.seed, layout=args.layout, material=args.material)
-    kwargs = {"seed": args.seed}
+    kwargs = {}
     if args.planner == "policy" and args.policy_path:
         kwargs["checkpoint_dir"] = args.policy_path
-    planner = make_planner(args.planner, **kwargs)
+    planner = make_sim_planner(args.planner, executor.env, args.seed, **kwargs)
 
     writer = None
     if args.video != "none":
@@ -83,14 +94,19 @@ def run(args: argparse.Namespace) -> int:
         executor.env.start_recording(
             recording_sink(writer.add, executor.env, title=title), fps=args.fps
         )
+    # solid pieces are gathered, not wiped off (paper Sec. IV-D): no post-processing
+    post = not args.no_post and not executor.env.material.rigid
+    if not args.no_post and not post:
+        log.info("post-processing skipped: a sponge gathers solid pieces but cannot remove them")
     t0 = time.perf_counter()
     try:
         result = clean(
             executor,
             planner,
             max_strokes=args.max_strokes,
-            post_process=not args.no_post,
+            post_process=post,
             run_dir=run_dir,
+            **clean_kwargs(executor.env.material),
             meta={
                 "layout": args.layout,
                 "material": args.material,

@@ -61,8 +61,11 @@ def _planner_names() -> list[str]:
     return planner_names()
 
 
-def make_sim_planner(name: str, env, seed: int):
-    """The planner ``name`` for a ``pushwiper sim`` episode of ``env``."""
+def make_sim_planner(name: str, env, seed: int, **kwargs):
+    """The planner ``name`` for a proxy episode of ``env`` (``pushwiper sim``, ``pushwiper
+    demo``): its seed, the episode for a planner that simulates in copies of it (the
+    teacher) or reads the stain's material from it (policy_proxy, policy_guard), and
+    ``kwargs`` (e.g. ``checkpoint_dir``)."""
     import inspect
 
     from pushwiper.planning import load_planner
@@ -72,7 +75,8 @@ def make_sim_planner(name: str, env, seed: int):
     name = {"auto": "expert", "full_cover": "fc"}.get(name, name)
     factory = load_planner(name)
     params = inspect.signature(factory).parameters
-    kwargs = {"seed": seed} if "seed" in params else {}
+    if "seed" in params:
+        kwargs["seed"] = seed
     if "env" in params:  # a planner that simulates in copies of the episode (teacher)
         kwargs["env"] = env
     return factory(**kwargs)
@@ -123,6 +127,7 @@ def run(args: argparse.Namespace) -> int:
     from pushwiper.sim import StainEnv
     from pushwiper.sim.render import annotate, recording_sink
     from pushwiper.sim.video import VideoWriter
+    from pushwiper.stop_rule import clean_kwargs
 
     env = StainEnv()
     _, info = env.reset(seed=args.seed, options={"layout": args.layout, "material": args.material})
@@ -145,6 +150,7 @@ def run(args: argparse.Namespace) -> int:
             max_strokes=args.strokes,
             time_budget_s=args.budget_s,
             post_process=False,
+            **clean_kwargs(env.material),
         )
     except BaseException:
         if writer:
@@ -152,8 +158,9 @@ def run(args: argparse.Namespace) -> int:
         raise
     for k, (px, t) in enumerate(zip(result.stain_pixels[1:], result.times_s[1:], strict=True), 1):
         print(f"  stroke {k}: {px} px, CS {(1 - px / n0) * 100:.1f}, t {t:.1f} s")
+    rule = " (solid pieces: 100 once they form one region)" if env.material.rigid else ""
     print(
-        f"CS {env.cleaning_score():.2f}  (sim time {env.sim_time_s:.1f} s, stop: "
+        f"CS {result.cs_before_post:.2f}{rule}  (sim time {env.sim_time_s:.1f} s, stop: "
         f"{result.stop_reason})"
     )
     if writer:
