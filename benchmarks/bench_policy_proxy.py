@@ -1,10 +1,11 @@
 """Benchmark ``ProxyScoredPolicy.plan`` (policy_proxy) settings against the plain policy.
 
-Run:  python benchmarks/bench_policy_proxy.py [--layouts 6] [--rounds 3]
+Run:  python benchmarks/bench_policy_proxy.py [--layouts 6] [--rounds 3] [--solid]
 
 In one process and in alternating rounds (so load hits all alike) it times the first
 plan on ``--layouts`` complex layouts (ketchup and peanut butter in turn, task seeds
-100..) with:
+100..; ``--solid``: the five-disk solid layouts, where the guard checks that a push
+lowers J) with:
 
 * the plain shipped policy (one sample, ``Planner.plan``: the baseline);
 * policy_proxy at its defaults (8 samples, depth 2, 4 children each: up to 40 simulated
@@ -41,6 +42,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--layouts", type=int, default=6, help="complex layouts timed per round")
     p.add_argument("--rounds", type=int, default=3, help="alternating rounds")
+    p.add_argument("--solid", action="store_true", help="solid pieces instead of pastes")
     args = p.parse_args()
 
     from pushwiper.guarded_policy import GuardedPolicy
@@ -51,8 +53,9 @@ def main() -> None:
     envs = []
     for i in range(args.layouts):
         env = StainEnv()
-        material = ("ketchup", "peanut_butter")[i % 2]
-        env.reset(seed=100 + i, options={"layout": "complex", "material": material})
+        material = "solid" if args.solid else ("ketchup", "peanut_butter")[i % 2]
+        layout = "solid" if args.solid else "complex"
+        env.reset(seed=100 + i, options={"layout": layout, "material": material})
         envs.append(env)
     planners = {"plain policy (K 1)": Planner(seed=0, num_threads=None)}
     planners.update({k: ProxyScoredPolicy(seed=0, **kw) for k, kw in SETTINGS.items()})
@@ -83,7 +86,8 @@ def main() -> None:
     base = statistics.median(times[base_name])
     default_name = next(iter(SETTINGS))
     default = statistics.median(times[default_name])
-    print(f"\nfirst plan of {args.layouts} complex layouts x {args.rounds} rounds, medians:")
+    kind = "solid" if args.solid else "complex"
+    print(f"\nfirst plan of {args.layouts} {kind} layouts x {args.rounds} rounds, medians:")
     print(ratio_line(base_name, base, base_name, base))
     for name in (*SETTINGS, *GUARDED):
         t = statistics.median(times[name])

@@ -44,6 +44,7 @@ def main() -> None:
         / f"{args.material}_{args.layout}_{args.seed}_{time.strftime('%H%M%S')}"
     )
     executor = make_executor("sim", seed=args.seed, layout=args.layout, material=args.material)
+    rigid = get_material(args.material).rigid
     planner = make_planner(args.planner, seed=args.seed)
     if hasattr(planner, "bind"):  # policy_proxy / policy_guard: the stain's material
         planner.bind(executor)
@@ -53,10 +54,10 @@ def main() -> None:
         planner,
         max_strokes=args.max_strokes,
         # solid pieces are gathered, not wiped off (paper Sec. IV-D)
-        post_process=not args.no_post and not get_material(args.material).rigid,
+        post_process=not args.no_post and not rigid,
         run_dir=run_dir,
         meta={"layout": args.layout, "material": args.material, "seed": args.seed},
-        **clean_kwargs(args.material),  # solids: done once the pieces form one region
+        **clean_kwargs(rigid),  # solids: done once the pieces form one region
     )
     wall = time.perf_counter() - t0
     run = load_run(run_dir)

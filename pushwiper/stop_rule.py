@@ -35,6 +35,7 @@ import numpy as np
 
 from pushwiper import paper
 from pushwiper._validate import as_mask, hw_shape
+from pushwiper.errors import InvalidTypeError
 from pushwiper.maskops import _resize, close_gaps
 
 #: Stop gathering when fewer stain pixels remain (:data:`pushwiper.paper.Q_TH_PX`: 100).
@@ -81,16 +82,14 @@ def solid_score(before: np.ndarray, after: np.ndarray) -> float:
     )
 
 
-def clean_kwargs(material: object) -> dict:
-    """The stop rule and CS of :func:`pushwiper.runner.clean` for a stain of ``material``
-    (a name of :func:`pushwiper.sim.get_material` or a
-    :class:`~pushwiper.sim.Material`): ``{}`` (the area rule and the paper's CS) for
-    anything a sponge can shrink; for rigid pieces the area rule off, the gathering done
-    once they form one region, and :func:`solid_score`."""
-    from pushwiper.sim.materials import Material, get_material
-
-    mat = material if isinstance(material, Material) else get_material(str(material))
-    if not mat.rigid:
+def clean_kwargs(rigid: bool) -> dict:
+    """The stop rule and CS of :func:`pushwiper.runner.clean` for a stain that a sponge
+    can shrink (``rigid=False``: ``{}``, the area rule and the paper's CS) or for rigid
+    pieces (a material's ``rigid``): the area rule off, the gathering done once they
+    form one region, and :func:`solid_score`."""
+    if not isinstance(rigid, bool | np.bool_):
+        raise InvalidTypeError(f"rigid must be a bool, got {type(rigid).__name__}")
+    if not rigid:
         return {}
     return {"q_th_px": 0, "stop_regions": 1, "score": solid_score}
 

@@ -14,7 +14,6 @@ from pushwiper.errors import (
     NothingToClean,
     PushWiperError,
     TrajectoryRefused,
-    UnknownNameError,
 )
 from pushwiper.executor import ExecutionReport, Observation
 from pushwiper.frames import CaptureFrame, default_capture_pose
@@ -500,15 +499,15 @@ def test_stop_regions_ends_the_gathering_when_the_stain_is_one_region():
 
 def test_clean_kwargs_give_solids_the_region_rule_and_their_score():
     """Anything a sponge can shrink keeps the area rule and the paper's CS; rigid pieces
-    (by name or Material) get the region rule, and their CS is 100 only for one region
+    get the region rule, and their CS is 100 only for one region
     as the detector counts it (a 3-px gap closed, a wide one not)."""
     from pushwiper.sim import get_material
     from pushwiper.stop_rule import clean_kwargs, solid_score
 
-    assert clean_kwargs("ketchup") == {} and clean_kwargs(get_material("liquid")) == {}
-    for m in ("solid", get_material("solid")):
-        kw = clean_kwargs(m)
-        assert kw["q_th_px"] == 0 and kw["stop_regions"] == 1 and kw["score"] is solid_score
+    for name in ("ketchup", "peanut_butter", "liquid", "pepper_sauce", "oyster_sauce"):
+        assert clean_kwargs(get_material(name).rigid) == {}
+    kw = clean_kwargs(get_material("solid").rigid)
+    assert kw["q_th_px"] == 0 and kw["stop_regions"] == 1 and kw["score"] is solid_score
     pieces = np.zeros((60, 80), dtype=bool)
     pieces[10:30, 10:30] = True
     pieces[10:30, 33:53] = True  # 3 empty px between: one region to the detector
@@ -516,5 +515,5 @@ def test_clean_kwargs_give_solids_the_region_rule_and_their_score():
     pieces[10:30, 33:53] = False
     pieces[40:58, 60:78] = True  # far apart: two regions
     assert solid_score(pieces, pieces) == 0.0
-    with pytest.raises(UnknownNameError, match="material"):
-        clean_kwargs("jam")
+    with pytest.raises(InvalidTypeError, match="rigid"):
+        clean_kwargs("solid")

@@ -106,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
             max_strokes=args.max_strokes,
             post_process=post,
             run_dir=run_dir,
-            **clean_kwargs(executor.env.material),
+            **clean_kwargs(executor.env.material.rigid),
             meta={
                 "layout": args.layout,
                 "material": args.material,

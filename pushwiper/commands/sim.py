@@ -150,7 +150,7 @@ def run(args: argparse.Namespace) -> int:
             max_strokes=args.strokes,
             time_budget_s=args.budget_s,
             post_process=False,
-            **clean_kwargs(env.material),
+            **clean_kwargs(env.material.rigid),
         )
     except BaseException:
         if writer:
