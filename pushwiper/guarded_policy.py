@@ -97,9 +97,9 @@ class GuardedPolicy(ProxyScoredPolicy):
             if twin is None:  # the proxy refused it (it leaves the work area)
                 continue
             if rigid:  # pieces: the first push that gathers them, else the most gathering
-                j = 0.0 if terminal else self._solid_cost(twin.mask(), view)
+                j = self._solid_cost(twin.mask(), view)
                 if terminal or j < j_now:
-                    return self._stroke(a, obs, k + 1, None)
+                    return self._stroke(a, obs, k + 1, None, j)
                 self.stats["refused"] += 1
                 if best_solid is None or j < best_solid[0]:
                     best_solid = (j, a, k + 1)
@@ -111,7 +111,7 @@ class GuardedPolicy(ProxyScoredPolicy):
             if fewest is None or left < fewest[0]:
                 fewest = (left, a, k + 1)
         if best_solid is not None:
-            return self._stroke(best_solid[1], obs, self.num_samples, None)
+            return self._stroke(best_solid[1], obs, self.num_samples, None, best_solid[0])
         if fewest is None:  # every draw left the work area in the proxy: the first one
             return self._stroke(first, obs, self.num_samples, None)
         return self._stroke(fewest[1], obs, self.num_samples, fewest[0])
@@ -123,11 +123,15 @@ class GuardedPolicy(ProxyScoredPolicy):
 
         return aggregation_cost(close_gaps(mask, SOLID_CLOSE_PX), frame=frame)
 
-    def _stroke(self, a: np.ndarray, obs, draws: int, left: float | None) -> Stroke:
+    def _stroke(
+        self, a: np.ndarray, obs, draws: int, left: float | None, j: float | None = None
+    ) -> Stroke:
         self.stats["plans"] += 1
         meta = {"planner": self.name, "draws": int(draws), "max_left": self.max_left}
         if left is not None:
-            meta["left_in_proxy"] = float(left)
+            meta["left_in_proxy"] = float(left)  # share of the stain pixels left
+        if j is not None:
+            meta["j_in_proxy"] = float(j)  # solid pieces: J [m] after the push
         return Stroke(a, obs.frame.bounds_m, meta)
 
 

@@ -115,6 +115,8 @@ def test_solid_pieces_the_first_draw_that_gathers_them(seed, want):
         stroke = GuardedPolicy(num_samples=4, max_left=max_left, seed=5).bind(env).plan(obs)
         np.testing.assert_allclose(stroke.actions, draws[want][0], atol=1e-9)
         assert stroke.meta["draws"] == (want + 1 if first is not None else 4)
+        j0 = draws[want][1]  # J after - J before; the proxy's J after is reported
+        assert stroke.meta["j_in_proxy"] >= 0.0 and (j0 < 0) == (first is not None)
     np.testing.assert_array_equal(env.mask(), before)
     assert env.sim_time_s == 0.0
 
