@@ -52,6 +52,14 @@ MAX_BASELINE_TRAJECTORIES = 8
 #: The groups of Push-Wiper planners measured together (they share the baselines' budget).
 GROUPS: tuple[tuple[str, ...], ...] = (("policy", "expert"), ("policy_guard",))
 PLANNERS = tuple(p for group in GROUPS for p in group)
+#: Planners whose table runs only with ``-m slow`` (policy_guard's takes ~30-35 s; its
+#: choices are tested against brute force in tests/test_guarded_policy.py).
+SLOW = frozenset({"policy_guard"})
+
+
+def _marks(planner: str) -> list:
+    return [pytest.mark.slow] if planner in SLOW else []
+
 
 #: Mean CS floor [%] per (Push-Wiper planner, material): measured value minus ~12-15.
 FLOORS: dict[tuple[str, str], float] = {
@@ -157,7 +165,7 @@ def tables():
 
 
 @pytest.mark.parametrize("material", MATERIALS)
-@pytest.mark.parametrize("planner", PLANNERS)
+@pytest.mark.parametrize("planner", [pytest.param(p, marks=_marks(p)) for p in PLANNERS])
 def test_push_wiper_stays_above_its_floor(tables, planner, material):
     table = tables(planner)
     pw = _mean(table, material, planner)
@@ -173,7 +181,7 @@ def _lead_cases():
             for base in ("fc", "po"):
                 reason = NOT_AHEAD.get((planner, material, base))
                 marks = [pytest.mark.xfail(strict=True, reason=reason)] if reason else []
-                yield pytest.param(planner, material, base, marks=marks)
+                yield pytest.param(planner, material, base, marks=marks + _marks(planner))
 
 
 @pytest.mark.parametrize(("planner", "material", "baseline"), list(_lead_cases()))
