@@ -56,8 +56,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="Push-Wiper planner: the shipped policy checkpoint, its 8 samples scored in a "
         "proxy rebuilt from the mask (policy_proxy), its first sample (of at most 4) that "
         "does not end the gathering with more than 10%% of the stain left in that proxy "
-        "(for solid pieces: that lowers J = D + lambda K) (policy_guard), the scripted expert, or the look-ahead teacher (beam search in "
-        "copies of the proxy; seconds per step)",
+        "(for solid pieces: that lowers J = D + lambda K) (policy_guard), the scripted "
+        "expert, or the look-ahead teacher (beam search in copies of the proxy; seconds "
+        "per step)",
     )
     parser.add_argument(
         "--po",
