@@ -181,6 +181,7 @@ def run_episode(
     best one for a budgeted baseline, which then runs for ``max(budget_s, horizon_s)``).
     """
     from pushwiper.runner import clean
+    from pushwiper.stop_rule import clean_kwargs
 
     t_wall = time.perf_counter()
     rec = _Recorder(executor, material, keep_masks)
@@ -189,12 +190,13 @@ def run_episode(
         return _score(before, after, material)
 
     solid = material == "solid"  # pieces a sponge cannot shrink: gathered = one region
+    stop = clean_kwargs(solid)  # the runner's rule for them (the score is ``score`` above)
     result = clean(
         rec,
         planner,
-        q_th_px=0 if solid else q_th_px,
+        q_th_px=stop.get("q_th_px", q_th_px),
         q_th_shape=q_th_shape,
-        stop_regions=1 if solid else None,
+        stop_regions=stop.get("stop_regions"),
         max_strokes=max_strokes,
         time_budget_s=None if budget_s is None else max(budget_s, horizon_s),
         post_process=post,
