@@ -1,0 +1,50 @@
+"""scripts/push_outcome_spread.py: the per-source summary against hand arithmetic."""
+
+from __future__ import annotations
+
+import importlib.util
+import statistics
+from pathlib import Path
+
+import pytest
+
+SCRIPT = Path(__file__).resolve().parent.parent / "scripts" / "push_outcome_spread.py"
+
+
+def _load():
+    spec = importlib.util.spec_from_file_location("push_outcome_spread", SCRIPT)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_summary_is_the_mean_over_cases_of_best_minus_mean_sd_and_stop_splits():
+    pos = _load()
+    results = [
+        {"samples": [(50.0, False), (70.0, True), (60.0, False)], "1 mm": [(60.0, False)] * 3},
+        {
+            "samples": [(80.0, True), None, (90.0, True)],
+            "1 mm": [(61.0, False), (59.0, False), None],
+        },
+        {"samples": [None, (10.0, False), None], "1 mm": [None, None, (1.0, True)]},  # < 2 kept
+    ]
+    rows = {r[0]: r[1:] for r in pos.summarise(results)}
+    gain, sd, split, n = rows["samples"]
+    # case 1: best 70 - mean 60 = 10, sd 10, the stop splits; case 2: 90 - 85 = 5, sd 7.07
+    assert n == 2 and split == 1
+    assert gain == pytest.approx(7.5)
+    assert sd == pytest.approx((10.0 + statistics.stdev([80.0, 90.0])) / 2)
+    gain, sd, split, n = rows["1 mm"]
+    assert (n, split) == (2, 0)
+    assert gain == pytest.approx(0.5) and sd == pytest.approx(statistics.stdev([61.0, 59.0]) / 2)
+
+
+@pytest.mark.parametrize(
+    "argv", [["--materials", "mustard"], ["--samples", "1"], ["--jitter_mm", "0"], ["--cases", "0"]]
+)
+def test_bad_arguments_are_refused_by_name(argv, capsys):
+    pos = _load()
+    with pytest.raises(SystemExit):
+        pos.main(argv)
+    err = capsys.readouterr().err
+    assert "--" in err
