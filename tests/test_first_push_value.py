@@ -2,24 +2,13 @@
 
 from __future__ import annotations
 
-import importlib.util
 from argparse import Namespace
-from pathlib import Path
 
 import pytest
 
-SCRIPT = Path(__file__).resolve().parent.parent / "scripts" / "first_push_value.py"
 
-
-def _load():
-    spec = importlib.util.spec_from_file_location("first_push_value", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-def test_table_means_shares_and_best_of_k():
-    fpv = _load()
+def test_table_means_shares_and_best_of_k(load_script):
+    fpv = load_script("first_push_value")
     rows = [
         {"material": "ketchup", "layout": "simple", "teacher": 80.0,
          "samples": [(False, 70.0), (True, 50.0)]},
@@ -34,14 +23,14 @@ def test_table_means_shares_and_best_of_k():
     assert cells == ["ketchup", "2", "70.0", "60.0", "80.0", "0.25, 50.0", "63.3"]
 
 
-def test_one_layout_matches_a_replay_of_its_samples():
+def test_one_layout_matches_a_replay_of_its_samples(load_script):
     pytest.importorskip("torch")
     from pushwiper.policy.closed_loop import Task
     from pushwiper.policy.planner import Planner
     from pushwiper.stop_rule import Q_TH_PX
     from pushwiper.stroke import Stroke
 
-    fpv = _load()
+    fpv = load_script("first_push_value")
     seed = 102003  # a small peanut-butter stain: every sample ends it in one push
     args = Namespace(checkpoint=None, samples=2, max_strokes=3)
     row = fpv._one(("peanut_butter", "simple", seed, args))

@@ -2,24 +2,13 @@
 
 from __future__ import annotations
 
-import importlib.util
 import statistics
-from pathlib import Path
 
 import pytest
 
-SCRIPT = Path(__file__).resolve().parent.parent / "scripts" / "push_outcome_spread.py"
 
-
-def _load():
-    spec = importlib.util.spec_from_file_location("push_outcome_spread", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-def test_summary_is_the_mean_over_cases_of_best_minus_mean_sd_and_stop_splits():
-    pos = _load()
+def test_summary_is_the_mean_over_cases_of_best_minus_mean_sd_and_stop_splits(load_script):
+    pos = load_script("push_outcome_spread")
     results = [
         {"samples": [(50.0, False), (70.0, True), (60.0, False)], "1 mm": [(60.0, False)] * 3},
         {
@@ -42,8 +31,8 @@ def test_summary_is_the_mean_over_cases_of_best_minus_mean_sd_and_stop_splits():
 @pytest.mark.parametrize(
     "argv", [["--materials", "mustard"], ["--samples", "1"], ["--jitter_mm", "0"], ["--cases", "0"]]
 )
-def test_bad_arguments_are_refused_by_name(argv, capsys):
-    pos = _load()
+def test_bad_arguments_are_refused_by_name(argv, capsys, load_script):
+    pos = load_script("push_outcome_spread")
     with pytest.raises(SystemExit):
         pos.main(argv)
     err = capsys.readouterr().err
