@@ -19,7 +19,7 @@ noise; if they spread it far less, samples differ by strategy (where and which w
 push), which a better choice can exploit.
 
     python scripts/push_outcome_spread.py [--cases 20] [--samples 8] [--jitter_mm 1,3]
-        [--materials ketchup,peanut_butter] [--seed 1] [--jobs 2]
+        [--materials ketchup,peanut_butter] [--seed 1] [--jobs 2] [--picture PNG]
 """
 
 from __future__ import annotations
@@ -63,6 +63,7 @@ def case_outcomes(job: tuple) -> dict[str, list[tuple[float, bool] | None]]:
 
     strokes = [planner.plan(obs) for _ in range(samples)]
     out: dict[str, list] = {"samples": [push(s) for s in strokes]}
+    out["_picture"] = [obs.mask, env.frame, [np.asarray(s.actions) for s in strokes]]
     rng = np.random.default_rng(seed)
     first = np.asarray(strokes[0].actions)
     for mm in jitters_mm:
@@ -81,7 +82,7 @@ def case_outcomes(job: tuple) -> dict[str, list[tuple[float, bool] | None]]:
 def summarise(results: list[dict]) -> list[tuple[str, float, float, int, int]]:
     """(source, mean best - mean, mean sd, stop-split cases, cases) per source."""
     rows = []
-    for key in results[0]:
+    for key in (k for k in results[0] if not k.startswith("_")):
         gains, sds, split, n = [], [], 0, 0
         for r in results:
             ok = [o for o in r[key] if o is not None]
@@ -97,6 +98,38 @@ def summarise(results: list[dict]) -> list[tuple[str, float, float, int, int]]:
     return rows
 
 
+def picture(path: str, panels: list[tuple[str, dict]]) -> None:
+    """PNG of each panel's first mask with its policy samples drawn as sponge-centre
+    paths (dot: start), coloured from red (lowest CS after the push) to green (highest),
+    each labelled with that CS (``*``: the stop rule holds after it)."""
+    import cv2
+    import numpy as np
+
+    from pushwiper._io import write_png
+
+    tiles = []
+    for title, case in panels:
+        mask, frame, strokes = case["_picture"]
+        img = np.full((*mask.shape, 3), 255, np.uint8)
+        img[mask] = (150, 150, 150)
+        outcomes = case["samples"]
+        cs = [o[0] for o in outcomes if o is not None]
+        lo, hi = (min(cs), max(cs)) if cs else (0.0, 1.0)
+        for a, o in zip(strokes, outcomes, strict=True):
+            if o is None:
+                continue
+            f = (o[0] - lo) / (hi - lo) if hi > lo else 1.0
+            rgb = (int(220 * (1 - f)), int(170 * f), 40)
+            px = np.round(frame.metres_to_pixels(a[:, :2])).astype(np.int32)
+            cv2.polylines(img, [px], False, rgb, 3, cv2.LINE_AA)
+            cv2.circle(img, tuple(int(v) for v in px[0]), 7, rgb, -1, cv2.LINE_AA)
+            label = f"{o[0]:.0f}{'*' if o[1] else ''}"
+            cv2.putText(img, label, tuple(int(v) + 8 for v in px[-1]), 0, 0.6, rgb, 2)
+        cv2.putText(img, title, (10, 30), 0, 0.8, (0, 0, 0), 2)
+        tiles.append(img)
+    write_png(path, np.hstack(tiles))
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--cases", type=int, default=20, help="cases per material (simple, complex)")
@@ -105,6 +138,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--materials", default="ketchup,peanut_butter")
     p.add_argument("--seed", type=int, default=1, help="held-out task seed block (>= 1)")
     p.add_argument("--jobs", type=int, default=2)
+    p.add_argument(
+        "--picture", default=None, help="PNG path: the first case of each paste, samples drawn"
+    )
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
     materials = [m for m in args.materials.split(",") if m]
@@ -114,6 +150,7 @@ def main(argv: list[str] | None = None) -> int:
     jitters = [float(v) for v in args.jitter_mm.split(",") if v]
     if args.cases < 1 or args.samples < 2 or any(j <= 0 for j in jitters):
         p.error("--cases must be >= 1, --samples >= 2 and every --jitter_mm > 0")
+    panels = []
     print("| material | strokes | best - mean CS | sd of CS | stop split (cases) |")
     print("|---|---|---|---|---|")
     for m in materials:
@@ -125,11 +162,15 @@ def main(argv: list[str] | None = None) -> int:
                 results = pool.map(case_outcomes, jobs, chunksize=1)
         else:
             results = [case_outcomes(j) for j in jobs]
+        panels.append((f"{m}, case 0: CS after one push", results[0]))
         for key, gain, sd, split, n in summarise(results):
             label = (
                 f"{args.samples} policy samples" if key == "samples" else f"sample 1 shifted, {key}"
             )
             print(f"| {m} | {label} | {gain:.1f} | {sd:.1f} | {split} / {n} |")
+    if args.picture:
+        picture(args.picture, panels)
+        print(f"wrote {args.picture}")
     return 0
 
 

@@ -37,3 +37,24 @@ def test_bad_arguments_are_refused_by_name(argv, capsys, load_script):
         pos.main(argv)
     err = capsys.readouterr().err
     assert "--" in err
+
+
+def test_picture_draws_each_panel_side_by_side(tmp_path, load_script):
+    import cv2
+    import numpy as np
+
+    from pushwiper.frames import CaptureFrame
+
+    pos = load_script("push_outcome_spread")
+    mask = np.zeros((120, 160), bool)
+    mask[40:80, 60:100] = True
+    frame = CaptureFrame.orthographic(mask.shape, (0.16, 0.12))
+    line = np.column_stack([np.linspace(-0.05, 0.0, 16), np.zeros(16), np.zeros(16)])
+    case = {"samples": [(10.0, False), (90.0, True)], "_picture": [mask, frame, [line, -line]]}
+    pos.picture(str(tmp_path / "s.png"), [("a", case), ("b", case)])
+    img = cv2.imread(str(tmp_path / "s.png"))
+    assert img.shape == (120, 320, 3)
+    # the stain is grey and the two strokes are drawn in two different colours
+    left = img[:, :160]
+    colours = {tuple(int(c) for c in px) for px in left.reshape(-1, 3)}
+    assert (150, 150, 150) in colours and len(colours) > 4
