@@ -320,6 +320,7 @@ def _strip_wall(results):
     return out
 
 
+@pytest.mark.slow  # 11-15 s; kept out of the default run for CI time
 def test_jobs_1_and_2_give_identical_results():
     """Shipped policy and PO checkpoints (torch sampling) in one process and in two."""
     pytest.importorskip("pymunk")

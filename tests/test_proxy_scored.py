@@ -124,6 +124,7 @@ def test_a_line_ends_where_solid_pieces_form_one_region():
     assert planner.stats["simulated_strokes"] > 3  # a paste line above q_th goes on
 
 
+@pytest.mark.slow  # 11-15 s; kept out of the default run for CI time
 def test_a_beam_expands_only_the_best_first_pushes():
     """``width=1`` at depth 2 by brute force: every first sample is pushed once, only the
     one whose own state scores best is expanded by ``child_samples`` strokes (drawn in
@@ -236,6 +237,7 @@ def test_registered_as_a_planner_and_an_eval_method():
     assert isinstance(planner, ProxyScoredPolicy) and planner.material is None
 
 
+@pytest.mark.slow  # 11-15 s; kept out of the default run for CI time
 def test_collect_records_the_choices_of_policy_proxy(tmp_path):
     """``pushwiper collect --teacher policy_proxy``: the recorded push is the one
     policy_proxy (the shipped policy, seeded by the task) plays on the task's episode."""
