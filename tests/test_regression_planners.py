@@ -52,9 +52,11 @@ MAX_BASELINE_TRAJECTORIES = 8
 #: The groups of Push-Wiper planners measured together (they share the baselines' budget).
 GROUPS: tuple[tuple[str, ...], ...] = (("policy", "expert"), ("policy_guard",))
 PLANNERS = tuple(p for group in GROUPS for p in group)
-#: Planners whose table runs only with ``-m slow`` (policy_guard's takes ~30-35 s; its
-#: choices are tested against brute force in tests/test_guarded_policy.py).
-SLOW = frozenset({"policy_guard"})
+#: Planners whose table runs only with ``-m slow``: all of them since 23 Dec, for CI time
+#: (each table takes 25-35 s on a 2-core machine).  The default run tests the planners'
+#: choices against brute force instead (tests/test_guarded_policy.py,
+#: tests/test_proxy_scored.py, tests/test_teacher.py, tests/test_policy_planner.py).
+SLOW = frozenset(PLANNERS)
 
 
 def _marks(planner: str) -> list:

@@ -105,6 +105,7 @@ def test_registered_as_a_planner_and_an_eval_method():
     assert isinstance(planner, LookaheadTeacher) and planner.env is None
 
 
+@pytest.mark.slow  # ~18-25 s (two default teacher plans); CI time
 def test_collect_records_demonstrations_of_the_lookahead_teacher(tmp_path):
     pytest.importorskip("pyarrow")
     from pushwiper.commands.collect import collect
