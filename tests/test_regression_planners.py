@@ -52,16 +52,11 @@ MAX_BASELINE_TRAJECTORIES = 8
 #: The groups of Push-Wiper planners measured together (they share the baselines' budget).
 GROUPS: tuple[tuple[str, ...], ...] = (("policy", "expert"), ("policy_guard",))
 PLANNERS = tuple(p for group in GROUPS for p in group)
-#: Planners whose table runs only with ``-m slow``: all of them since 23 Dec, for CI time
-#: (each table takes 25-35 s on a 2-core machine).  The default run tests the planners'
-#: choices against brute force instead (tests/test_guarded_policy.py,
-#: tests/test_proxy_scored.py, tests/test_teacher.py, tests/test_policy_planner.py).
-SLOW = frozenset(PLANNERS)
-
-
-def _marks(planner: str) -> list:
-    return [pytest.mark.slow] if planner in SLOW else []
-
+#: The whole suite runs only with ``-m slow`` (since 23 Dec, for CI time: each table takes
+#: 25-35 s on a 2-core machine).  The default run tests the planners' choices against
+#: brute force instead (tests/test_guarded_policy.py, tests/test_proxy_scored.py,
+#: tests/test_teacher.py, tests/test_policy_planner.py).
+pytestmark = pytest.mark.slow
 
 #: Mean CS floor [%] per (Push-Wiper planner, material): measured value minus ~12-15.
 FLOORS: dict[tuple[str, str], float] = {
@@ -167,7 +162,7 @@ def tables():
 
 
 @pytest.mark.parametrize("material", MATERIALS)
-@pytest.mark.parametrize("planner", [pytest.param(p, marks=_marks(p)) for p in PLANNERS])
+@pytest.mark.parametrize("planner", PLANNERS)
 def test_push_wiper_stays_above_its_floor(tables, planner, material):
     table = tables(planner)
     pw = _mean(table, material, planner)
@@ -183,7 +178,7 @@ def _lead_cases():
             for base in ("fc", "po"):
                 reason = NOT_AHEAD.get((planner, material, base))
                 marks = [pytest.mark.xfail(strict=True, reason=reason)] if reason else []
-                yield pytest.param(planner, material, base, marks=marks + _marks(planner))
+                yield pytest.param(planner, material, base, marks=marks)
 
 
 @pytest.mark.parametrize(("planner", "material", "baseline"), list(_lead_cases()))
