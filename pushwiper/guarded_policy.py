@@ -126,6 +126,7 @@ class GuardedPolicy(ProxyScoredPolicy):
     def _stroke(
         self, a: np.ndarray, obs, draws: int, left: float | None, j: float | None = None
     ) -> Stroke:
+        self._remember(self._stain_mask(obs))
         self.stats["plans"] += 1
         meta = {"planner": self.name, "draws": int(draws), "max_left": self.max_left}
         if left is not None:

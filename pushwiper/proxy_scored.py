@@ -100,6 +100,7 @@ class ProxyScoredPolicy:
         self._config = None
         self._capture = None
         self.stats = {"plans": 0, "simulated_strokes": 0}
+        self._history: list[np.ndarray] = []  # earlier masks of the episode, newest first
         if env is not None:
             self.bind(env)
 
@@ -119,8 +120,16 @@ class ProxyScoredPolicy:
         return self
 
     def reset(self, seed: int | None = None) -> None:
-        """Reseed the policy's noise."""
+        """Start an episode: reseed the policy's noise and forget the masks seen."""
         self.policy.reset(seed)
+        self._history = []
+
+    def _remember(self, mask: np.ndarray) -> None:
+        """Keep ``mask`` as the newest earlier mask, for a policy with an observation
+        horizon (``n_obs_steps > 1``; nothing is kept otherwise)."""
+        n = self.policy.config.n_obs_steps
+        if n > 1:
+            self._history = [mask.copy(), *self._history][: n - 1]
 
     # -- the planner protocol ----------------------------------------------------------
     def plan(self, obs) -> Stroke:
@@ -149,12 +158,13 @@ class ProxyScoredPolicy:
         scores = [np.inf if twin is None else score for twin, score, _ in lines]
         for i in open_:
             twin = lines[i][0]
-            for a2 in self._samples(twin.mask(), obs, self.child_samples):
+            for a2 in self._samples(twin.mask(), obs, self.child_samples, [mask, *self._history]):
                 _, s2, _ = self._simulate(twin, Stroke(to_view(a2), view.bounds_m), ref)
                 if s2 is not None:
                     scores[i] = min(scores[i], s2)
         # the first lowest; the first sample if every one left the work area in the proxy
         i = int(np.argmin(scores))
+        self._remember(mask)
         self.stats["plans"] += 1
         meta = {"planner": self.name, "proxy_score": float(scores[i])}
         return Stroke(firsts[i], obs.frame.bounds_m, {**meta, "num_samples": self.num_samples})
@@ -169,9 +179,13 @@ class ProxyScoredPolicy:
             raise NothingToClean("the mask holds no stain pixel: nothing to plan")
         return mask
 
-    def _samples(self, mask: np.ndarray, obs, k: int) -> np.ndarray:
-        """(k, 16, 3) policy strokes for ``mask`` in metres of ``obs.frame``."""
-        return self.policy.sample_strokes(mask, obs.T_base_cap, obs.frame, num_samples=k)
+    def _samples(self, mask: np.ndarray, obs, k: int, history=None) -> np.ndarray:
+        """(k, 16, 3) policy strokes for ``mask`` in metres of ``obs.frame``; ``history``
+        (the masks before ``mask``, newest first) defaults to the episode's so far."""
+        past = self._history if history is None else history
+        return self.policy.sample_strokes(
+            mask, obs.T_base_cap, obs.frame, num_samples=k, history=past
+        )
 
     def _simulate(self, env, stroke: Stroke, ref: tuple[int, float]):
         """(twin, score, terminal) after ``stroke`` in a clone of ``env``; Nones if refused."""

@@ -127,31 +127,41 @@ def augment(
     """Each sample once as is plus ``factor - 1`` valid random transforms of it.
 
     Args:
-        masks: (N, H, W) bool masks of ``frame``.
+        masks: (N, H, W) bool masks of ``frame``, or (N, C, H, W) for a stack of C masks
+            per sample (an observation history): each stack moves as one, and a
+            transform is valid only if it keeps every mask of the stack inside.
         actions: (N, n, 3) strokes in metres of ``frame``.
         frame: the masks' capture frame.
         factor: copies per sample, including the original (6 in the paper).
         rng: randomness.
         tries: random draws per copy before giving up on that copy.
 
-    Returns ``(masks (M, H, W), actions (M, n, 3), source (M,))`` with ``source`` the
+    Returns ``(masks (M, H, W) or (M, C, H, W), actions (M, n, 3), source (M,))`` with ``source`` the
     index of the original sample; M <= N * factor (a copy with no valid draw is skipped).
     """
     if factor < 1:
         raise InvalidInputError(f"factor must be >= 1, got {factor}")
     masks = np.asarray(masks, dtype=bool)
     actions = np.asarray(actions, dtype=float)
-    if masks.ndim != 3 or actions.ndim != 3 or masks.shape[0] != actions.shape[0]:
+    if masks.ndim not in (3, 4) or actions.ndim != 3 or masks.shape[0] != actions.shape[0]:
         raise InvalidInputError(
-            f"masks (N, H, W) and actions (N, n, 3) must match, got {masks.shape}, {actions.shape}"
+            "masks (N, H, W) or (N, C, H, W) and actions (N, n, 3) must match, got "
+            f"{masks.shape}, {actions.shape}"
         )
+    stacked = masks.ndim == 4
     out_m, out_a, src = [masks], [actions], [np.arange(len(masks))]
     for i in range(len(masks)):
+        union = masks[i].any(axis=0) if stacked else masks[i]
         for _ in range(factor - 1):
             for _ in range(tries):
                 t = random_transform(rng)
-                if is_valid(t, masks[i], actions[i], frame):
-                    out_m.append(t.apply_mask(masks[i], frame)[None])
+                if is_valid(t, union, actions[i], frame):
+                    moved = (
+                        np.stack([t.apply_mask(c, frame) for c in masks[i]])
+                        if stacked
+                        else t.apply_mask(masks[i], frame)
+                    )
+                    out_m.append(moved[None])
                     out_a.append(t.apply_actions(actions[i])[None])
                     src.append(np.array([i]))
                     break

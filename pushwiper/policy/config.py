@@ -13,6 +13,9 @@ from dataclasses import dataclass
 from pushwiper.errors import InvalidInputError
 from pushwiper.stroke import N_ACTIONS
 
+#: Largest observation horizon :class:`PolicyConfig` accepts (masks stacked as channels).
+MAX_OBS_STEPS = 8
+
 
 def _pos_int(value: object, name: str) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -57,6 +60,10 @@ class PolicyConfig:
         num_inference_steps: DDIM steps at inference (10).
         beta_schedule: "squaredcos_cap_v2" (as DP) or "linear".
         clip_sample: clip the predicted (normalised) sample to [-1, 1] in each DDIM step.
+        n_obs_steps: masks the encoder sees, stacked as channels: the current one and
+            the ``n_obs_steps - 1`` before it in the episode (Diffusion Policy's
+            observation horizon; the first observation of an episode repeats the
+            current mask).  1 (the shipped checkpoint) = the current mask alone.
     """
 
     horizon: int = N_ACTIONS
@@ -75,9 +82,11 @@ class PolicyConfig:
     num_inference_steps: int = 10
     beta_schedule: str = "squaredcos_cap_v2"
     clip_sample: bool = True
+    n_obs_steps: int = 1
 
     def __post_init__(self) -> None:
         for name in (
+            "n_obs_steps",
             "horizon",
             "action_dim",
             "state_dim",
@@ -90,6 +99,10 @@ class PolicyConfig:
             "num_inference_steps",
         ):
             _pos_int(getattr(self, name), name)
+        if self.n_obs_steps > MAX_OBS_STEPS:
+            raise InvalidInputError(
+                f"n_obs_steps must be at most {MAX_OBS_STEPS}, got {self.n_obs_steps}"
+            )
         if isinstance(self.encoder_blocks, bool) or not isinstance(self.encoder_blocks, int):
             raise InvalidInputError(
                 f"encoder_blocks must be an integer >= 0, got {self.encoder_blocks!r}"

@@ -195,7 +195,7 @@ class ResBlock2d(nn.Module):
 
 
 class MaskEncoder(nn.Module):
-    """Small CNN: (B, 1, H, W) mask -> (B, obs_feature_dim).
+    """Small CNN: (B, n_obs_steps, H, W) masks -> (B, obs_feature_dim).
 
     Every conv halves the resolution (96 -> 48 -> 24 -> 12 for three layers); the head
     reads the spatial-softmax keypoints (positions) and the mean feature (amount).
@@ -206,7 +206,7 @@ class MaskEncoder(nn.Module):
         chans = config.encoder_channels
         g = config.n_groups
         layers: list[nn.Module] = []
-        c_in = 1
+        c_in = config.n_obs_steps
         h, w = config.image_shape
         for i, c_out in enumerate(chans):
             k, s = (5, 2) if i == 0 else (3, 2)
@@ -236,7 +236,7 @@ class DiffusionPolicyNet(nn.Module):
         self.unet = ConditionalUnet1D(config, config.obs_feature_dim + config.state_dim)
 
     def encode(self, mask: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
-        """mask (B, 1, H, W) float {0, 1}, state (B, state_dim) normalised -> (B, G)."""
+        """mask (B, n_obs_steps, H, W) float {0, 1} (current mask first), state (B, state_dim) normalised -> (B, G)."""
         return torch.cat((self.encoder(mask), state), dim=-1)
 
     def denoise(

@@ -23,6 +23,7 @@ from __future__ import annotations
 import functools
 import os
 import threading
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -122,6 +123,7 @@ class Planner:
         self.rng = np.random.default_rng(seed)
         self._lock = threading.Lock()
         self.num_samples = int(num_samples)
+        self._history: list[np.ndarray] = []  # plan()'s previous masks, newest first
         self._denoiser = None
         if jit:
             from pushwiper.policy.fast import TracedDenoiser
@@ -146,12 +148,24 @@ class Planner:
 
     # -- public -------------------------------------------------------------------------
     def plan(self, obs) -> Stroke:
-        """StrokePlanner protocol: plan from an Observation (mask, T_base_cap, frame)."""
-        return self.plan_mask(obs.mask, obs.T_base_cap, obs.frame, num_samples=self.num_samples)
+        """StrokePlanner protocol: plan from an Observation (mask, T_base_cap, frame).
+
+        A checkpoint with ``n_obs_steps > 1`` also sees the masks of this planner's
+        earlier :meth:`plan` calls since the last :meth:`reset` (one episode)."""
+        history = self._history if self.config.n_obs_steps > 1 else None
+        stroke = self.plan_mask(
+            obs.mask, obs.T_base_cap, obs.frame, num_samples=self.num_samples, history=history
+        )
+        if self.config.n_obs_steps > 1:
+            mask = as_mask(obs.mask)
+            self._history = [mask, *self._history][: self.config.n_obs_steps - 1]
+        return stroke
 
     def reset(self, seed: int | None = None) -> None:
-        """Reseed the planner's RNG (the loaded weights are kept)."""
+        """Start an episode: reseed the planner's RNG and forget the masks :meth:`plan`
+        saw (the loaded weights are kept)."""
         self.rng = np.random.default_rng(seed_value(seed))
+        self._history = []
 
     def plan_mask(
         self,
@@ -161,10 +175,18 @@ class Planner:
         *,
         seed: int | None = None,
         num_samples: int = 1,
+        history: Sequence[np.ndarray] | None = None,
     ) -> Stroke:
-        """Plan one stroke for ``mask`` (bool H x W, True = stain); see :func:`plan_stroke`."""
+        """Plan one stroke for ``mask`` (bool H x W, True = stain); see :func:`plan_stroke`.
+
+        ``history``: the episode's earlier masks, newest first, each of ``mask``'s shape
+        and frame; read only by a checkpoint with ``n_obs_steps > 1`` (missing ones
+        repeat the oldest given, or ``mask`` itself)."""
         m, frame = self._check_input(mask, frame, num_samples, seed)
-        m96, f96, actions = self._strokes(m, self._state(p_cap), frame, int(num_samples), seed)
+        past = self._check_history(history, m.shape)
+        m96, f96, actions = self._strokes(
+            m, self._state(p_cap), frame, int(num_samples), seed, past
+        )
         best = 0
         scores = None
         if num_samples > 1:
@@ -188,18 +210,21 @@ class Planner:
         *,
         num_samples: int = 1,
         seed: int | None = None,
+        history: Sequence[np.ndarray] | None = None,
     ) -> np.ndarray:
         """(K, 16, 3) policy strokes for ``mask`` in metres of ``frame``, unranked: the
         samples :meth:`plan_mask` chooses among (same arguments and defaults)."""
         m, frame = self._check_input(mask, frame, num_samples, seed)
-        return self._strokes(m, self._state(p_cap), frame, int(num_samples), seed)[2]
+        past = self._check_history(history, m.shape)
+        return self._strokes(m, self._state(p_cap), frame, int(num_samples), seed, past)[2]
 
     def sample(
         self, mask96: np.ndarray, state7: np.ndarray, num_samples: int, seed: int | None = None
     ) -> np.ndarray:
         """(K, 16, 3) float64 strokes in metres of the *training* frame.
 
-        Runs at the planner's intra-op thread count (``num_threads``; None: 1 for
+        ``mask96`` is (H, W) at the policy's resolution, or (n_obs_steps, H, W) for a
+        checkpoint with an observation horizon (current mask first).  Runs at the planner's intra-op thread count (``num_threads``; None: 1 for
         K <= 8 on CPU) and restores torch's setting afterwards."""
         import torch
 
@@ -212,7 +237,13 @@ class Planner:
         with self._lock, intra_op_threads(threads), torch.inference_mode():
             self._torch_gen.manual_seed(seed)
             c = self.config
-            mt = torch.as_tensor(mask96, dtype=torch.float32, device=self.device)[None, None]
+            mt = torch.as_tensor(mask96, dtype=torch.float32, device=self.device)
+            mt = mt[None, None] if mt.ndim == 2 else mt[None]
+            if mt.shape[1] != c.n_obs_steps:
+                raise InvalidInputError(
+                    f"mask96 must hold {c.n_obs_steps} mask(s) for this checkpoint, got "
+                    f"shape {tuple(mask96.shape)}"
+                )
             st = torch.as_tensor(
                 self.meta.state_normalizer.normalize(state7)[None],
                 dtype=torch.float32,
@@ -308,13 +339,42 @@ class Planner:
         seed_value(seed)
         return m, frame
 
-    def _strokes(self, m: np.ndarray, state: np.ndarray, frame: CaptureFrame, k: int, seed):
-        """(mask96, frame96, (k, 16, 3) strokes in metres of ``frame``) for a valid mask."""
+    def _check_history(self, history, shape: tuple[int, int]) -> list[np.ndarray]:
+        """The validated earlier masks (newest first) a checkpoint with an observation
+        horizon reads; [] when it has none or ``history`` is None."""
+        if history is None or self.config.n_obs_steps == 1:
+            return []
+        if isinstance(history, np.ndarray) or not isinstance(history, Sequence):
+            raise InvalidInputError(
+                f"history must be a sequence of masks (newest first), got {type(history).__name__}"
+            )
+        past = [as_mask(h, f"history[{i}]") for i, h in enumerate(history)]
+        for i, h in enumerate(past):
+            if h.shape != shape:
+                raise InvalidInputError(
+                    f"history[{i}] has shape {h.shape}, expected the mask's {shape}"
+                )
+        return past[: self.config.n_obs_steps - 1]
+
+    def _strokes(
+        self,
+        m: np.ndarray,
+        state: np.ndarray,
+        frame: CaptureFrame,
+        k: int,
+        seed,
+        past: Sequence[np.ndarray] = (),
+    ):
+        """(mask96, frame96, (k, 16, 3) strokes in metres of ``frame``) for a valid mask
+        (and, for an observation horizon, its validated earlier masks)."""
         shape = tuple(self.config.image_shape)
-        m96 = _resize(m, shape)
-        if not m96.any():  # a stain smaller than half a policy pixel: keep any coverage
-            m96 = _resize(m, shape, threshold=0.0)
-        actions = self.sample(m96, state, k, seed)  # (K, 16, 3), training frame
+        m96 = _policy_mask(m, shape)
+        obs = m96
+        if self.config.n_obs_steps > 1:
+            stack = [m96, *(_policy_mask(h, shape) for h in past)]
+            stack += [stack[-1]] * (self.config.n_obs_steps - len(stack))
+            obs = np.stack(stack)
+        actions = self.sample(obs, state, k, seed)  # (K, 16, 3), training frame
         f96 = frame.resized(shape)
         return m96, f96, map_actions(actions, self.train_frame96, f96)  # frame's metres
 
@@ -325,6 +385,15 @@ class Planner:
         if arr.shape == (4, 4):
             return pose_to_vector(arr)
         return as_array(arr, "p_cap", shape=(7,))
+
+
+def _policy_mask(m: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """``m`` resized to the policy's ``shape``; a stain smaller than half a policy pixel
+    keeps any coverage (so a non-empty mask stays non-empty)."""
+    m96 = _resize(m, shape)
+    if not m96.any() and m.any():
+        m96 = _resize(m, shape, threshold=0.0)
+    return m96
 
 
 def _check_num_samples(num_samples: object, name: str = "num_samples") -> None:

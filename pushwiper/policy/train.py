@@ -87,19 +87,38 @@ def split_episodes(
     return ~val, val
 
 
+def history_stacks(arrays: DemoArrays, n_obs_steps: int) -> np.ndarray:
+    """(N, n_obs_steps, H, W) bool: each push's mask, then the masks of the pushes
+    before it in its episode, newest first; before the episode's first push the oldest
+    mask repeats (as :meth:`Planner.plan` does at an episode's start)."""
+    keys = [(int(e), int(f)) for e, f in zip(arrays.episode_index, arrays.frame_index, strict=True)]
+    index = {key: i for i, key in enumerate(keys)}
+    rows = np.empty((len(arrays), n_obs_steps), dtype=np.int64)
+    for i, (e, f) in enumerate(keys):
+        j = i
+        for k in range(n_obs_steps):
+            j = index.get((e, f - k), j)
+            rows[i, k] = j
+    return arrays.masks[rows]
+
+
 def prepare_arrays(
     arrays: DemoArrays, frame, policy: PolicyConfig, factor: int, rng: np.random.Generator
 ):
-    """Augment, resize to the policy shape -> (masks (M,H,W) bool, states (M,7), actions (M,16,3))."""
+    """Augment, resize to the policy shape -> (masks (M,H,W) bool, states (M,7), actions (M,16,3));
+    masks (M, n_obs_steps, H, W) for a policy with an observation horizon."""
     from pushwiper.maskops import resize_mask
     from pushwiper.policy.augment import augment
 
     masks = arrays.masks
     shape = tuple(policy.image_shape)
     f = frame.resized(masks.shape[1:])
+    if policy.n_obs_steps > 1:
+        masks = history_stacks(arrays, policy.n_obs_steps)
     m, a, src = augment(masks, arrays.actions.astype(float), f, factor, rng)
-    if m.shape[1:] != shape:
-        m = np.stack([resize_mask(x, shape) for x in m])
+    if m.shape[-2:] != shape:
+        flat = m.reshape(-1, *m.shape[-2:])
+        m = np.stack([resize_mask(x, shape) for x in flat]).reshape(*m.shape[:-2], *shape)
     return m, arrays.states[src].astype(float), a
 
 
@@ -196,7 +215,7 @@ def train(
 
     def tensors(m, s, a):
         return (
-            torch.as_tensor(m[:, None], dtype=torch.float32, device=device),
+            torch.as_tensor(m[:, None] if m.ndim == 3 else m, dtype=torch.float32, device=device),
             torch.as_tensor(state_norm.normalize(s), dtype=torch.float32, device=device),
             torch.as_tensor(act_norm.normalize(a), dtype=torch.float32, device=device),
         )
