@@ -573,6 +573,13 @@ def _planner_cases() -> Iterator[Case]:
     for k, v in BAD_SEEDS.items():
         yield Case("Planner.plan_mask", f"seed={k}", lambda v=v: p.plan_mask(mask, seed=v))
         yield Case("Planner.reset", f"seed={k}", lambda v=v: p.reset(v))
+    for k, v in {
+        "an array, not a list": mask,
+        "wrong shape": [np.zeros((10, 10), bool)],
+        "float mask": [mask.astype(float) * 0.5],
+        "None entry": [None],
+    }.items():
+        yield Case("Planner.plan_mask", f"history={k}", lambda v=v: p.plan_mask(mask, history=v))
     yield Case(
         "Planner.plan_mask",
         "seed=7",

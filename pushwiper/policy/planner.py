@@ -341,8 +341,8 @@ class Planner:
 
     def _check_history(self, history, shape: tuple[int, int]) -> list[np.ndarray]:
         """The validated earlier masks (newest first) a checkpoint with an observation
-        horizon reads; [] when it has none or ``history`` is None."""
-        if history is None or self.config.n_obs_steps == 1:
+        horizon reads ([] when it has none); ``history`` is checked either way."""
+        if history is None:
             return []
         if isinstance(history, np.ndarray) or not isinstance(history, Sequence):
             raise InvalidInputError(
