@@ -21,6 +21,8 @@ from pushwiper.sim.materials import TRAINING_MATERIALS
 from pushwiper.stop_rule import Q_TH_SHAPE, check_shape
 
 TABLES = ("main", "unseen", "post", "curved")
+#: Push-Wiper planners that run a diffusion-policy checkpoint (``EvalConfig.checkpoint``).
+CHECKPOINT_PLANNERS = ("policy", "policy_proxy", "policy_guard")
 MAIN_METHODS = ("fc", "po", "push_wiper")
 METHOD_LABELS = {"fc": "Full-Cover (FC)", "po": "PushAll-Onetime (PO)", "push_wiper": "Push-Wiper"}
 LAYOUTS = ("simple", "complex")
@@ -53,6 +55,10 @@ class EvalConfig:
             in a proxy rebuilt from the mask, :mod:`pushwiper.proxy_scored`,
             ``"policy_guard"`` = its first sample that does not end the gathering
             early in that proxy, :mod:`pushwiper.guarded_policy`).
+        checkpoint: the policy checkpoint those three planners run (a folder with
+            ``config.json`` + ``model.safetensors``, a ``pushwiper train`` output folder
+            or its ``last`` folder); None = the shipped one.  Stored resolved to its
+            ``pretrained_model`` folder.
         po: ``"po"`` (the PO checkpoint) or ``"po_synth"`` (the synthesis tool directly).
         fc: planner name of the Full-Cover baseline.
         strip_case: (material, layout, trial) whose masks per step are kept for the strip.
@@ -73,6 +79,7 @@ class EvalConfig:
     q_th_px: int = Q_TH_PX
     q_th_shape: tuple[int, int] | None = Q_TH_SHAPE
     push_wiper: str = "policy"
+    checkpoint: str | None = None
     po: str = "po"
     fc: str = "fc"
     strip_case: tuple[str, str, int] = ("peanut_butter", "complex", 0)
@@ -132,6 +139,27 @@ class EvalConfig:
             raise InvalidInputError(
                 f"push_wiper must be one of {PUSH_WIPER_PLANNERS}, got {self.push_wiper!r}"
             )
+        if self.checkpoint is not None:
+            import os
+
+            from pushwiper.policy.planner import _resolve
+
+            if not isinstance(self.checkpoint, str | os.PathLike):
+                raise InvalidInputError(
+                    f"checkpoint must be None or a folder path, got {type(self.checkpoint).__name__}"
+                )
+            if self.push_wiper not in CHECKPOINT_PLANNERS:
+                raise InvalidInputError(
+                    f"checkpoint is read by the push_wiper planners {CHECKPOINT_PLANNERS}, "
+                    f"not by {self.push_wiper!r}"
+                )
+            folder = _resolve(self.checkpoint)
+            if not (folder / "config.json").is_file():
+                raise InvalidInputError(
+                    f"checkpoint {self.checkpoint!s}: no config.json there, nor in its "
+                    "pretrained_model/ or last/pretrained_model/"
+                )
+            object.__setattr__(self, "checkpoint", str(folder.resolve()))
         if self.po not in ("po", "po_synth"):
             raise InvalidInputError(f"po must be 'po' or 'po_synth', got {self.po!r}")
 

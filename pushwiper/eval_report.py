@@ -27,13 +27,19 @@ def _fmt_paper(p: tuple[float, float] | None) -> str:
     return "-" if p is None else f"{p[0]:.2f} ± {p[1]:.2f}"
 
 
+def _checkpoint_note(config: EvalConfig) -> str:
+    """' (checkpoint `PATH`)' for a run on a checkpoint other than the shipped one."""
+    return "" if config.checkpoint is None else f" (checkpoint `{config.checkpoint}`)"
+
+
 def markdown_tables(summary: dict, config: EvalConfig, curved: dict | None = None) -> str:
     """Markdown: the proxy's tables with the paper's real-robot numbers beside them."""
     lines = [
         "# pushwiper eval: the paper's tables in the proxy",
         "",
         f"Proxy results (this run: seed {config.seed}, {config.trials} trials per cell, "
-        f"Push-Wiper = `{config.push_wiper}`, PO = `{config.po}`, stop rule < {config.q_th_px} "
+        f"Push-Wiper = `{config.push_wiper}`{_checkpoint_note(config)}, PO = `{config.po}`, "
+        f"stop rule < {config.q_th_px} "
         f"px on {describe(config.q_th_shape)}). Rows marked *paper* are the "
         "paper's real-robot UR7e numbers, printed for comparison only; the proxy was "
         "calibrated against the paper's FC row alone.",

@@ -82,7 +82,7 @@ def make_method_planner(method: str, config: EvalConfig, seed: int):
     if name == "policy":
         from pushwiper.policy.planner import Planner
 
-        return Planner(seed=seed, num_threads=1)
+        return Planner(config.checkpoint, seed=seed, num_threads=1)
     if name == "expert":
         from pushwiper.expert import ExpertPlanner
 
@@ -90,11 +90,13 @@ def make_method_planner(method: str, config: EvalConfig, seed: int):
     if name == "policy_proxy":
         from pushwiper.proxy_scored import ProxyScoredPolicy
 
-        return ProxyScoredPolicy(seed=seed)  # bound to the case's material in run_case
+        return ProxyScoredPolicy(
+            config.checkpoint, seed=seed
+        )  # bound to the case's material in run_case
     if name == "policy_guard":
         from pushwiper.guarded_policy import GuardedPolicy
 
-        return GuardedPolicy(seed=seed)  # a ProxyScoredPolicy: bound in run_case
+        return GuardedPolicy(config.checkpoint, seed=seed)  # a ProxyScoredPolicy: bound in run_case
     if name == "teacher":
         from pushwiper.teacher import LookaheadTeacher
 

@@ -34,8 +34,16 @@ def case_key(case) -> str:
 
 
 def fingerprint(config) -> str:
-    """SHA-256 of the configuration minus ``jobs`` (results do not depend on it)."""
+    """SHA-256 of the configuration minus ``jobs`` (results do not depend on it); with
+    a ``checkpoint`` folder, of its ``config.json`` and weights too (a checkpoint
+    retrained in place is another configuration)."""
     d = {k: v for k, v in asdict(config).items() if k != "jobs"}
+    if getattr(config, "checkpoint", None) is not None:
+        h = hashlib.sha256()
+        for name in ("config.json", "model.safetensors"):
+            f = Path(config.checkpoint) / name
+            h.update(f.read_bytes() if f.is_file() else b"missing")
+        d["checkpoint_sha256"] = h.hexdigest()
     return hashlib.sha256(json.dumps(d, sort_keys=True, default=list).encode()).hexdigest()
 
 

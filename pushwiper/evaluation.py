@@ -105,6 +105,9 @@ def evaluate(
             trials=max(1, config.trials // 2),  # paper: 10 per surface, 5 per material
             seed=config.seed,
             planner=config.push_wiper,
+            planner_kwargs=(
+                None if config.checkpoint is None else {"checkpoint_dir": config.checkpoint}
+            ),
             max_strokes=config.max_strokes,
             q_th_px=config.q_th_px,
             q_th_shape=config.q_th_shape,

@@ -61,6 +61,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "per step)",
     )
     parser.add_argument(
+        "--checkpoint",
+        default=None,
+        help="policy checkpoint of the policy, policy_proxy and policy_guard planners (a "
+        "folder with config.json + model.safetensors, or a `pushwiper train` output "
+        "folder; default: the shipped one)",
+    )
+    parser.add_argument(
         "--po",
         choices=("po", "po_synth"),
         default="po",
@@ -91,6 +98,7 @@ def run(args: argparse.Namespace) -> int:
         "seed": args.seed,
         "jobs": args.jobs,
         "push_wiper": args.push_wiper,
+        "checkpoint": args.checkpoint,
         "po": args.po,
         "q_th_shape": args.q_th_shape,
     }

@@ -1,0 +1,66 @@
+"""``pushwiper eval --checkpoint``: the policy planners run a checkpoint other than the
+shipped one, and a resumed run refuses cases of another checkpoint."""
+
+from __future__ import annotations
+
+import shutil
+
+import pytest
+
+pytest.importorskip("torch")
+
+from pushwiper.errors import InvalidInputError
+from pushwiper.eval_report import markdown_tables
+from pushwiper.eval_run import make_method_planner
+from pushwiper.eval_store import CaseStore, fingerprint
+from pushwiper.evaluation import EvalConfig
+from pushwiper.policy.planner import DEFAULT_CHECKPOINT
+
+
+@pytest.fixture
+def train_folder(tmp_path):
+    """A copy of the shipped checkpoint laid out as a ``pushwiper train`` output."""
+    ckpt = tmp_path / "run" / "last" / "pretrained_model"
+    shutil.copytree(DEFAULT_CHECKPOINT, ckpt)
+    return tmp_path / "run", ckpt
+
+
+def test_checkpoint_resolves_and_reaches_every_policy_planner(train_folder):
+    run, ckpt = train_folder
+    for name in ("policy", "policy_proxy", "policy_guard"):
+        cfg = EvalConfig(tables=("unseen",), push_wiper=name, checkpoint=str(run))
+        assert cfg.checkpoint == str(ckpt.resolve())
+        planner = make_method_planner("push_wiper", cfg, seed=0)
+        policy = getattr(planner, "policy", planner)  # the proxy planners wrap a Planner
+        assert policy.checkpoint_dir == ckpt.resolve()
+    shipped = make_method_planner("push_wiper", EvalConfig(tables=("unseen",)), seed=0)
+    assert shipped.checkpoint_dir == DEFAULT_CHECKPOINT
+    text = markdown_tables({}, EvalConfig(tables=("unseen",), checkpoint=str(run)))
+    assert f"(checkpoint `{ckpt.resolve()}`)" in text
+    assert "checkpoint" not in markdown_tables({}, EvalConfig(tables=("unseen",)))
+
+
+def test_bad_checkpoints_are_refused_by_name(tmp_path):
+    with pytest.raises(InvalidInputError, match=r"checkpoint .*no config\.json"):
+        EvalConfig(checkpoint=str(tmp_path))
+    with pytest.raises(InvalidInputError, match="not by 'teacher'"):
+        EvalConfig(push_wiper="teacher", checkpoint=str(DEFAULT_CHECKPOINT))
+    with pytest.raises(InvalidInputError, match="checkpoint must be None or a folder"):
+        EvalConfig(checkpoint=3)
+
+
+def test_resume_refuses_cases_of_another_checkpoint(train_folder, tmp_path):
+    run, ckpt = train_folder
+    cfg = EvalConfig(tables=("unseen",), checkpoint=str(run))
+    before = fingerprint(cfg)
+    assert before != fingerprint(EvalConfig(tables=("unseen",)))
+    out = tmp_path / "eval"
+    CaseStore(out, cfg)
+    CaseStore(out, cfg, resume=True)  # the same checkpoint: resumable
+    weights = ckpt / "model.safetensors"
+    data = bytearray(weights.read_bytes())
+    data[-1] ^= 1  # retrained in place: the same path, other weights
+    weights.write_bytes(bytes(data))
+    assert fingerprint(cfg) != before
+    with pytest.raises(InvalidInputError, match="another configuration"):
+        CaseStore(out, cfg, resume=True)
