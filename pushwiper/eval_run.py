@@ -90,13 +90,13 @@ def make_method_planner(method: str, config: EvalConfig, seed: int):
     if name == "policy_proxy":
         from pushwiper.proxy_scored import ProxyScoredPolicy
 
-        return ProxyScoredPolicy(
-            config.checkpoint, seed=seed
-        )  # bound to the case's material in run_case
+        # bound to the case's material in run_case
+        return ProxyScoredPolicy(config.checkpoint, seed=seed)
     if name == "policy_guard":
         from pushwiper.guarded_policy import GuardedPolicy
 
-        return GuardedPolicy(config.checkpoint, seed=seed)  # a ProxyScoredPolicy: bound in run_case
+        # a ProxyScoredPolicy: bound in run_case
+        return GuardedPolicy(config.checkpoint, seed=seed)
     if name == "teacher":
         from pushwiper.teacher import LookaheadTeacher
 

@@ -136,8 +136,9 @@ def augment(
         rng: randomness.
         tries: random draws per copy before giving up on that copy.
 
-    Returns ``(masks (M, H, W) or (M, C, H, W), actions (M, n, 3), source (M,))`` with ``source`` the
-    index of the original sample; M <= N * factor (a copy with no valid draw is skipped).
+    Returns ``(masks (M, H, W) or (M, C, H, W), actions (M, n, 3), source (M,))`` with
+    ``source`` the index of the original sample; M <= N * factor (a copy with no valid
+    draw is skipped).
     """
     if factor < 1:
         raise InvalidInputError(f"factor must be >= 1, got {factor}")

@@ -236,7 +236,8 @@ class DiffusionPolicyNet(nn.Module):
         self.unet = ConditionalUnet1D(config, config.obs_feature_dim + config.state_dim)
 
     def encode(self, mask: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
-        """mask (B, n_obs_steps, H, W) float {0, 1} (current mask first), state (B, state_dim) normalised -> (B, G)."""
+        """mask (B, n_obs_steps, H, W) float {0, 1} (current mask first), state
+        (B, state_dim) normalised -> (B, G)."""
         return torch.cat((self.encoder(mask), state), dim=-1)
 
     def denoise(

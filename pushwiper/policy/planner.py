@@ -224,8 +224,9 @@ class Planner:
         """(K, 16, 3) float64 strokes in metres of the *training* frame.
 
         ``mask96`` is (H, W) at the policy's resolution, or (n_obs_steps, H, W) for a
-        checkpoint with an observation horizon (current mask first).  Runs at the planner's intra-op thread count (``num_threads``; None: 1 for
-        K <= 8 on CPU) and restores torch's setting afterwards."""
+        checkpoint with an observation horizon (current mask first).  Runs at the
+        planner's intra-op thread count (``num_threads``; None: 1 for K <= 8 on CPU)
+        and restores torch's setting afterwards."""
         import torch
 
         from pushwiper.policy.fast import default_threads, intra_op_threads
@@ -239,7 +240,7 @@ class Planner:
             c = self.config
             mt = torch.as_tensor(mask96, dtype=torch.float32, device=self.device)
             mt = mt[None, None] if mt.ndim == 2 else mt[None]
-            if mt.shape[1] != c.n_obs_steps:
+            if mt.ndim != 4 or mt.shape[1] != c.n_obs_steps:
                 raise InvalidInputError(
                     f"mask96 must hold {c.n_obs_steps} mask(s) for this checkpoint, got "
                     f"shape {tuple(mask96.shape)}"
