@@ -59,6 +59,10 @@ class EvalConfig:
             ``config.json`` + ``model.safetensors``, a ``pushwiper train`` output folder
             or its ``last`` folder); None = the shipped one.  Stored resolved to its
             ``pretrained_model`` folder.
+        num_samples: policy samples per plan for those three planners (``policy``: the
+            best of K by the mask-space predicted J, :meth:`Planner.plan_mask`;
+            ``policy_proxy``: K first strokes; ``policy_guard``: at most K draws); None =
+            each planner's default (1, 8 and 4).
         po: ``"po"`` (the PO checkpoint) or ``"po_synth"`` (the synthesis tool directly).
         fc: planner name of the Full-Cover baseline.
         strip_case: (material, layout, trial) whose masks per step are kept for the strip.
@@ -80,6 +84,7 @@ class EvalConfig:
     q_th_shape: tuple[int, int] | None = Q_TH_SHAPE
     push_wiper: str = "policy"
     checkpoint: str | None = None
+    num_samples: int | None = None
     po: str = "po"
     fc: str = "fc"
     strip_case: tuple[str, str, int] = ("peanut_butter", "complex", 0)
@@ -160,6 +165,19 @@ class EvalConfig:
                     "pretrained_model/ or last/pretrained_model/"
                 )
             object.__setattr__(self, "checkpoint", str(folder.resolve()))
+        if self.num_samples is not None:
+            from pushwiper.policy.planner import MAX_SAMPLES
+
+            k = self.num_samples
+            if isinstance(k, bool) or not isinstance(k, int) or not 1 <= k <= MAX_SAMPLES:
+                raise InvalidInputError(
+                    f"num_samples must be None or an integer in [1, {MAX_SAMPLES}], got {k!r}"
+                )
+            if self.push_wiper not in CHECKPOINT_PLANNERS:
+                raise InvalidInputError(
+                    f"num_samples is read by the push_wiper planners {CHECKPOINT_PLANNERS}, "
+                    f"not by {self.push_wiper!r}"
+                )
         if self.po not in ("po", "po_synth"):
             raise InvalidInputError(f"po must be 'po' or 'po_synth', got {self.po!r}")
 

@@ -28,8 +28,13 @@ def _fmt_paper(p: tuple[float, float] | None) -> str:
 
 
 def _checkpoint_note(config: EvalConfig) -> str:
-    """' (checkpoint `PATH`)' for a run on a checkpoint other than the shipped one."""
-    return "" if config.checkpoint is None else f" (checkpoint `{config.checkpoint}`)"
+    """' (checkpoint `PATH`, K samples)' for a run on another checkpoint or sample count."""
+    parts = []
+    if config.checkpoint is not None:
+        parts.append(f"checkpoint `{config.checkpoint}`")
+    if config.num_samples is not None:
+        parts.append(f"{config.num_samples} samples per plan")
+    return f" ({', '.join(parts)})" if parts else ""
 
 
 def markdown_tables(summary: dict, config: EvalConfig, curved: dict | None = None) -> str:

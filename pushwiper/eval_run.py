@@ -57,6 +57,11 @@ def _score(before: np.ndarray, after: np.ndarray, material: str) -> float:
     return cleaning_score(before, after)
 
 
+def _samples(config: EvalConfig) -> dict:
+    """``{"num_samples": K}`` when the configuration sets it, else {} (the default)."""
+    return {} if config.num_samples is None else {"num_samples": config.num_samples}
+
+
 def make_method_planner(method: str, config: EvalConfig, seed: int):
     """The planner object for a method name of the harness."""
     if method == "push_wiper":
@@ -82,7 +87,7 @@ def make_method_planner(method: str, config: EvalConfig, seed: int):
     if name == "policy":
         from pushwiper.policy.planner import Planner
 
-        return Planner(config.checkpoint, seed=seed, num_threads=1)
+        return Planner(config.checkpoint, seed=seed, num_threads=1, **_samples(config))
     if name == "expert":
         from pushwiper.expert import ExpertPlanner
 
@@ -91,12 +96,12 @@ def make_method_planner(method: str, config: EvalConfig, seed: int):
         from pushwiper.proxy_scored import ProxyScoredPolicy
 
         # bound to the case's material in run_case
-        return ProxyScoredPolicy(config.checkpoint, seed=seed)
+        return ProxyScoredPolicy(config.checkpoint, seed=seed, **_samples(config))
     if name == "policy_guard":
         from pushwiper.guarded_policy import GuardedPolicy
 
         # a ProxyScoredPolicy: bound in run_case
-        return GuardedPolicy(config.checkpoint, seed=seed)
+        return GuardedPolicy(config.checkpoint, seed=seed, **_samples(config))
     if name == "teacher":
         from pushwiper.teacher import LookaheadTeacher
 

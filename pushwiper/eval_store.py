@@ -33,11 +33,18 @@ def case_key(case) -> str:
     return f"{case.table}-{case.material}-{case.layout}-{case.trial:04d}-{case.layout_seed}"
 
 
+#: Configuration fields added later, left out of the fingerprint while unset (None).
+_UNSET_OPTIONAL = ("checkpoint", "num_samples")
+
+
 def fingerprint(config) -> str:
     """SHA-256 of the configuration minus ``jobs`` (results do not depend on it); with
     a ``checkpoint`` folder, of its ``config.json`` and weights too (a checkpoint
     retrained in place is another configuration)."""
     d = {k: v for k, v in asdict(config).items() if k != "jobs"}
+    for k in _UNSET_OPTIONAL:  # unset options leave the fingerprints of earlier runs as they were
+        if d.get(k, 0) is None:
+            del d[k]
     if getattr(config, "checkpoint", None) is not None:
         h = hashlib.sha256()
         for name in ("config.json", "model.safetensors"):

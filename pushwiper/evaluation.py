@@ -65,6 +65,16 @@ from pushwiper.eval_stats import summarise
 from pushwiper.paper import PAPER
 
 
+def _policy_kwargs(config: EvalConfig) -> dict:
+    """The checkpoint and sample count the configuration gives the policy planners."""
+    kw: dict = {}
+    if config.checkpoint is not None:
+        kw["checkpoint_dir"] = config.checkpoint
+    if config.num_samples is not None:
+        kw["num_samples"] = config.num_samples
+    return kw
+
+
 def evaluate(
     config: EvalConfig,
     output_dir: str | Path | None = None,
@@ -105,9 +115,7 @@ def evaluate(
             trials=max(1, config.trials // 2),  # paper: 10 per surface, 5 per material
             seed=config.seed,
             planner=config.push_wiper,
-            planner_kwargs=(
-                None if config.checkpoint is None else {"checkpoint_dir": config.checkpoint}
-            ),
+            planner_kwargs=_policy_kwargs(config),
             max_strokes=config.max_strokes,
             q_th_px=config.q_th_px,
             q_th_shape=config.q_th_shape,

@@ -64,3 +64,28 @@ def test_resume_refuses_cases_of_another_checkpoint(train_folder, tmp_path):
     assert fingerprint(cfg) != before
     with pytest.raises(InvalidInputError, match="another configuration"):
         CaseStore(out, cfg, resume=True)
+
+
+def test_num_samples_reaches_the_policy_planners_and_is_validated():
+    for name, default in (("policy", 1), ("policy_proxy", 8), ("policy_guard", 4)):
+        plain = make_method_planner("push_wiper", EvalConfig(push_wiper=name), seed=0)
+        assert plain.num_samples == default
+        cfg = EvalConfig(push_wiper=name, num_samples=3)
+        assert make_method_planner("push_wiper", cfg, seed=0).num_samples == 3
+    assert "3 samples per plan" in markdown_tables({}, EvalConfig(num_samples=3))
+    for bad in (0, 257, 2.0, True):
+        with pytest.raises(InvalidInputError, match="num_samples"):
+            EvalConfig(num_samples=bad)
+    with pytest.raises(InvalidInputError, match="not by 'expert'"):
+        EvalConfig(push_wiper="expert", num_samples=2)
+
+
+def test_unset_new_options_keep_the_fingerprints_of_earlier_runs():
+    """The fingerprints pushwiper 63056d3 (before ``checkpoint`` and ``num_samples``)
+    wrote, so an older output folder still resumes."""
+    assert fingerprint(EvalConfig()) == (
+        "3a97d721206abc31311073b7b0b8c4f80cc9825abec60f026b348550b584cc7b"
+    )
+    cfg = EvalConfig(tables=("main",), seed=7301, push_wiper="policy_guard")
+    assert fingerprint(cfg) == "d7744f4c856b3e5d954b86435827d2563084cf0c5aab4a8091ed7b3416e5be85"
+    assert fingerprint(EvalConfig(num_samples=1)) != fingerprint(EvalConfig())

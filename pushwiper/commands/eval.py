@@ -68,6 +68,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "folder; default: the shipped one)",
     )
     parser.add_argument(
+        "--num_samples",
+        type=_args.int_in(1, 256),
+        default=None,
+        help="policy samples per plan of the policy (best by predicted J), policy_proxy "
+        "and policy_guard planners (default: theirs, 1, 8 and 4)",
+    )
+    parser.add_argument(
         "--po",
         choices=("po", "po_synth"),
         default="po",
@@ -99,6 +106,7 @@ def run(args: argparse.Namespace) -> int:
         "jobs": args.jobs,
         "push_wiper": args.push_wiper,
         "checkpoint": args.checkpoint,
+        "num_samples": args.num_samples,
         "po": args.po,
         "q_th_shape": args.q_th_shape,
     }
