@@ -57,9 +57,15 @@ def _score(before: np.ndarray, after: np.ndarray, material: str) -> float:
     return cleaning_score(before, after)
 
 
-def _samples(config: EvalConfig) -> dict:
-    """``{"num_samples": K}`` when the configuration sets it, else {} (the default)."""
-    return {} if config.num_samples is None else {"num_samples": config.num_samples}
+def policy_kwargs(config: EvalConfig) -> dict:
+    """The keyword arguments the configuration gives the policy planners (``Planner``,
+    ``ProxyScoredPolicy``, ``GuardedPolicy``): its checkpoint and sample count, when set."""
+    kw: dict = {}
+    if config.checkpoint is not None:
+        kw["checkpoint_dir"] = config.checkpoint
+    if config.num_samples is not None:
+        kw["num_samples"] = config.num_samples
+    return kw
 
 
 def make_method_planner(method: str, config: EvalConfig, seed: int):
@@ -87,7 +93,7 @@ def make_method_planner(method: str, config: EvalConfig, seed: int):
     if name == "policy":
         from pushwiper.policy.planner import Planner
 
-        return Planner(config.checkpoint, seed=seed, num_threads=1, **_samples(config))
+        return Planner(seed=seed, num_threads=1, **policy_kwargs(config))
     if name == "expert":
         from pushwiper.expert import ExpertPlanner
 
@@ -96,12 +102,12 @@ def make_method_planner(method: str, config: EvalConfig, seed: int):
         from pushwiper.proxy_scored import ProxyScoredPolicy
 
         # bound to the case's material in run_case
-        return ProxyScoredPolicy(config.checkpoint, seed=seed, **_samples(config))
+        return ProxyScoredPolicy(seed=seed, **policy_kwargs(config))
     if name == "policy_guard":
         from pushwiper.guarded_policy import GuardedPolicy
 
         # a ProxyScoredPolicy: bound in run_case
-        return GuardedPolicy(config.checkpoint, seed=seed, **_samples(config))
+        return GuardedPolicy(seed=seed, **policy_kwargs(config))
     if name == "teacher":
         from pushwiper.teacher import LookaheadTeacher
 

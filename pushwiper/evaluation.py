@@ -57,22 +57,13 @@ from pushwiper.eval_run import (
     Episode,
     make_case_executor,
     make_method_planner,
+    policy_kwargs,
     run_case,
     run_cases,
     run_episode,
 )
 from pushwiper.eval_stats import summarise
 from pushwiper.paper import PAPER
-
-
-def _policy_kwargs(config: EvalConfig) -> dict:
-    """The checkpoint and sample count the configuration gives the policy planners."""
-    kw: dict = {}
-    if config.checkpoint is not None:
-        kw["checkpoint_dir"] = config.checkpoint
-    if config.num_samples is not None:
-        kw["num_samples"] = config.num_samples
-    return kw
 
 
 def evaluate(
@@ -115,7 +106,7 @@ def evaluate(
             trials=max(1, config.trials // 2),  # paper: 10 per surface, 5 per material
             seed=config.seed,
             planner=config.push_wiper,
-            planner_kwargs=_policy_kwargs(config),
+            planner_kwargs=policy_kwargs(config),
             max_strokes=config.max_strokes,
             q_th_px=config.q_th_px,
             q_th_shape=config.q_th_shape,

@@ -127,9 +127,9 @@ class ProxyScoredPolicy:
     def _remember(self, mask: np.ndarray) -> None:
         """Keep ``mask`` as the newest earlier mask, for a policy with an observation
         horizon (``n_obs_steps > 1``; nothing is kept otherwise)."""
-        n = self.policy.config.n_obs_steps
-        if n > 1:
-            self._history = [mask.copy(), *self._history][: n - 1]
+        from pushwiper.policy.planner import remember
+
+        self._history = remember(self._history, mask, self.policy.config.n_obs_steps)
 
     # -- the planner protocol ----------------------------------------------------------
     def plan(self, obs) -> Stroke:

@@ -156,9 +156,7 @@ class Planner:
         stroke = self.plan_mask(
             obs.mask, obs.T_base_cap, obs.frame, num_samples=self.num_samples, history=history
         )
-        if self.config.n_obs_steps > 1:
-            mask = as_mask(obs.mask)
-            self._history = [mask, *self._history][: self.config.n_obs_steps - 1]
+        self._history = remember(self._history, obs.mask, self.config.n_obs_steps)
         return stroke
 
     def reset(self, seed: int | None = None) -> None:
@@ -386,6 +384,14 @@ class Planner:
         if arr.shape == (4, 4):
             return pose_to_vector(arr)
         return as_array(arr, "p_cap", shape=(7,))
+
+
+def remember(history: list[np.ndarray], mask: np.ndarray, n_obs_steps: int) -> list[np.ndarray]:
+    """``history`` (an episode's earlier masks, newest first) with a copy of ``mask``
+    put in front, kept to the ``n_obs_steps - 1`` masks a policy reads ([] for 1)."""
+    if n_obs_steps <= 1:
+        return []
+    return [np.array(mask, dtype=bool), *history][: n_obs_steps - 1]
 
 
 def _policy_mask(m: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
