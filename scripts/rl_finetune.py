@@ -75,12 +75,18 @@ def step_schedule(ddim, n_stoch: int = N_STOCH) -> list[tuple[int, float, float,
     return out
 
 
-def step_mean(x0, x_t, at: float, ap: float, sigma: float, clip: bool):
-    """Mean of the DDIM step from ``x_t`` given the network's ``x0`` (eta by ``sigma``)."""
+def step_mean(x0, x_t, at, ap, sigma, clip: bool):
+    """Mean of the DDIM step from ``x_t`` given the network's ``x0`` (eta by ``sigma``).
+
+    ``at``, ``ap`` (abar at t and at the step's target) and ``sigma`` are floats (one
+    step, when sampling) or tensors broadcast over the batch (every recorded step)."""
     if clip:
         x0 = x0.clamp(-1.0, 1.0)
-    eps = (x_t - math.sqrt(at) * x0) / math.sqrt(1.0 - at)
-    return math.sqrt(ap) * x0 + math.sqrt(max(1.0 - ap - sigma * sigma, 0.0)) * eps
+    if isinstance(at, float):
+        eps = (x_t - math.sqrt(at) * x0) / math.sqrt(1.0 - at)
+        return math.sqrt(ap) * x0 + math.sqrt(max(1.0 - ap - sigma * sigma, 0.0)) * eps
+    eps = (x_t - at.sqrt() * x0) / (1 - at).sqrt()
+    return ap.sqrt() * x0 + (1 - ap - sigma**2).clamp_min(0).sqrt() * eps
 
 
 def make_planner(checkpoint=None, **kwargs):
@@ -150,12 +156,8 @@ def chain_log_prob(net, masks, states, xs, schedule, clip: bool):
     def col(j):
         return torch.tensor([s[j] for s in steps], dtype=xs.dtype).repeat(p)[:, None, None]
 
-    at, ap, sigma = col(1), col(2), col(3)
-    x0 = net.unet(x_k, ts, cond)
-    if clip:
-        x0 = x0.clamp(-1.0, 1.0)
-    eps = (x_k - at.sqrt() * x0) / (1 - at).sqrt()
-    mu = ap.sqrt() * x0 + (1 - ap - sigma**2).clamp_min(0).sqrt() * eps
+    sigma = col(3)
+    mu = step_mean(net.unet(x_k, ts, cond), x_k, col(1), col(2), sigma, clip)
     lp = -((x_next - mu) ** 2).sum(dim=(1, 2)) / (2 * sigma[:, 0, 0] ** 2)
     return lp.reshape(p, N_STOCH)
 

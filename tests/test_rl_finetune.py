@@ -10,12 +10,16 @@ torch = pytest.importorskip("torch")
 
 
 def _load():
+    """The script as module ``rl_finetune``, registered so that worker processes can
+    unpickle its functions."""
     import importlib.util
+    import sys
     from pathlib import Path
 
     path = Path(__file__).resolve().parent.parent / "scripts" / "rl_finetune.py"
     spec = importlib.util.spec_from_file_location("rl_finetune", path)
     mod = importlib.util.module_from_spec(spec)
+    sys.modules["rl_finetune"] = mod
     spec.loader.exec_module(mod)
     return mod
 
@@ -111,3 +115,34 @@ def test_the_clipped_loss_stops_pushing_past_the_clip(rl):
     assert float(loss.detach()) == pytest.approx(-(1.2 + 0.7) / 2)
     loss.backward()
     assert float(lp.grad[0, 0]) == 0.0 and float(lp.grad[1, 0]) == pytest.approx(-0.35)
+
+
+@pytest.mark.slow  # ~16 s: two held-out evaluations of 4 episodes
+def test_one_iteration_writes_its_log_and_a_loadable_updated_checkpoint(rl, tmp_path, monkeypatch):
+    import json
+    import sys
+
+    from pushwiper.policy.planner import Planner
+
+    argv = ["rl_finetune", "--output_dir", str(tmp_path), "--iters", "1", "--tasks", "2"]
+    argv += [
+        "--group",
+        "2",
+        "--eval_per_cell",
+        "1",
+        "--jobs",
+        "1",
+        "--lr",
+        "1e-3",
+        "--max_strokes",
+        "2",
+    ]
+    monkeypatch.setattr(sys, "argv", argv)
+    rl.main()
+    rows = [json.loads(line) for line in (tmp_path / "log.jsonl").read_text().splitlines()]
+    assert [r["iter"] for r in rows] == [-1, 0]
+    assert rows[1]["episodes"] == 4 and rows[1]["pushes"] >= 4
+    assert set(rows[1]["eval"]) == {"ketchup", "peanut_butter"}
+    tuned = Planner(tmp_path / "pretrained_model").model.state_dict()
+    shipped = Planner().model.state_dict()
+    assert any(not torch.equal(tuned[k], shipped[k]) for k in shipped)
