@@ -27,9 +27,8 @@ import time
 from _timing import machine_line  # benchmarks/ is on sys.path as a script
 
 from pushwiper.commands._args import add_stop_map_argument
+from pushwiper.policy.closed_loop import CELLS
 from pushwiper.stop_rule import describe
-
-CELLS = [(m, lay) for m in ("ketchup", "peanut_butter") for lay in ("simple", "complex")]
 
 
 def _one(job: tuple) -> tuple:
@@ -161,14 +160,9 @@ def main() -> None:
     args = p.parse_args()
 
     print(machine_line())
-    from pushwiper.policy.closed_loop import Task, draw_capture
+    from pushwiper.policy.closed_loop import cell_tasks
 
-    rng_tasks = []
-    for c, (mat, lay) in enumerate(CELLS):
-        for i in range(args.per_cell):
-            seed = args.seed * 100_000 + 1000 * c + i
-            capture = draw_capture(seed) if args.capture == "varied" else None
-            rng_tasks.append(Task(f"{mat}/{lay}/{i}", mat, lay, seed, capture))
+    rng_tasks = cell_tasks(args.per_cell, args.seed, vary_capture=args.capture == "varied")
     names = ("policy",) if args.no_teacher else ("teacher", "policy")
     jobs = [(name, t, args) for t in rng_tasks for name in names]
     t0 = time.perf_counter()

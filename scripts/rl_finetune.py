@@ -48,12 +48,6 @@ import numpy as np
 N_STOCH = 8
 #: Training tasks come from these seed blocks (the demonstrations use 0, the benches 1-12).
 TRAIN_BLOCKS = range(30, 40)
-CELLS = (
-    ("ketchup", "simple"),
-    ("ketchup", "complex"),
-    ("peanut_butter", "simple"),
-    ("peanut_butter", "complex"),
-)
 #: Floor of a group's standard deviation [CS points] in the advantage's denominator.
 MIN_GROUP_STD = 2.0
 
@@ -203,27 +197,18 @@ def _episode(job: tuple) -> tuple:
 
 
 def train_tasks() -> list:
-    """The training task pool: 50 tasks per cell in each of :data:`TRAIN_BLOCKS`."""
-    from pushwiper.policy.closed_loop import Task, draw_capture
+    """The training task pool: 50 tasks per cell in each of :data:`TRAIN_BLOCKS`, capture
+    pose varied."""
+    from pushwiper.policy.closed_loop import cell_tasks
 
-    out = []
-    for block in TRAIN_BLOCKS:
-        for c, (mat, lay) in enumerate(CELLS):
-            for i in range(50):
-                seed = block * 100_000 + 1000 * c + i
-                out.append(Task(f"b{block}/{mat}/{lay}/{i}", mat, lay, seed, draw_capture(seed)))
-    return out
+    return [t for b in TRAIN_BLOCKS for t in cell_tasks(50, b, vary_capture=True, prefix=f"b{b}/")]
 
 
 def held_out_tasks(per_cell: int, block: int = 1) -> list:
     """The closed-loop bench's held-out tasks (default capture pose)."""
-    from pushwiper.policy.closed_loop import Task
+    from pushwiper.policy.closed_loop import cell_tasks
 
-    return [
-        Task(f"{mat}/{lay}/{i}", mat, lay, block * 100_000 + 1000 * c + i)
-        for c, (mat, lay) in enumerate(CELLS)
-        for i in range(per_cell)
-    ]
+    return cell_tasks(per_cell, block)
 
 
 def evaluate(pool, args, weights: str, version: int) -> dict[str, float]:

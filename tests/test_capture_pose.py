@@ -132,3 +132,27 @@ def test_protocol_tasks_draw_capture_poses_in_the_ranges_reproducibly():
         assert np.all((caps[:, j] >= lo) & (caps[:, j] <= hi))
         assert caps[:, j].std() > 0.15 * (hi - lo)  # spread, not constant
     assert [t.key for t in a] == [t.key for t in protocol_tasks(30, 2)]
+
+
+def test_cell_tasks_are_the_benchs_held_out_seeds_disjoint_from_the_demonstrations():
+    from pushwiper.errors import InvalidInputError
+    from pushwiper.policy.closed_loop import CELLS, cell_tasks, draw_capture, protocol_tasks
+
+    tasks = cell_tasks(3, 4, prefix="x/")
+    assert len(tasks) == 3 * len(CELLS) == 12
+    t = tasks[3 + 2]  # cell 1 (ketchup complex), i = 2
+    assert (t.key, t.material, t.layout, t.seed, t.capture) == (
+        "x/ketchup/complex/2",
+        "ketchup",
+        "complex",
+        401002,
+        None,
+    )
+    assert len({t.seed for t in cell_tasks(1000, 1)}) == 4000  # no seed shared by two cells
+    demo_seeds = {t.seed for t in protocol_tasks(150, 0)}
+    assert demo_seeds.isdisjoint(t.seed for t in cell_tasks(40, 1))
+    varied = cell_tasks(2, 1, vary_capture=True)
+    assert [t.capture for t in varied] == [draw_capture(t.seed) for t in varied]
+    for bad in (0, 1001):
+        with pytest.raises(InvalidInputError, match="per_cell"):
+            cell_tasks(bad, 1)

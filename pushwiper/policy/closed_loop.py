@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pushwiper.errors import NothingToClean
+from pushwiper.errors import InvalidInputError, NothingToClean
 
 #: The paper's protocol: 75 ketchup + 75 peanut butter, each 25 simple + 50 complex.
 MATERIALS = ("ketchup", "peanut_butter")
@@ -97,6 +97,28 @@ def protocol_tasks(
             key = f"{mat}/{layout}/{i:04d}" if seed == 0 else f"s{seed}/{mat}/{layout}/{i:04d}"
             tasks.append(Task(key, mat, layout, task_seed, capture))
             i += 1
+    return tasks
+
+
+#: The closed-loop bench's cells (material, layout), in the order their seeds count.
+CELLS = tuple((m, lay) for m in MATERIALS for lay in ("simple", "complex"))
+
+
+def cell_tasks(
+    per_cell: int, block: int, *, vary_capture: bool = False, prefix: str = ""
+) -> list[Task]:
+    """``per_cell`` tasks of each of :data:`CELLS` from seed ``block``: task seeds
+    ``block * 100_000 + 1000 c + i`` (cell c, i < per_cell <= 1000), keys
+    ``prefix + material/layout/i``; the closed-loop bench's held-out tasks.
+    ``vary_capture`` draws each capture pose as :func:`protocol_tasks` does."""
+    if not 1 <= per_cell <= 1000:
+        raise InvalidInputError(f"per_cell must be in [1, 1000], got {per_cell}")
+    tasks = []
+    for c, (mat, lay) in enumerate(CELLS):
+        for i in range(per_cell):
+            seed = block * 100_000 + 1000 * c + i
+            capture = draw_capture(seed) if vary_capture else None
+            tasks.append(Task(f"{prefix}{mat}/{lay}/{i}", mat, lay, seed, capture))
     return tasks
 
 
