@@ -187,7 +187,9 @@ def _episode(job: tuple) -> tuple:
         _WORKER["version"] = None
     p = _WORKER["planner"]
     if _WORKER["version"] != version:
-        p.model.load_state_dict(torch.load(weights, weights_only=True))
+        from safetensors.torch import load_file
+
+        p.model.load_state_dict(load_file(weights))
         _WORKER["version"] = version
     p.stochastic = stochastic
     p.records = []
@@ -241,6 +243,7 @@ def main() -> None:
     logging.basicConfig(level=logging.INFO, format="%(message)s")
 
     import torch
+    from safetensors.torch import save_file
 
     out = Path(args.output_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -249,8 +252,8 @@ def main() -> None:
     planner = make_planner(args.checkpoint)
     net = planner.model
     net.train(False)
-    weights = str(out / "weights.pt")
-    torch.save(net.state_dict(), weights)
+    weights = str(out / "weights.safetensors")  # the rollout workers' copy
+    save_file(net.state_dict(), weights)
     opt = torch.optim.AdamW(net.parameters(), lr=args.lr, weight_decay=0.0)
     rng = np.random.default_rng(args.seed)
     pool_tasks = train_tasks()
@@ -313,7 +316,7 @@ def main() -> None:
                     ratio = (lp.detach() - old[i]).exp()
                     clipped.append(float(((ratio - 1).abs() > args.clip).float().mean()))
             net.train(False)
-            torch.save(net.state_dict(), weights)
+            save_file(net.state_dict(), weights)
             entry = {
                 "iter": it,
                 "episodes": len(jobs),
