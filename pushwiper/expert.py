@@ -180,7 +180,7 @@ class ExpertPlanner:
         cfg = self.config
         pf = frame.resized(cfg.planning_shape)
         small = _resize(mask, cfg.planning_shape, threshold=0.0)
-        pts = pf.mask_points_m(small)
+        pts = pf._mask_points_m(small)
         goals = self._gathering_points(small, pf) if small.any() else []
         scale = (small.shape[0] * small.shape[1]) / (mask.shape[0] * mask.shape[1])
         min_area = max(1, round(cfg.min_region_px * scale))
@@ -223,7 +223,7 @@ class ExpertPlanner:
         _n, _labels, stats, cents = cv2.connectedComponentsWithStats(small.astype(np.uint8), 8)
         areas = stats[1:, cv2.CC_STAT_AREA]
         order = np.argsort(-areas)
-        goals = [("mass", pf.mask_points_m(small).mean(axis=0))]
+        goals = [("mass", pf._mask_points_m(small).mean(axis=0))]
         for rank, i in enumerate(order):
             if areas[i] < self.config.min_region_fraction * areas[order[0]]:
                 break

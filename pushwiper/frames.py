@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pushwiper._validate import as_array, positive
+from pushwiper._validate import as_array, as_mask, positive
 from pushwiper.errors import InvalidInputError, InvalidTypeError
 from pushwiper.rotations import quat_of_axes
 
@@ -153,13 +153,17 @@ class CaptureFrame:
         return np.column_stack((xy[:, 0] / self.sx + self.cx, xy[:, 1] / self.sy + self.cy))
 
     def mask_points_m(self, mask: np.ndarray) -> np.ndarray:
-        """(N, 2) metric centres of the True pixels of a bool mask of this frame's shape."""
-        if not isinstance(mask, np.ndarray):
-            raise InvalidTypeError(f"mask must be a numpy array, got {type(mask).__name__}")
+        """(N, 2) metric centres [m] of the stain pixels of a mask of this frame's shape
+        (bool, or uint8 0/1 or 0/255 as :func:`~pushwiper._validate.as_mask` takes it)."""
+        mask = as_mask(mask)
         if mask.shape != self.image_shape:
             raise InvalidInputError(
                 f"mask shape {mask.shape} does not match frame image_shape {self.image_shape}"
             )
+        return self._mask_points_m(mask)
+
+    def _mask_points_m(self, mask: np.ndarray) -> np.ndarray:
+        """:meth:`mask_points_m` of a validated bool mask of this frame's shape."""
         rows, cols = np.nonzero(mask)
         return np.column_stack(((cols - self.cx) * self.sx, (rows - self.cy) * self.sy))
 
@@ -237,21 +241,61 @@ def transform_from(position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
     return T
 
 
-def pose_to_vector(T: np.ndarray) -> np.ndarray:
-    """4x4 transform -> (7,) ``(x, y, z, qx, qy, qz, qw)`` (scalar-last quaternion, w >= 0)."""
-    T = as_transform(T)
-    return np.array((*T[:3, 3].tolist(), *quat_of_axes(T[:3, 0], T[:3, 1], T[:3, 2])))
+#: Quaternion (x, y, z, w) of :func:`default_capture_pose` (a half turn about base x):
+#: :func:`capture_state` takes every capture pose's quaternion in its hemisphere.
+CAPTURE_QUAT_REF: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
 
 
-def vector_to_pose(v: np.ndarray) -> np.ndarray:
-    """(7,) ``(x, y, z, qx, qy, qz, qw)`` -> 4x4 transform."""
+def pose_to_vector(T: np.ndarray, *, near: object = None, name: str = "T") -> np.ndarray:
+    """4x4 transform -> (7,) ``(x, y, z, qx, qy, qz, qw)`` (scalar-last unit quaternion).
+
+    q and -q are the same rotation.  By default the sign gives w >= 0.  With ``near``
+    (a (4,) quaternion x, y, z, w) it gives ``q . near >= 0`` instead (w >= 0 on a tie),
+    which is continuous for every rotation less than a half turn from ``near``.  The
+    w >= 0 rule is not continuous near w = 0, which is where a camera looking straight
+    down sits (a half turn about a horizontal axis): there a 1e-9 rad tilt flips the
+    sign of all four components.
+    """
+    T = as_transform(T, name)
+    q = np.array(quat_of_axes(T[:3, 0], T[:3, 1], T[:3, 2]))
+    if near is not None:
+        ref = as_array(near, "near", shape=(4,))
+        d = float(q @ ref)
+        if d < 0.0 or (d == 0.0 and q[3] < 0.0):
+            q = -q
+    return np.concatenate((T[:3, 3], q))
+
+
+def capture_state(p_cap: object, name: str = "p_cap") -> np.ndarray:
+    """The policy's low-dim condition: (7,) ``(x, y, z, qx, qy, qz, qw)`` of a capture
+    pose ``T_base_cap`` [m, unit quaternion], its sign in the hemisphere of
+    :data:`CAPTURE_QUAT_REF` (see :func:`pose_to_vector`), so that q and -q, or a pose
+    tilted by rounding, give the same condition.
+
+    ``p_cap``: a rigid 4x4 transform, or its (7,) vector (the quaternion's norm within
+    1e-3 of 1, as :func:`vector_to_pose` takes it; it is normalised).
+    """
+    arr = as_array(p_cap, name)
+    if arr.shape == (7,):
+        arr = vector_to_pose(arr, name)
+    elif arr.shape != (4, 4):
+        raise InvalidInputError(
+            f"{name} must be a 4x4 transform or a (7,) (x, y, z, qx, qy, qz, qw) vector, "
+            f"got shape {arr.shape}"
+        )
+    return pose_to_vector(arr, near=CAPTURE_QUAT_REF, name=name)
+
+
+def vector_to_pose(v: np.ndarray, name: str = "v") -> np.ndarray:
+    """(7,) ``(x, y, z, qx, qy, qz, qw)`` -> 4x4 transform (the quaternion's norm must be
+    within 1e-3 of 1; it is normalised)."""
     from scipy.spatial.transform import Rotation  # faster here than rotations.quat_to_matrix
 
-    v = as_array(v, "v", shape=(7,))
+    v = as_array(v, name, shape=(7,))
     norm = float(np.linalg.norm(v[3:]))
     if abs(norm - 1.0) > 1e-3:
         raise InvalidInputError(
-            f"v[3:] must be a unit quaternion (x, y, z, w), got norm {norm:.6g}"
+            f"{name}[3:] must be a unit quaternion (x, y, z, w), got norm {norm:.6g}"
         )
     return transform_from(v[:3], Rotation.from_quat(v[3:]).as_matrix())
 

@@ -167,7 +167,14 @@ def _resize(m: np.ndarray, shape: tuple[int, int], threshold: float = RESIZE_THR
 
     if m.shape == tuple(shape):
         return m.copy()
-    area = cv2.resize(m.astype(np.float32), (shape[1], shape[0]), interpolation=cv2.INTER_AREA)
+    src = m.astype(np.float32)
+    # cv2.INTER_AREA averages over each target cell's area only along axes that shrink;
+    # along an axis that grows it interpolates.  Repeating the pixels of such an axis
+    # (which keeps every area share) until it shrinks gives the area rule on both axes.
+    for axis in (0, 1):
+        if shape[axis] > src.shape[axis]:
+            src = np.repeat(src, -(-shape[axis] // src.shape[axis]), axis=axis)
+    area = cv2.resize(src, (shape[1], shape[0]), interpolation=cv2.INTER_AREA)
     return area > threshold
 
 

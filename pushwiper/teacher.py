@@ -248,7 +248,7 @@ class LookaheadTeacher:
         big = [i for i in range(1, n) if stats[i, cv2.CC_STAT_AREA] >= cfg.min_region_px]
         if not big:
             return []
-        pts_all = frame.mask_points_m(mask)
+        pts_all = frame._mask_points_m(mask)
         g = pts_all.mean(axis=0)
         out = []
         for i in big:

@@ -156,3 +156,116 @@ def test_cell_tasks_are_the_benchs_held_out_seeds_disjoint_from_the_demonstratio
     for bad in (0, 1001):
         with pytest.raises(InvalidInputError, match="per_cell"):
             cell_tasks(bad, 1)
+
+
+# -- the policy's p_cap condition: one value per physical pose ------------------------
+def _tilted(T: np.ndarray, rotvec) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    out = T.copy()
+    out[:3, :3] = Rotation.from_rotvec(rotvec).as_matrix() @ T[:3, :3]
+    return out
+
+
+def test_capture_state_is_one_value_per_pose_whatever_the_quaternion_sign():
+    """A camera looking down is a half turn about a horizontal axis: w = 0, where the
+    w >= 0 rule flips the whole quaternion with rounding.  q, -q, a 1e-9 rad tilt and
+    the UR rotation vectors (pi, 0, 0) and (-pi, 0, 0) must all give one condition."""
+    from pushwiper.frames import capture_state, pose_to_vector, ur_pose_to_transform
+
+    T = default_capture_pose()
+    ref = capture_state(T)
+    np.testing.assert_allclose(ref[3:], [1.0, 0.0, 0.0, 0.0], atol=1e-12)
+    q = ref[3:]
+    forms = {
+        "tilted 1e-9 rad": _tilted(T, [1e-9, 0.0, 0.0]),
+        "UR (pi, 0, 0)": ur_pose_to_transform([*T[:3, 3], math.pi, 0.0, 0.0]),
+        "UR (-pi, 0, 0)": ur_pose_to_transform([*T[:3, 3], -math.pi, 0.0, 0.0]),
+        "(7,) q": np.concatenate((T[:3, 3], q)),
+        "(7,) -q": np.concatenate((T[:3, 3], -q)),
+        "(7,) q, norm 1.0005": np.concatenate((T[:3, 3], 1.0005 * q)),
+    }
+    for name, p in forms.items():
+        np.testing.assert_allclose(capture_state(p), ref, atol=1e-8, err_msg=name)
+    # the plain w >= 0 rule is what flipped (the defect this guards against)
+    assert pose_to_vector(forms["UR (-pi, 0, 0)"])[3] < 0
+
+
+@given(
+    st.floats(0.40, 0.50),
+    st.floats(-0.05, 0.05),
+    st.floats(0.41, 0.49),
+    st.floats(-0.35, 0.35),
+    st.floats(-1e-6, 1e-6),
+    st.floats(-1e-6, 1e-6),
+)
+def test_capture_state_is_continuous_over_the_capture_cell(x, y, h, yaw, tx, ty):
+    """Over the cell the demonstrations are drawn from, tilted by up to 1e-6 rad either
+    way, the condition stays in one hemisphere and moves by no more than the tilt."""
+    from pushwiper.frames import capture_state
+
+    T = capture_pose(x, y, h, yaw)
+    s0, s1 = capture_state(T), capture_state(_tilted(T, [tx, ty, 0.0]))
+    assert s0[3] > 0.98 and s1[3] > 0.98  # qx = cos(yaw / 2) >= cos(0.175)
+    assert np.abs(s1 - s0).max() <= 2e-6
+    np.testing.assert_allclose(np.linalg.norm(s1[3:]), 1.0, atol=1e-12)
+
+
+def test_capture_state_validation_names_p_cap():
+    from pushwiper.frames import capture_state
+
+    T = default_capture_pose()
+    bad = T.copy()
+    bad[:3, :3] *= 2.0
+    cases = [
+        (np.array([0.45, 0.0, 0.45, 5.0, 0.0, 0.0, 0.0]), "unit quaternion"),
+        (np.array([0.45, 0.0, 0.45, math.nan, 0.0, 0.0, 1.0]), "finite"),
+        (bad, "rotation"),
+        (np.zeros(6), "4x4 transform or a \\(7,\\)"),
+    ]
+    for p, match in cases:
+        with pytest.raises(InvalidInputError, match=match) as info:
+            capture_state(p)
+        assert "p_cap" in str(info.value)
+
+
+def test_policy_plans_the_same_stroke_for_q_and_minus_q():
+    from pushwiper import plan_stroke
+    from pushwiper.frames import ur_pose_to_transform
+
+    mask = np.zeros((96, 96), bool)
+    mask[30:60, 35:65] = True
+    T = default_capture_pose()
+    a = plan_stroke(mask, T, seed=0).actions
+    for p in (
+        ur_pose_to_transform([*T[:3, 3], -math.pi, 0.0, 0.0]),
+        [*T[:3, 3], -1.0, 0.0, 0.0, 0.0],
+    ):
+        np.testing.assert_allclose(plan_stroke(mask, p, seed=0).actions, a, atol=1e-6)
+
+
+def test_a_capture_pose_outside_the_demonstrations_is_warned_once(caplog):
+    """In the demonstrated cell: silent.  A camera 0.3 m higher, or tilted (qz, qw are 0
+    in every demonstration, so the normaliser drops them): one warning per planner,
+    naming the dimension."""
+    import logging
+
+    from scipy.spatial.transform import Rotation
+
+    from pushwiper.policy.planner import Planner
+
+    mask = np.zeros((96, 96), bool)
+    mask[30:60, 35:65] = True
+    pl = Planner(seed=0)
+    with caplog.at_level(logging.WARNING, logger="pushwiper.policy.planner"):
+        pl.plan_mask(mask, capture_pose(0.42, 0.03, 0.45, -0.2))
+        assert not caplog.records
+        pl.plan_mask(mask, capture_pose(0.45, 0.0, 0.75, 0.0))
+        pl.plan_mask(mask, capture_pose(0.45, 0.0, 0.80, 0.0))
+    assert len(caplog.records) == 1 and "z = 0.75" in caplog.text
+    caplog.clear()
+    tilted = default_capture_pose()
+    tilted[:3, :3] = Rotation.from_rotvec([0.0, 0.2, 0.0]).as_matrix() @ tilted[:3, :3]
+    with caplog.at_level(logging.WARNING, logger="pushwiper.policy.planner"):
+        Planner(seed=0).plan_mask(mask, tilted)
+    assert len(caplog.records) == 1 and "qz" in caplog.text

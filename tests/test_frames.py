@@ -126,6 +126,14 @@ def test_mask_points_m_are_pixel_centres() -> None:
     np.testing.assert_allclose(f.mask_points_m(mask), [[1.0, -0.25], [-0.5, 0.25]])
     with pytest.raises(InvalidInputError, match="shape"):
         f.mask_points_m(np.zeros((4, 3), bool))
+    # a uint8 0/255 mask is the same mask; a probability map is refused, not thresholded
+    np.testing.assert_allclose(
+        f.mask_points_m(mask.astype(np.uint8) * 255), [[1.0, -0.25], [-0.5, 0.25]]
+    )
+    with pytest.raises(InvalidTypeError, match="dtype bool"):
+        f.mask_points_m(np.full((3, 4), 0.1))
+    with pytest.raises(InvalidInputError, match="0/1 or 0/255"):
+        f.mask_points_m(np.full((3, 4), 7, np.uint8))
 
 
 def test_dict_round_trip_exact() -> None:

@@ -66,6 +66,35 @@ def test_the_stop_rule_the_proxy_and_the_dataset_share_the_rule():
     np.testing.assert_array_equal(env.mask((96, 96)), resize_mask(full, (96, 96)))
 
 
+@settings(max_examples=80, deadline=None)
+@given(
+    st.integers(1, 60),
+    st.integers(1, 60),
+    st.integers(1, 60),
+    st.integers(1, 60),
+    st.integers(0, 2**32 - 1),
+)
+def test_any_scaling_follows_the_exact_fraction_rule(h, w, th, tw, seed):
+    """Shrinking, growing, or one axis each way (where cv2.INTER_AREA alone samples the
+    growing axis instead of averaging): every cell not within float32 rounding of the
+    threshold is stain iff more than half of its area is."""
+    rng = np.random.default_rng(seed)
+    m = rng.random((h, w)) < rng.uniform(0.1, 0.9)
+    frac = exact_fractions(m, (th, tw))
+    out = resize_mask(m, (th, tw))
+    clear = np.abs(frac - 0.5) > 1e-5
+    np.testing.assert_array_equal(out[clear], frac[clear] > 0.5)
+
+
+def test_a_mask_long_on_one_axis_and_short_on_the_other_keeps_its_stain():
+    """1000 x 7 -> 96 x 96 (rows shrink, columns grow): a stain in every other row block
+    must count as the area rule says, not as the rows OpenCV happens to sample."""
+    m = np.zeros((1000, 7), bool)
+    m[np.arange(1000) % 10 < 6] = True  # 60 % of each ~10.4-row cell
+    frac = exact_fractions(m, (96, 96))
+    np.testing.assert_array_equal(resize_mask(m, (96, 96)), frac > 0.5)
+
+
 small_masks = st.tuples(st.integers(1, 5), st.integers(1, 5), st.integers(1, 6), st.integers(1, 6))
 
 

@@ -106,6 +106,23 @@ def test_encoder_blocks_is_validated(kwargs, match):
         PolicyConfig(**kwargs)
 
 
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"clip_sample": "false"}, "clip_sample must be true or false"),
+        ({"clip_sample": 0}, "clip_sample must be true or false"),
+        ({"diffusion_step_embed_dim": 2}, "diffusion_step_embed_dim must be even and at least 4"),
+        ({"action_dim": 2}, "action_dim must be 3"),
+        ({"state_dim": 6}, "state_dim must be 7"),
+    ],
+)
+def test_a_config_that_could_not_plan_is_refused_at_construction(kwargs, match):
+    """Each of these built a model that failed only at the first plan (or, for the
+    string "false", clipped anyway); from a config.json they fail at load."""
+    with pytest.raises(InvalidInputError, match=match):
+        PolicyConfig(**kwargs)
+
+
 def test_a_config_written_before_the_options_loads_with_their_defaults():
     d = PolicyConfig().to_dict()
     del d["encoder_blocks"]

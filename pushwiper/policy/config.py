@@ -135,10 +135,21 @@ class PolicyConfig:
                     )
         if self.kernel_size % 2 == 0:
             raise InvalidInputError(f"kernel_size must be odd, got {self.kernel_size}")
-        if self.diffusion_step_embed_dim % 2:
+        if self.diffusion_step_embed_dim % 2 or self.diffusion_step_embed_dim < 4:
             raise InvalidInputError(
-                f"diffusion_step_embed_dim must be even, got {self.diffusion_step_embed_dim}"
+                "diffusion_step_embed_dim must be even and at least 4 (the sinusoidal "
+                f"embedding's frequencies), got {self.diffusion_step_embed_dim}"
             )
+        if self.action_dim != 3:
+            raise InvalidInputError(
+                f"action_dim must be 3 (x, y, dtheta per action), got {self.action_dim}"
+            )
+        if self.state_dim != 7:
+            raise InvalidInputError(
+                f"state_dim must be 7 (p_cap as x, y, z, qx, qy, qz, qw), got {self.state_dim}"
+            )
+        if not isinstance(self.clip_sample, bool):
+            raise InvalidInputError(f"clip_sample must be true or false, got {self.clip_sample!r}")
         if self.num_inference_steps > self.num_train_timesteps:
             raise InvalidInputError(
                 f"num_inference_steps ({self.num_inference_steps}) must not exceed "

@@ -27,6 +27,7 @@ Layout under ``root`` (LeRobot v3.0)::
                                                 data/chunk_index, data/file_index, ...
     data/chunk-{c:03d}/file-{f:03d}.parquet     the rows (one file per episode here)
     meta/pushwiper.json                         this library's own: format, capture frame
+    meta/pushwiper_collect.json                 ``pushwiper collect``'s flags per seed block
     data/.staging/                              the episode being recorded (crash safety)
 
 Frame columns: ``observation.mask`` (image: a lossless PNG of the 96x96 policy mask,
@@ -71,7 +72,7 @@ import numpy as np
 from pushwiper._io import atomic_write_bytes, atomic_write_json, read_json_object
 from pushwiper._validate import as_array, as_mask
 from pushwiper.errors import InvalidInputError, PushWiperError
-from pushwiper.frames import CaptureFrame, map_actions, pose_to_vector
+from pushwiper.frames import CaptureFrame, capture_state, map_actions
 from pushwiper.stroke import N_ACTIONS
 
 logger = logging.getLogger(__name__)
@@ -180,13 +181,6 @@ def _read_parquet(path: Path):
 
 def _read_json(path: Path) -> dict:
     return read_json_object(path, DatasetError)
-
-
-def _p_cap_vector(p_cap: object) -> np.ndarray:
-    arr = np.asarray(p_cap, dtype=float)
-    if arr.shape == (4, 4):
-        return pose_to_vector(arr)
-    return as_array(arr, "p_cap", shape=(7,))
 
 
 def _image_schema_type():
@@ -502,7 +496,7 @@ class DemoWriter:
                 raise InvalidInputError(f"frame must be a CaptureFrame, got {type(frame).__name__}")
             a = map_actions(a, frame, self.frame)
         a = a.astype(np.float32)
-        state = _p_cap_vector(p_cap).astype(np.float32).tolist()
+        state = capture_state(p_cap).astype(np.float32).tolist()
         push = len(self._rows) // N_ACTIONS
         small = {"bytes": encode_png(_resize(m, self.image_shape)), "path": None}
         full = {"bytes": encode_png(m), "path": None} if self.full_shape is not None else None

@@ -21,6 +21,7 @@ K = 1, within 1e-6 of the normalised actions at K > 1).
 from __future__ import annotations
 
 import functools
+import logging
 import os
 import threading
 from collections.abc import Sequence
@@ -33,13 +34,15 @@ from pushwiper.errors import InvalidInputError, NothingToClean
 from pushwiper.frames import (
     DEFAULT_WORK_AREA_M,
     CaptureFrame,
+    capture_state,
     default_capture_pose,
     map_actions,
-    pose_to_vector,
 )
 from pushwiper.maskops import _predict, _resize, _start_overlap
 from pushwiper.objective import _cost
 from pushwiper.stroke import Stroke
+
+_LOG = logging.getLogger(__name__)
 
 #: A sample whose first sponge face covers more stain than this fraction is ranked last.
 MAX_START_OVERLAP = 0.1
@@ -122,6 +125,7 @@ class Planner:
         self._torch_gen = torch.Generator(device=device)
         self.rng = np.random.default_rng(seed)
         self._lock = threading.Lock()
+        self._warned_p_cap = False  # _state warns once per planner
         self.num_samples = int(num_samples)
         self._history: list[np.ndarray] = []  # plan()'s previous masks, newest first
         self._denoiser = None
@@ -378,12 +382,43 @@ class Planner:
         return m96, f96, map_actions(actions, self.train_frame96, f96)  # frame's metres
 
     def _state(self, p_cap: object) -> np.ndarray:
-        if p_cap is None:
-            return pose_to_vector(default_capture_pose())
-        arr = np.asarray(p_cap, dtype=float) if not isinstance(p_cap, np.ndarray) else p_cap
-        if arr.shape == (4, 4):
-            return pose_to_vector(arr)
-        return as_array(arr, "p_cap", shape=(7,))
+        """(7,) condition of ``p_cap`` (None: the default capture pose), its quaternion's
+        sign fixed as in the demonstrations (:func:`~pushwiper.frames.capture_state`)."""
+        state = capture_state(default_capture_pose() if p_cap is None else p_cap)
+        if not self._warned_p_cap:
+            far = _outside_demonstrations(state, self.meta.state_normalizer)
+            if far:
+                self._warned_p_cap = True
+                _LOG.warning(
+                    "p_cap lies outside the capture poses this checkpoint was trained on "
+                    "(%s); the policy extrapolates (warned once per planner)",
+                    "; ".join(far),
+                )
+        return state
+
+
+#: Names of the (7,) p_cap condition's dimensions.
+STATE_NAMES = ("x", "y", "z", "qx", "qy", "qz", "qw")
+#: _outside_demonstrations: share of a dimension's demonstrated span it may lie beyond it.
+STATE_RANGE_SLACK = 0.25
+#: _outside_demonstrations: tolerance of a dimension constant in the demonstrations.
+STATE_CONSTANT_TOL = 1e-3
+
+
+def _outside_demonstrations(state: np.ndarray, normalizer) -> list[str]:
+    """Dimensions of ``state`` (p_cap, as :func:`~pushwiper.frames.capture_state`) more
+    than ``STATE_RANGE_SLACK`` of their span outside the demonstrations' range, or, for
+    a dimension constant there (a camera looking straight down has qz = qw = 0), more
+    than ``STATE_CONSTANT_TOL`` from its value: each as "name = value (range lo..hi)"."""
+    lo, hi = normalizer.min, normalizer.max
+    span = hi - lo
+    const = normalizer.constant
+    slack = np.where(const, STATE_CONSTANT_TOL, STATE_RANGE_SLACK * span)
+    out = (state < lo - slack) | (state > hi + slack)
+    return [
+        f"{STATE_NAMES[i]} = {state[i]:.4g} (demonstrated {lo[i]:.4g}..{hi[i]:.4g})"
+        for i in np.nonzero(out)[0].tolist()
+    ]
 
 
 def remember(history: list[np.ndarray], mask: np.ndarray, n_obs_steps: int) -> list[np.ndarray]:
