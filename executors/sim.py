@@ -155,10 +155,18 @@ class SimExecutor:
         return Observation(m, env.T_base_cap.copy(), self.camera_frame, float(env.sim_time_s))
 
     def to_path(self, trajectory: PoseTrajectory) -> PlanarPath:
-        """The proxy path of a base-frame trajectory (capture plane or surface chart)."""
+        """The proxy path of a base-frame trajectory (capture plane or surface chart).
+
+        Raises InvalidInputError for a trajectory in any frame other than ``"base"`` (as
+        the Pinocchio and UR7e executors): its poses would be read as base poses.
+        """
         if not isinstance(trajectory, PoseTrajectory):
             raise InvalidTypeError(
                 f"trajectory must be a PoseTrajectory, got {type(trajectory).__name__}"
+            )
+        if trajectory.frame != "base":
+            raise InvalidInputError(
+                f"trajectory must be in the 'base' frame, got {trajectory.frame!r}"
             )
         if self.view is None:
             from pushwiper.aspi import planar_source

@@ -312,14 +312,17 @@ class UR7eExecutor(PreMotionChecks, ServoLoop):
         pieces = tuple(getattr(primitive, "contact", ()) or ())
         check_trajectory_limits(traj, self.config)
         if pieces:
-            # piece k starts where the controller's retract after piece k-1 ends
+            # piece k starts where the controller's retract after piece k-1 ends, with the
+            # arm in the IK branch piece k-1 ended in (its check's last joints), not in
+            # the branch of the arm's joints now
             lift = float(getattr(self.controller.config, "retract_height_m", 0.0))
-            plans, start = [], None
+            plans, start, start_q = [], None, None
             for c in pieces:
-                plans.append(self.plan_motion(c, start))
+                plans.append(self.plan_motion(c, start, start_q))
                 start = transform_to_ur_pose(
                     _offset_along_tool_z(ur_pose_to_transform(plans[-1].last_pose), -lift)
                 )
+                start_q = plans[-1].end_q_rad
         else:
             plans = [self.plan_motion(traj)]
         if self.config.dry_run:

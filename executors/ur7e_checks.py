@@ -36,6 +36,9 @@ class MotionPlan:
         path_length_m: TCP path length [m]; max_speed_mps, max_angular_speed_radps: peaks.
         bbox_min_m, bbox_max_m: bounding box of the samples [m].
         ik_checked: whether the Pinocchio checks ran (and passed).
+        end_q_rad: (6,) joints [rad] the IK check found at the last trajectory sample
+            (None when the checks did not run): the branch the arm ends the motion in,
+            the seed for checking a motion that follows on from it.
         safety_limits_checked: poses the controller checked with isPoseWithinSafetyLimits.
     """
 
@@ -53,6 +56,7 @@ class MotionPlan:
     bbox_max_m: np.ndarray
     ik_checked: bool = False
     safety_limits_checked: int = 0
+    end_q_rad: np.ndarray | None = None
     notes: list[str] = field(default_factory=list)
 
     def describe(self) -> str:
@@ -145,7 +149,12 @@ class PreMotionChecks:
     rtde_r: Any
     rtde_c: Any
 
-    def plan_motion(self, traj: PoseTrajectory, start_pose: np.ndarray | None = None) -> MotionPlan:
+    def plan_motion(
+        self,
+        traj: PoseTrajectory,
+        start_pose: np.ndarray | None = None,
+        start_q: np.ndarray | None = None,
+    ) -> MotionPlan:
         """Check ``traj`` against every limit and describe the motion; raises before motion.
 
         Checks: frame, workspace box and speed limits of the samples
@@ -153,7 +162,10 @@ class PreMotionChecks:
         limits, joint speeds and singularities along the free move and the trajectory
         (Pinocchio, if installed and ``check_ik``); the controller's own safety limits
         (``isPoseWithinSafetyLimits``, not in a dry run).  ``start_pose`` (UR pose): where
-        the free move starts (default: the measured TCP pose).
+        the free move starts (default: the measured TCP pose).  ``start_q`` (6,) [rad]: the
+        joints the arm will have there, the IK seed of the kinematic checks (default: the
+        measured joints); pass the previous plan's ``end_q_rad`` for a motion that follows
+        on from it, so that the check follows the IK branch the arm will be in.
         """
         cfg = self.config
         check_trajectory_limits(traj, cfg)
@@ -191,7 +203,7 @@ class PreMotionChecks:
         )
         if not cfg.inside_workspace(start[:3])[0]:
             plan.notes.append("the arm is currently outside the workspace box")
-        self._check_kinematics(T_start, T_app, traj, plan)
+        self._check_kinematics(T_start, T_app, traj, plan, start_q)
         if self.rtde_c is not None and cfg.safety_limit_stride > 0:
             idx = sorted({0, len(traj) - 1, *range(0, len(traj), cfg.safety_limit_stride)})
             for i in [-1, *idx]:
@@ -206,7 +218,12 @@ class PreMotionChecks:
         return plan
 
     def _check_kinematics(
-        self, T_start: np.ndarray, T_app: np.ndarray, traj: PoseTrajectory, plan: MotionPlan
+        self,
+        T_start: np.ndarray,
+        T_app: np.ndarray,
+        traj: PoseTrajectory,
+        plan: MotionPlan,
+        start_q: np.ndarray | None = None,
     ) -> None:
         from pushwiper._deps import is_available
 
@@ -240,9 +257,12 @@ class PreMotionChecks:
         )
         T_targets = np.concatenate((T_move, traj.as_matrices()))
         times = np.concatenate((t_move, t_traj))
-        q_seed = np.asarray(self.rtde_r.getActualQ(), dtype=float)
+        if start_q is None:
+            q_seed = np.asarray(self.rtde_r.getActualQ(), dtype=float)
+        else:
+            q_seed = as_array(start_q, "start_q", shape=(6,))
         try:
-            model.solve_checked(T_targets, times, q_seed)
+            res = model.solve_checked(T_targets, times, q_seed)
         except TrajectoryRefused as exc:
             k = exc.index
             where = (
@@ -256,6 +276,7 @@ class PreMotionChecks:
             err.reason = getattr(exc, "reason", "kinematics")  # type: ignore[attr-defined]
             raise err from exc
         plan.ik_checked = True
+        plan.end_q_rad = res.q[-1].copy()
 
 
 __all__ = ["MotionPlan", "PreMotionChecks", "check_trajectory_limits"]

@@ -78,6 +78,26 @@ def as_array(
     return arr
 
 
+def as_rotation(value: object, name: str = "rotation") -> np.ndarray:
+    """Validate a (3, 3) rotation matrix: orthonormal with determinant +1.
+
+    The tolerances of :func:`pushwiper.frames.as_transform` (|column norm^2 - 1| <= 1.1e-5,
+    |column dot| <= 1e-6); a reflection (det -1), a scaled or singular matrix is refused.
+    Returns the float array unchanged (not re-orthonormalised).
+    """
+    R = as_array(value, name, shape=(3, 3))
+    gram = R.T @ R
+    det = float(np.linalg.det(R))
+    diag_err = float(np.max(np.abs(np.diag(gram) - 1.0)))
+    off_err = float(np.max(np.abs(gram[np.triu_indices(3, 1)])))
+    if diag_err > 1.1e-5 or off_err > 1e-6 or not det > 0:
+        raise InvalidInputError(
+            f"{name} must be a rotation matrix (orthonormal, det +1), got "
+            f"|R^T R - I| = {max(diag_err, off_err):.3g}, det = {det:.3g}"
+        )
+    return R
+
+
 def positive(value: float, name: str, *, allow_zero: bool = False) -> float:
     """Check a positive finite scalar (or non-negative with ``allow_zero``)."""
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):

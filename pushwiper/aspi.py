@@ -60,7 +60,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pushwiper._validate import as_array, positive
+from pushwiper._validate import as_array, as_rotation, positive
 from pushwiper.errors import InvalidInputError, InvalidTypeError
 from pushwiper.frames import as_transform
 from pushwiper.rotations import (
@@ -91,6 +91,10 @@ MAX_REFINE = 4
 REFINE_ABOVE = 1e-3
 #: Cruise-speed reductions tried when it fails by less (or refining did not help).
 MAX_SLOW = 4
+#: A tool turn between consecutive (merged) waypoints within this of pi [rad] is refused:
+#: a half turn has no shortest direction (Slerp's and the fast path's choices would
+#: depend on rounding), see :func:`_yaw_step_error`.
+YAW_STEP_TOL = 1e-6
 #: Upper bounds of the configuration (SI units); lower bounds are > 0.
 CONFIG_MAX = {
     "v_max_mps": 10.0,
@@ -470,15 +474,17 @@ def straight_segment(
     v_max_mps: float | None = None,
     config: ASPIConfig | None = None,
 ) -> PoseTrajectory:
-    """Straight rest-to-rest move between two (3,) base points at a fixed (3, 3) orientation.
+    """Straight rest-to-rest move between two (3,) base points [m] at a fixed orientation.
 
-    Timed by the config's profile with ``v_max_mps`` (default: the config's
-    ``approach_speed_mps``) and ``a_max_mps2``, sampled at ``rate_hz``.
+    ``rotation`` is the (3, 3) tool -> base rotation matrix (orthonormal, det +1; anything
+    else raises InvalidInputError naming ``rotation``).  Timed by the config's profile
+    with ``v_max_mps`` (default: the config's ``approach_speed_mps``) and ``a_max_mps2``,
+    sampled at ``rate_hz``.
     """
     cfg = ASPIConfig() if config is None else config
     a = as_array(p_from, "p_from", shape=(3,))
     b = as_array(p_to, "p_to", shape=(3,))
-    R = as_array(rotation, "rotation", shape=(3, 3))
+    R = as_rotation(rotation, "rotation")
     v = positive(cfg.approach_speed_mps if v_max_mps is None else v_max_mps, "v_max_mps")
     d = b - a
     L = float(np.linalg.norm(d))
@@ -496,9 +502,13 @@ def straight_segment(
 def hold(
     position: np.ndarray, rotation: np.ndarray, duration_s: float, rate_hz: float = 100.0
 ) -> PoseTrajectory:
-    """A pose held still for ``duration_s`` seconds, sampled at ``rate_hz``."""
+    """A pose held still for ``duration_s`` seconds, sampled at ``rate_hz`` [Hz].
+
+    ``position`` (3,) [m] and ``rotation`` (3, 3) tool -> base rotation matrix
+    (orthonormal, det +1; anything else raises InvalidInputError naming ``rotation``).
+    """
     p = as_array(position, "position", shape=(3,))
-    R = as_array(rotation, "rotation", shape=(3, 3))
+    R = as_rotation(rotation, "rotation")
     rate = positive(rate_hz, "rate_hz")
     if rate > CONFIG_MAX["rate_hz"]:
         raise InvalidInputError(f"rate_hz must be <= {CONFIG_MAX['rate_hz']}, got {rate_hz}")
@@ -511,10 +521,19 @@ def concatenate(parts: list[PoseTrajectory], tol_m: float = 1e-6) -> PoseTraject
     """Join trajectories end to start; each next part must start where the last one ended.
 
     The repeated junction sample is dropped, so the time base stays strictly increasing
-    with the parts' own sample spacing.  Raises InvalidInputError at a gap > ``tol_m``.
+    with the parts' own sample spacing.  Raises InvalidInputError at a gap > ``tol_m`` and
+    for parts in different frames (as :meth:`PoseTrajectory.then`); the result is in the
+    parts' frame.
     """
     if not parts:
         raise InvalidInputError("parts must hold at least one trajectory")
+    frame = parts[0].frame
+    for i, p in enumerate(parts[1:], start=1):
+        if p.frame != frame:
+            raise InvalidInputError(
+                f"cannot join trajectories in frames {frame!r} and {p.frame!r} "
+                f"(parts[0] and parts[{i}])"
+            )
     times, pos, quat, vel = (
         [parts[0].times - parts[0].times[0]],
         [parts[0].positions],
@@ -535,7 +554,9 @@ def concatenate(parts: list[PoseTrajectory], tol_m: float = 1e-6) -> PoseTraject
         quat.append(p.quaternions[1:])
         vel.append(p.velocities[1:])
         t_end = float(times[-1][-1])
-    return PoseTrajectory(np.concatenate(times), np.vstack(pos), np.vstack(quat), np.vstack(vel))
+    return PoseTrajectory(
+        np.concatenate(times), np.vstack(pos), np.vstack(quat), np.vstack(vel), frame
+    )
 
 
 _DEFAULT_CONFIG = ASPIConfig()  # frozen: shared by the calls without a config
@@ -654,6 +675,15 @@ def _general(a: np.ndarray, T: np.ndarray, surf: Surface, cfg: ASPIConfig):
         raise InvalidInputError(
             "stroke has zero length: all actions project to the same surface point"
         )
+    q_key = matrix_to_quat(R_key)
+    # |q_k . q_k+1| = cos(turn / 2): a turn within YAW_STEP_TOL of pi is ambiguous for Slerp
+    cos_half = np.abs(np.einsum("ij,ij->i", q_key[1:], q_key[:-1]))
+    bad = cos_half <= math.sin(0.5 * YAW_STEP_TOL)
+    if bad.any():
+        k = int(np.nonzero(bad)[0][0])
+        idx = np.nonzero(keep)[0]
+        turn = 2.0 * math.acos(min(float(cos_half[k]), 1.0))
+        raise _yaw_step_error(int(idx[k]), int(idx[k + 1]), turn)
 
     # -- B-spline and arc-length table -----------------------------------------------
     spl, u_knots = make_splprep(P.T, s=0, k=min(3, m - 1))
@@ -700,8 +730,19 @@ def _general(a: np.ndarray, T: np.ndarray, surf: Surface, cfg: ASPIConfig):
     # -- orientations: Slerp on the same time base --------------------------------------
     t_key = prof.time_at(sd[knot_idx])
     t_key[0], t_key[-1] = 0.0, prof.duration
-    quat = align_z(slerp(t_key, matrix_to_quat(R_key), t), -nrm)
+    quat = align_z(slerp(t_key, q_key, t), -nrm)
     return t, pos, quat, vel, nrm
+
+
+def _yaw_step_error(i: int, j: int, turn_rad: float) -> InvalidInputError:
+    """The error for a tool turn of ~pi between the consecutive waypoints of
+    ``actions[i]`` and ``actions[j]`` (merged near-duplicates between them skipped)."""
+    return InvalidInputError(
+        f"stroke: the sponge turns by {turn_rad:.6f} rad (pi to within {YAW_STEP_TOL:g} rad) "
+        f"between actions[{i}] and actions[{j}]; a half turn has no shortest direction, so "
+        "the yaw interpolation is ambiguous: keep the yaw step between consecutive actions "
+        "below pi in magnitude (insert an intermediate action to turn further)"
+    )
 
 
 _PLANE_GEOMETRY: dict[tuple[int, bytes], tuple] = {}
@@ -833,11 +874,19 @@ def _planar_core(W: np.ndarray, phi: np.ndarray, cfg: ASPIConfig):
     dW = W[1:] - W[:-1]
     h = np.abs(dW)
     keep = h > DUPLICATE_TOL_M
-    if not keep.all():
+    merged = not keep.all()
+    if merged:
         W, phi = W[np.concatenate(([True], keep))], phi[np.concatenate(([True], keep))]
         dW = W[1:] - W[:-1]
         h = np.abs(dW)
     m = W.shape[0]
+    # yaw steps between the waypoints, shortest arcs (as Slerp); a half turn is ambiguous
+    dphi = phi[1:] - phi[:-1]
+    dphi = (dphi + math.pi) % (2.0 * math.pi) - math.pi
+    if m > 1 and np.abs(dphi).max() >= math.pi - YAW_STEP_TOL:
+        k = int(np.argmax(np.abs(dphi) >= math.pi - YAW_STEP_TOL))
+        idx = np.nonzero(np.concatenate(([True], keep)))[0] if merged else np.arange(m)
+        raise _yaw_step_error(int(idx[k]), int(idx[k + 1]), abs(float(dphi[k])))
     if m < 4:
         return None
 
@@ -935,9 +984,7 @@ def _planar_core(W: np.ndarray, phi: np.ndarray, cfg: ASPIConfig):
     # -- the angle phi(t), linear in time between the waypoints' times (as Slerp) --------
     t_key = _time_at_sorted(prof, sd[::per_span])  # the waypoints' nodes (_clip copies)
     t_key[0], t_key[-1] = 0.0, prof.duration
-    dphi = phi[1:] - phi[:-1]
-    dphi = (dphi + math.pi) % (2.0 * math.pi) - math.pi  # shortest arc, as Slerp
-    phi_c = np.empty(m)
+    phi_c = np.empty(m)  # the angles along the shortest arcs dphi (above), as Slerp
     phi_c[0] = phi[0]
     np.cumsum(dphi, out=phi_c[1:])
     phi_c[1:] += phi[0]

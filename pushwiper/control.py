@@ -73,6 +73,8 @@ _SHAPE_MESSAGE = "T_base_tcp must be a (4, 4) and wrench_tool a (6,) array"
 _F64 = np.dtype(np.float64)
 _UNPACK16 = struct.Struct("16d").unpack_from  # a C-contiguous float64 (4, 4) in one call
 _PACK12 = struct.Struct("12d").pack_into  # the command's first three rows in one call
+_UNPACK12 = struct.Struct("12d").unpack_from
+_NAN12 = (math.nan,) * 12
 #: Fault reasons written to ``HybridController.fault_reason``.
 FAULT_REASONS = (
     "over_force",
@@ -140,7 +142,9 @@ class ControllerConfig:
         contact_timeout_s: ...or after this long in CONTACT [s].
         retract_height_m: the retract ends this far above the reference surface, along
             -tool z [m].
-        fault_backoff_m: on a fault the command is the measured pose lifted by this [m].
+        fault_backoff_m: on a fault the command is the last valid measured pose lifted by
+            this along -tool z, away from the surface [m] (the first reference pose lifted
+            when no valid pose has been measured since ``reset``).
     """
 
     force_setpoint_n: float = paper.FORCE_SETPOINT_N
@@ -257,6 +261,9 @@ class HybridController:
         self._alpha = cfg.filter_alpha()
         self.command = np.eye(4)
         self._cmd = self.command.reshape(16)  # a view: writes go into ``command``
+        # the first three rows of the last valid measured pose (12 float64; NaN = none since
+        # reset), packed by step() without holding Python floats: what a fault lifts
+        self._meas = bytearray(96)
         self._seg: list[tuple[float, ...]] = []
         self._last: tuple[float, ...] = ()
         # step() reads these as attributes / one tuple (cheaper than the config's fields)
@@ -307,6 +314,7 @@ class HybridController:
         self._t_settled = math.nan
         self._t_low = math.nan
         self._x_retract_end = 0.0
+        _PACK12(self._meas, 0, *_NAN12)  # no measured pose yet
 
     # -- set-up ----------------------------------------------------------------------
     def reset(self, trajectory: PoseTrajectory) -> None:
@@ -410,6 +418,8 @@ class HybridController:
             res += e * e
             if not res <= RIGID_TOL2:
                 return self._non_rigid(T_base_tcp)
+            # a valid measured pose: kept for the fault command (see _fault)
+            _PACK12(self._meas, 0, r00, r01, r02, px, r10, r11, r12, py, r20, r21, r22, pz)
             fdes, fmax, thresh, stale, dt, alpha = self._params
             if self._started:
                 t_prev = self.time_s
@@ -634,18 +644,43 @@ class HybridController:
         self._cmd[[0, 1, 2, 4, 5, 6, 8, 9, 10]] = self._ref_R
 
     def _fault(self, reason: str, message: str) -> ControlStatus:
-        """Enter FAULT: the command becomes the last command lifted by ``fault_backoff_m``.
+        """Enter FAULT: the command becomes the last valid measured pose (this step's if it
+        was a rigid finite pose, else the latest earlier one) lifted by ``fault_backoff_m``
+        along its -tool z, i.e. away from the surface, with the measured orientation.
 
+        The lift starts from where the tool *is*, not from the last command, which the
+        admittance may have pushed up to ``max_adm_disp_m`` into the surface; a fault on
+        the first step (over-force, start too far, ...) lifts the measured pose too.
+        Only when no valid pose has been measured since ``reset`` (bad input from the very
+        first step) is the current command, the first reference pose, lifted instead.
         The executor must stop on FAULT; the lifted command is a safe hold pose for
-        executors that keep streaming.  Before the first accepted step it is unchanged.
+        executors that keep streaming.
         """
         self.phase = Phase.FAULT
         self.fault_reason = reason
         self.fault_message = message
         c = self._cmd
-        if self._started:
-            # lift along -tool z of the command orientation (away from the surface)
-            back = self.config.fault_backoff_m
+        back = self.config.fault_backoff_m
+        m = _UNPACK12(self._meas)
+        if m[3] == m[3]:  # a measured pose (NaN: none since reset)
+            r00, r01, r02, px, r10, r11, r12, py, r20, r21, r22, pz = m
+            _PACK12(
+                c,
+                0,
+                r00,
+                r01,
+                r02,
+                px - back * r02,
+                r10,
+                r11,
+                r12,
+                py - back * r12,
+                r20,
+                r21,
+                r22,
+                pz - back * r22,
+            )
+        else:  # lift the command along -tool z of its orientation
             c[3] -= back * c[2]
             c[7] -= back * c[6]
             c[11] -= back * c[10]

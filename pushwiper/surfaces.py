@@ -485,6 +485,16 @@ class Sphere(_SurfaceBase):
 _FLIP_YZ = np.diag([1.0, -1.0, -1.0, 1.0])
 
 
+def _range(value: object, name: str, axis: str) -> tuple[float, float]:
+    """Check a grid extent: two finite values ``(min, max)`` [m] with ``max > min``."""
+    lo, hi = as_array(value, name, shape=(2,)).tolist()
+    if not hi > lo:
+        raise InvalidInputError(
+            f"{name} must be increasing ({axis}_min, {axis}_max) [m], got {value!r}"
+        )
+    return lo, hi
+
+
 @dataclass(frozen=True, eq=False)
 class HeightField(_SurfaceBase):
     """Surface ``z = h(x, y)`` over a rectangle of a grid frame; material below.
@@ -515,12 +525,8 @@ class HeightField(_SurfaceBase):
         h = as_array(self.heights, "heights", shape=(None, None)).copy()
         if h.shape[0] < 2 or h.shape[1] < 2:
             raise InvalidInputError(f"heights must be at least 2 x 2, got {h.shape}")
-        x0, x1 = (float(v) for v in self.x_range)
-        y0, y1 = (float(v) for v in self.y_range)
-        if not (math.isfinite(x0) and math.isfinite(x1) and x1 > x0):
-            raise InvalidInputError(f"x_range must be finite (x_min, x_max), got {self.x_range}")
-        if not (math.isfinite(y0) and math.isfinite(y1) and y1 > y0):
-            raise InvalidInputError(f"y_range must be finite (y_min, y_max), got {self.y_range}")
+        x0, x1 = _range(self.x_range, "x_range", "x")
+        y0, y1 = _range(self.y_range, "y_range", "y")
         T = as_transform(self.T_base_grid, "T_base_grid").copy()
         dx, dy = (x1 - x0) / (h.shape[1] - 1), (y1 - y0) / (h.shape[0] - 1)
         gy, gx = np.gradient(h, dy, dx)
@@ -561,6 +567,8 @@ class HeightField(_SurfaceBase):
         T_base_grid: np.ndarray | None = None,
     ) -> HeightField:
         """Sample ``fn(x, y) -> z`` (vectorised, grid frame, metres) on a (rows, cols) grid."""
+        x_range = _range(x_range, "x_range", "x")
+        y_range = _range(y_range, "y_range", "y")
         ny, nx = (int(v) for v in shape)
         xs = np.linspace(x_range[0], x_range[1], nx)
         ys = np.linspace(y_range[0], y_range[1], ny)

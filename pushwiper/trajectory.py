@@ -11,8 +11,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pushwiper._validate import as_array
+from pushwiper._validate import as_array, positive
 from pushwiper.errors import InvalidInputError
+from pushwiper.frames import as_transform
 from pushwiper.rotations import slerp
 
 
@@ -131,8 +132,9 @@ class PoseTrajectory:
 
     # -- sampling -----------------------------------------------------------------------
     def sample(self, t: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Position (linear) and quaternion (Slerp) at time(s) ``t``, clamped to the span."""
-        tt = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), self.times[0], self.times[-1])
+        """Position [m] (linear) and quaternion (x, y, z, w) (Slerp) at time(s) ``t`` [s],
+        clamped to the span.  ``t`` must be finite (InvalidInputError naming ``t``)."""
+        tt = np.clip(np.atleast_1d(as_array(t, "t")), self.times[0], self.times[-1])
         pos = np.column_stack([np.interp(tt, self.times, self.positions[:, k]) for k in range(3)])
         if len(self) == 1:
             quat = np.repeat(self.quaternions, tt.size, axis=0)
@@ -150,13 +152,29 @@ class PoseTrajectory:
         )
 
     def then(self, other: PoseTrajectory, gap_s: float = 0.0) -> PoseTrajectory:
-        """Concatenate ``other`` after this one (its first sample ``gap_s`` after our last)."""
+        """Concatenate ``other`` after this one (its first sample ``gap_s`` after our last).
+
+        Args:
+            other: the trajectory to append, in the same ``frame``.
+            gap_s: time [s] from our last sample to ``other``'s first, > 0 used as given;
+                0 (the default, "no gap") places it one sampling period after our last
+                (the smallest spacing of our samples; 1 ms for a single sample), so the
+                times stay strictly increasing.  Negative or non-finite values raise
+                InvalidInputError naming ``gap_s``.
+        """
         if other.frame != self.frame:
             raise InvalidInputError(
                 f"cannot join trajectories in frames {self.frame!r} and {other.frame!r}"
             )
-        dt_min = float(np.min(np.diff(self.times))) if len(self) > 1 else 1e-3
-        o = other.shifted(self.times[-1] - other.times[0] + max(gap_s, dt_min))
+        gap = positive(gap_s, "gap_s", allow_zero=True)
+        if gap == 0.0:
+            gap = float(np.min(np.diff(self.times))) if len(self) > 1 else 1e-3
+        o = other.shifted(self.times[-1] - other.times[0] + gap)
+        if not o.times[0] > self.times[-1]:  # a gap below the float resolution of the times
+            raise InvalidInputError(
+                f"gap_s = {gap_s!r} s is too small to separate the samples at "
+                f"t = {self.times[-1]!r} s"
+            )
         return PoseTrajectory(
             np.concatenate((self.times, o.times)),
             np.vstack((self.positions, o.positions)),
@@ -166,10 +184,15 @@ class PoseTrajectory:
         )
 
     def transformed(self, T_new_old: np.ndarray, frame: str) -> PoseTrajectory:
-        """Express the trajectory in another frame: ``T_new_old`` maps ``self.frame`` -> new."""
+        """Express the trajectory in another frame: ``T_new_old`` maps ``self.frame`` -> new.
+
+        ``T_new_old`` must be a rigid (4, 4) transform (orthonormal rotation with det +1,
+        translation [m], last row 0 0 0 1); anything else raises InvalidInputError naming
+        ``T_new_old``.
+        """
         from scipy.spatial.transform import Rotation
 
-        T = as_array(T_new_old, "T_new_old", shape=(4, 4))
+        T = as_transform(T_new_old, "T_new_old")
         R = T[:3, :3]
         rot = Rotation.from_matrix(R) * self.rotations()
         return PoseTrajectory(

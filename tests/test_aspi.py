@@ -338,3 +338,78 @@ def test_property_non_finite_action_is_refused(i, bad):
     a[i, i % 3] = bad
     with pytest.raises(InvalidInputError, match="finite"):
         interpolate(a, T_CAP)
+
+
+# -- regressions: frames of joined parts, rotation arguments, half-turn yaw steps -----------
+def _line(frame: str, x0: float = 0.0):
+    from pushwiper.trajectory import PoseTrajectory
+
+    t = np.linspace(0.0, 1.0, 5)
+    p = np.column_stack((x0 + 0.1 * t, np.zeros(5), np.zeros(5)))
+    return PoseTrajectory(t, p, np.tile([0.0, 0.0, 0.0, 1.0], (5, 1)), frame=frame)
+
+
+def test_concatenate_keeps_the_parts_frame_and_refuses_mixed_frames():
+    out = aspi.concatenate([_line("capture"), _line("capture", 0.1)])
+    assert out.frame == "capture"
+    with pytest.raises(InvalidInputError, match="frames 'capture' and 'base'"):
+        aspi.concatenate([_line("capture"), _line("base", 0.1)])
+
+
+@pytest.mark.parametrize(
+    "R",
+    [
+        np.zeros((3, 3)),
+        np.diag([1.0, 1.0, -1.0]),
+        3.0 * np.eye(3),
+        np.eye(3) + 1e-3 * np.ones((3, 3)),
+    ],
+    ids=["zeros", "reflection", "scaled", "sheared"],
+)
+def test_hold_and_straight_segment_refuse_non_rotations(R):
+    with pytest.raises(InvalidInputError, match="rotation must be a rotation matrix"):
+        aspi.hold(np.zeros(3), R, 0.1)
+    with pytest.raises(InvalidInputError, match="rotation must be a rotation matrix"):
+        aspi.straight_segment(np.zeros(3), np.array([0.1, 0.0, 0.0]), R)
+    # a proper rotation with rounding noise is accepted as before
+    R_ok = Rotation.from_rotvec([0.1, -0.2, 0.3]).as_matrix() + 1e-9
+    aspi.hold(np.zeros(3), R_ok, 0.1)
+
+
+@pytest.mark.parametrize("T_cap", [T_CAP, _tilted_capture()], ids=["default", "tilted"])
+@pytest.mark.parametrize("fast", [True, False], ids=["fast", "general"])
+def test_half_turn_yaw_step_is_refused_on_both_paths(T_cap, fast):
+    """A yaw step of pi between consecutive actions has no shortest direction (the fast
+    path and Slerp turned opposite ways): both paths refuse it, naming the actions."""
+    x = np.linspace(-0.1, 0.1, 6)
+    a = np.column_stack((x, 0 * x, [0.0, 0.0, math.pi, math.pi, 0.0, 0.0]))
+    aspi._FAST[0] = fast
+    try:
+        with pytest.raises(InvalidInputError, match=r"actions\[1\] and actions\[2\]"):
+            interpolate(a, T_cap)
+        if fast:
+            with pytest.raises(InvalidInputError, match="half turn"):
+                aspi.interpolate_planar(a)
+    finally:
+        aspi._FAST[0] = True
+    # a near-duplicate action between them is merged: the step is between kept waypoints
+    b = np.column_stack((x, 0 * x, [0.0, 1.0, math.pi, math.pi, 0.0, 0.0]))
+    b[1, :2] = b[0, :2]
+    with pytest.raises(InvalidInputError, match=r"actions\[0\] and actions\[2\]"):
+        interpolate(b, T_cap)
+
+
+@given(st.floats(-math.pi + 1e-5, math.pi - 1e-5))
+def test_property_large_yaw_steps_below_pi_agree_on_both_paths(step):
+    """Yaw steps short of a half turn: the fast path and the general (Slerp) path turn the
+    same way, to rounding."""
+    x = np.linspace(-0.1, 0.1, 6)
+    a = np.column_stack((x, 0 * x, step * np.array([0, 1, 0, 1, 0, 1.0])))
+    tf = interpolate(a, T_CAP)
+    aspi._FAST[0] = False
+    try:
+        tg = interpolate(a, T_CAP)
+    finally:
+        aspi._FAST[0] = True
+    d = (Rotation.from_quat(tf.quaternions).inv() * Rotation.from_quat(tg.quaternions)).magnitude()
+    assert d.max() < 1e-6

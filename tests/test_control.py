@@ -395,3 +395,59 @@ def test_validation():
         HybridController().reset(np.zeros((3, 3)))
     ctrl = HybridController()
     assert ctrl.step(np.eye(4), np.zeros(6), 0.0) is ControlStatus.FINISHED  # not reset yet
+
+
+# -- the fault command: the last valid measured pose lifted ------------------------------------
+def _lifted(T: np.ndarray, back: float) -> np.ndarray:
+    out = T.copy()
+    out[:3, 3] -= back * T[:3, 2]  # along -tool z: away from the surface
+    return out
+
+
+@pytest.mark.parametrize(
+    ("height", "fz", "reason"),
+    [(0.01, 100.0, "over_force"), (0.10, 0.0, "start_too_far"), (-0.008, 100.0, "over_force")],
+)
+def test_first_step_fault_lifts_the_measured_pose(height, fz, reason):
+    """ControllerConfig: "on a fault the command is the measured pose lifted by
+    fault_backoff_m" -- on the very first step too (it used to stay at the first reference
+    pose, on or in the surface)."""
+    ctrl = HybridController()
+    ctrl.reset(_hold())
+    T = _start_pose(height)
+    w = np.zeros(6)
+    w[2] = -fz
+    assert ctrl.step(T, w, 0.0) is ControlStatus.FAULT and ctrl.fault_reason == reason
+    np.testing.assert_allclose(ctrl.command, _lifted(T, ctrl.config.fault_backoff_m), atol=1e-15)
+
+
+def test_fault_lifts_the_measured_pose_not_the_command():
+    """In TRACK with the arm lagging 3 mm above the command (and slightly tilted), an
+    over-force lifts the *measured* pose; a later bad-input fault after a reset uses the
+    last valid measured pose; with none since reset the first reference pose is lifted."""
+    ctrl, env, T, t = _in_track()
+    back = ctrl.config.fault_backoff_m
+    T_meas = T.copy()
+    T_meas[:3, :3] = Rotation.from_rotvec([0.02, -0.01, 0.0]).as_matrix() @ T[:3, :3]
+    T_meas[2, 3] += 0.003
+    w = env.wrench(T)
+    w[2] = -75.0
+    assert ctrl.step(T_meas, w, t) is ControlStatus.FAULT
+    np.testing.assert_allclose(ctrl.command, _lifted(T_meas, back), atol=1e-15)
+    assert ctrl.command[2, 3] > T_meas[2, 3]  # up, away from the table
+    # a valid step, then a NaN pose: the valid one is lifted
+    ctrl.reset(_hold())
+    T0 = _start_pose()
+    assert ctrl.step(T0, np.zeros(6), 0.0) is ControlStatus.WORKING
+    bad = T0.copy()
+    bad[0, 3] = np.nan
+    assert ctrl.step(bad, np.zeros(6), 0.01) is ControlStatus.FAULT
+    assert ctrl.fault_reason == "nan_input"
+    np.testing.assert_allclose(ctrl.command, _lifted(T0, back), atol=1e-15)
+    # nothing valid measured since reset: the first reference pose, lifted
+    ctrl.reset(_hold())
+    assert ctrl.step(bad, np.zeros(6), 0.0) is ControlStatus.FAULT
+    ref = np.eye(4)
+    ref[:3, :3] = Rotation.from_quat(DOWN_Q).as_matrix()
+    ref[:3, 3] = (0.45, 0.0, 0.0)
+    np.testing.assert_allclose(ctrl.command, _lifted(ref, back), atol=1e-12)

@@ -106,3 +106,18 @@ def test_sim_executor_passes_the_conformance_suite():
     from pushwiper.check_executor import CHECKS, check_executor
 
     assert tuple(check_executor(SimExecutor(seed=3))) == CHECKS
+
+
+def test_execute_refuses_a_trajectory_not_in_the_base_frame():
+    """As the Pinocchio and UR7e executors: capture-frame poses are not read as base poses."""
+    from pushwiper.errors import InvalidInputError
+    from pushwiper.stroke import straight_stroke
+
+    ex = SimExecutor(seed=0)
+    T = ex.observe().T_base_cap
+    tr = aspi.interpolate(straight_stroke(np.array([-0.1, 0.0]), np.array([0.1, 0.0])), T)
+    cap = PoseTrajectory(tr.times, tr.positions, tr.quaternions, frame="capture")
+    t0 = ex.elapsed_s
+    with pytest.raises(InvalidInputError, match="'base' frame, got 'capture'"):
+        ex.execute(cap)
+    assert ex.elapsed_s == t0  # nothing moved

@@ -314,3 +314,21 @@ def test_property_bad_radius_is_refused(r):
         Sphere(np.zeros(3), r)
     with pytest.raises(InvalidInputError, match="radius"):
         Cylinder(np.zeros(3), np.array([1.0, 0, 0]), r)
+
+
+@pytest.mark.parametrize(
+    ("x_range", "y_range", "match"),
+    [
+        ((0, 1, 2), (0, 1), r"x_range must have shape \(2,\)"),
+        ((0, 1), 1.0, r"y_range must have shape \(2,\)"),
+        ((0, np.nan), (0, 1), "x_range must be finite"),
+        ((0, 1), (0, np.inf), "y_range must be finite"),
+        ((1, 1), (0, 1), "x_range must be increasing"),
+        ((0, 1), (1, 0), "y_range must be increasing"),
+    ],
+)
+def test_heightfield_ranges_are_two_finite_increasing_values(x_range, y_range, match):
+    with pytest.raises(InvalidInputError, match=match):
+        HeightField(np.zeros((3, 3)), x_range, y_range)
+    with pytest.raises(InvalidInputError, match=match):
+        HeightField.from_function(lambda x, y: 0 * x, x_range, y_range, shape=(3, 3))

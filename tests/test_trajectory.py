@@ -203,3 +203,41 @@ def test_transformed_matches_matrix_product_and_inverts(seed: int) -> None:
     np.testing.assert_allclose(back.rotation_matrices(), tr.rotation_matrices(), atol=1e-12)
     with pytest.raises(InvalidInputError, match="T_new_old"):
         tr.transformed(np.eye(3), "world")
+
+
+# ---------------------------------------------------------------------------------------
+# regressions: rigid transforms, finite sample times, gap_s as documented
+# ---------------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "T",
+    [
+        np.diag([2.0, 2.0, 2.0, 1.0]),  # scaled: positions would be scaled silently
+        np.diag([1.0, 1.0, -1.0, 1.0]),  # reflection (det -1)
+        np.zeros((4, 4)),
+        np.vstack((np.eye(4)[:3], [0.1, 0.0, 0.0, 1.0])),
+    ],
+    ids=["scale", "reflection", "zeros", "last_row"],
+)
+def test_transformed_refuses_non_rigid_transforms(T) -> None:
+    with pytest.raises(InvalidInputError, match="T_new_old"):
+        straight().transformed(T, "world")
+
+
+@pytest.mark.parametrize("t", [np.nan, np.inf, -np.inf, [0.1, np.nan]])
+def test_sample_refuses_non_finite_t(t) -> None:
+    with pytest.raises(InvalidInputError, match="t must be finite"):
+        straight().sample(t)
+
+
+@given(st.floats(1e-6, 10.0))
+def test_then_uses_a_positive_gap_as_given(gap_s: float) -> None:
+    """Any gap > 0, shorter than the sample period or not, separates the two parts by itself."""
+    a, b = straight(), straight()  # sample period 0.1 s
+    c = a.then(b, gap_s=gap_s)
+    assert c.times[len(a)] - a.times[-1] == pytest.approx(gap_s, rel=1e-9, abs=1e-12)
+
+
+@pytest.mark.parametrize("gap_s", [-0.1, np.nan, np.inf])
+def test_then_refuses_negative_or_non_finite_gaps(gap_s: float) -> None:
+    with pytest.raises(InvalidInputError, match="gap_s"):
+        straight().then(straight(), gap_s=gap_s)

@@ -541,3 +541,40 @@ def test_workspace_refusal_names_the_first_sample_outside(pts):
         assert info.value.index == outside[0]
     else:
         check_trajectory_limits(traj, cfg)
+
+
+def test_primitive_pieces_are_checked_in_the_ik_branch_the_arm_follows():
+    """A piece after the first starts where the arm ends the previous one, in that piece's
+    IK branch.  Two pieces winding the wrist 0 -> 6 -> 9 rad about tool z take wrist_3
+    past +2 pi, as one piece 0 -> 9 does, and must be refused; seeded from the arm's joints
+    *now*, the second piece's check used to solve the other wrist turn (2 pi lower) and
+    pass."""
+    pytest.importorskip("pinocchio")
+    from types import SimpleNamespace
+
+    from scipy.spatial.transform import Rotation
+
+    def wind(yaw0: float, yaw1: float, duration_s: float = 8.0) -> PoseTrajectory:
+        t = np.arange(0.0, duration_s + 1e-9, 0.01)
+        yaw = yaw0 + (yaw1 - yaw0) * t / duration_s
+        R = Rotation.from_euler("x", math.pi) * Rotation.from_euler("z", yaw[:, None])
+        pos = np.column_stack((np.full_like(t, 0.45), np.zeros_like(t), np.zeros_like(t)))
+        return PoseTrajectory(t, pos, R.as_quat())
+
+    ex, _ = make(dry_run=True)
+    with pytest.raises(TrajectoryRefused, match="wrist_3") as one:
+        ex.plan_motion(wind(0.0, 9.0, 12.0))
+    assert one.value.reason == "joint_limit"
+
+    def prim(a: PoseTrajectory, b: PoseTrajectory) -> SimpleNamespace:
+        return SimpleNamespace(kind="wind", trajectory=a.then(b, gap_s=1.0), contact=(a, b))
+
+    with pytest.raises(TrajectoryRefused, match="wrist_3") as two:
+        ex.run_primitive(prim(wind(0.0, 6.0), wind(6.0, 9.0)))
+    assert two.value.reason == "joint_limit"
+    # unwinding back is fine, and the plans carry the joints each piece ends at
+    report = ex.run_primitive(prim(wind(0.0, 6.0), wind(6.0, 3.0)))
+    plans = report.extra["plans"]
+    assert all(p.ik_checked for p in plans)
+    q6 = [float(p.end_q_rad[5]) for p in plans]
+    assert q6[1] - q6[0] == pytest.approx(-3.0, abs=1e-6)  # continuous wrist, no 2 pi jump
