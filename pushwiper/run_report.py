@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -33,6 +34,18 @@ MASK_DIR = "masks"
 STROKE_DIR = "strokes"
 REPORT_DIR = "reports"
 PICTURE_DIR = "report"
+
+
+def layout_label(layout: str | Path) -> str:
+    """A file-name-safe label of a layout spec for run folder and video names.
+
+    A layout kind (``"complex"``) is itself; a PNG path is its stem (``masks/my
+    mask.png`` -> ``my_mask``); characters other than letters, digits, ``.``, ``-`` and
+    ``_`` become ``_``, so the label never nests folders or leaves the output folder.
+    """
+    name = Path(str(layout)).stem  # a kind name has no folder and no suffix: itself
+    safe = re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("._")
+    return safe or "layout"
 
 
 def step_name(index: int) -> str:

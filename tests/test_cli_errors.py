@@ -440,6 +440,15 @@ def test_demo_reports_the_real_error_not_the_video_writer(files, capsys, tmp_pat
     assert "the real error" in err and "frames" not in err
 
 
+def test_eval_max_strokes_below_one_is_a_usage_error_naming_the_flag(capsys, tmp_path):
+    """EvalConfig needs max_strokes >= 1: argparse refuses 0 before any work, by flag."""
+    rc, err = run_cli(
+        ["eval", "--quick", "--max_strokes", "0", "--output_dir", str(tmp_path)], capsys
+    )
+    assert_one_line(rc, err)
+    assert "argument --max_strokes: must be in [1, 1000], got 0" in err, err
+
+
 @pytest.mark.parametrize(
     "argv",
     [["sim", "--strokes", "-1"], ["sim", "--budget_s", "-1"], ["report", "/nonexistent/run"]],

@@ -532,3 +532,45 @@ def test_collect_counts_the_stop_rule_where_it_is_told(tmp_path):
     assert collect(tmp_path / "default", tasks=2, max_strokes=2, progress=False)["pushes"] > 0
     with pytest.raises(InvalidInputError, match="q_th_shape"):
         collect(tmp_path / "bad", tasks=1, progress=False, q_th_shape=(0, 8))
+
+
+def test_collect_refuses_a_resume_with_other_settings(tmp_path):
+    """A seed block's tasks (material, layout, capture pose by index) and its pushes
+    follow the flags, so resuming it with other flags would mix two datasets: refused,
+    naming the flag.  Another seed block joins the same folder; the same flags resume."""
+    import json
+
+    from pushwiper.commands.collect import RUNS_PATH, collect
+
+    root = tmp_path / "demos"
+    first = collect(root, tasks=1, max_strokes=1, progress=False)
+    assert first["new_tasks"] == 1
+    for kw, flag in (
+        ({"tasks": 2, "max_strokes": 1}, "--tasks 1"),
+        ({"tasks": 1, "max_strokes": 2}, "--max_strokes 1"),
+        ({"tasks": 1, "max_strokes": 1, "capture": "fixed"}, "--capture 'varied'"),
+        ({"tasks": 1, "max_strokes": 1, "q_th_shape": (192, 192)}, "--q_th_shape"),
+    ):
+        with pytest.raises(InvalidInputError, match=flag):
+            collect(root, progress=False, **kw)
+    assert collect(root, tasks=1, max_strokes=1, progress=False)["new_tasks"] == 0
+    other = collect(root, tasks=1, max_strokes=1, seed=1, progress=False)
+    assert other["new_tasks"] == 1 and other["episodes"] == 2
+    runs = json.loads((root / RUNS_PATH).read_text())
+    assert sorted(runs) == ["s0", "s1"] and runs["s0"]["teacher"] == "expert"
+    check_v3(root)
+
+
+def test_collect_checks_its_checkpoints_before_creating_the_dataset(tmp_path):
+    from pushwiper.commands.collect import collect
+
+    not_a_checkpoint = tmp_path / "photo"
+    not_a_checkpoint.mkdir()
+    for kw, match in (
+        ({"dagger": not_a_checkpoint}, "dagger is not a policy checkpoint"),
+        ({"dagger": tmp_path / "missing"}, "dagger checkpoint .* does not exist"),
+        ({"teacher": "policy_proxy", "policy": not_a_checkpoint}, "policy is not a policy"),
+    ):
+        with pytest.raises(InvalidInputError, match=match):
+            collect(tmp_path / "new", tasks=1, progress=False, **kw)
+        assert not (tmp_path / "new").exists()

@@ -206,3 +206,20 @@ def test_every_example_is_numbered_and_run() -> None:
     )
     assert [int(m.group(1)) for m in numbers] == list(range(1, len(names) + 1)), names
     assert {case[0] for case in DEFAULT_RUNS} == set(names)
+
+
+def test_example_01_names_the_run_after_a_layout_png_stem(tmp_path: Path) -> None:
+    """``--layout masks/my mask.png``: one run folder ``ketchup_my_mask_...`` in the output."""
+    need("pymunk", "cv2")
+    import cv2
+    import numpy as np
+
+    mask = np.zeros((480, 640), np.uint8)
+    mask[200:280, 260:380] = 255
+    png = tmp_path / "masks" / "my mask.png"
+    png.parent.mkdir()
+    cv2.imwrite(str(png), mask)
+    args = ["--layout", str(png), "--planner", "expert", "--max_strokes", "1", "--no_post"]
+    run_example("01_clean_in_proxy.py", *args, "--output_dir", "runs", cwd=tmp_path)
+    (run,) = (tmp_path / "runs").iterdir()
+    assert run.name.startswith("ketchup_my_mask_0_") and (run / "run.json").is_file()

@@ -152,3 +152,72 @@ def test_training_reads_the_older_layout_exactly_like_the_new_one(tmp_path):
     b = train(tmp_path / "v3", tmp_path / "b", **quiet)
     assert a.num_train_samples == b.num_train_samples > 0
     assert a.train_loss == b.train_loss
+
+
+class _Stop(Exception):
+    pass
+
+
+def _stop_after(step: int):
+    def log(msg: str) -> None:  # called after the checkpoint of ``step`` is written
+        if msg.startswith(f"step {step}:"):
+            raise _Stop
+
+    return log
+
+
+def _interrupted_run(ds, out, cfg, step: int) -> None:
+    with pytest.raises(_Stop):
+        train(ds, out, policy=SMALL, config=cfg, progress=False, log=_stop_after(step))
+
+
+RESUME_CFG = TrainConfig(
+    steps=6,
+    batch_size=8,
+    warmup_steps=1,
+    val_every=3,
+    device="cpu",
+    val_fraction=0.0,
+    num_threads=1,
+)
+
+
+def test_resumed_run_reports_the_running_loss_of_an_uninterrupted_one(tmp_path):
+    """state.pt keeps the running train loss: a resumed run reports what an
+    uninterrupted one does (and has its weights); an older state without it resumes."""
+    ds = _demos(tmp_path / "demos", n=4)
+    quiet = {"progress": False, "log": lambda *_: None}
+    full = train(ds, tmp_path / "full", policy=SMALL, config=RESUME_CFG, **quiet)
+    _interrupted_run(ds, tmp_path / "cut", RESUME_CFG, 3)
+    res = train(ds, tmp_path / "cut", resume=True, **quiet)  # to the stored 6 steps
+    assert res.steps == full.steps == 6
+    assert math.isfinite(res.train_loss) and res.train_loss == full.train_loss
+    weights = (full.checkpoint_dir / "model.safetensors").read_bytes()
+    assert (res.checkpoint_dir / "model.safetensors").read_bytes() == weights
+    # a state written before the running loss was stored still resumes, to the same weights
+    _interrupted_run(ds, tmp_path / "old", RESUME_CFG, 3)
+    state = tmp_path / "old" / "last" / "training_state" / "state.pt"
+    saved = torch.load(state, weights_only=True)
+    del saved["running_loss"]
+    torch.save(saved, state)
+    old = train(ds, tmp_path / "old", resume=True, **quiet)
+    assert old.steps == 6 and math.isfinite(old.train_loss)
+    assert (old.checkpoint_dir / "model.safetensors").read_bytes() == weights
+
+
+def test_cli_resume_continues_to_the_saved_step_count(tmp_path, capsys):
+    """`pushwiper train --policy.path RUN` without --steps continues to RUN's own steps,
+    not the TrainConfig default; --steps / --train.steps set a new count."""
+    from pushwiper.cli import main
+
+    ds = _demos(tmp_path / "demos", n=4)
+    run = tmp_path / "run"
+    _interrupted_run(ds, run, RESUME_CFG, 3)
+    base = ["train", "--dataset.root", str(ds), "--output_dir", str(run), "--no_progress"]
+    capsys.readouterr()
+    assert main([*base, "--policy.path", str(run)]) == 0
+    assert "trained 6 steps" in capsys.readouterr().out
+    assert main([*base, "--policy.path", str(run), "--steps", "8"]) == 0
+    assert "trained 8 steps" in capsys.readouterr().out
+    assert main([*base, "--policy.path", str(run / "last"), "--train.steps", "9"]) == 0
+    assert "trained 9 steps" in capsys.readouterr().out

@@ -4,7 +4,9 @@ Every push is recorded with the mask it was planned from and p_cap in a
 LeRobotDataset v3 folder (see docs/policy.md).  Re-running with the same
 --output_dir resumes: finished tasks are skipped, and a task whose recording was
 interrupted (the process killed between two of its pushes) is collected again from
-scratch, so a resumed run holds exactly what an uninterrupted one would.
+scratch, so a resumed run holds exactly what an uninterrupted one would.  The flags of
+each seed block are recorded (``meta/pushwiper_collect.json``) and a resume with other
+flags is refused; other seed blocks (and DAgger rounds) join the same folder.
 """
 
 from __future__ import annotations
@@ -111,6 +113,56 @@ def _episode(args: tuple):
     )
 
 
+#: Per dataset: the settings of each collection run (seed block, DAgger or not) in it.
+RUNS_PATH = "meta/pushwiper_collect.json"
+
+
+def _runs_path(output_dir):
+    from pathlib import Path
+
+    return Path(output_dir) / RUNS_PATH
+
+
+def _checkpoint_argument(path, name: str) -> str:
+    """``path`` (a checkpoint or training folder) as an absolute path, its config read."""
+    from pathlib import Path
+
+    from pushwiper.errors import CheckpointError, InvalidInputError
+    from pushwiper.policy.checkpoint import read_meta
+    from pushwiper.policy.planner import _resolve
+
+    if not Path(path).exists():
+        raise InvalidInputError(f"{name} checkpoint {str(path)!r} does not exist")
+    try:
+        read_meta(_resolve(path))
+    except CheckpointError as exc:
+        raise InvalidInputError(f"{name} is not a policy checkpoint: {exc}") from exc
+    return str(Path(path).resolve())
+
+
+def _check_settings(output_dir, run_key: str, settings: dict) -> dict:
+    """The runs recorded in ``output_dir``; refuses a resume of ``run_key`` with other
+    settings (its tasks, their material and layout, and its demonstrator follow them,
+    so a mix would not be what one uninterrupted run writes)."""
+    from pushwiper._io import read_json_object
+    from pushwiper.errors import InvalidInputError
+
+    path = _runs_path(output_dir)
+    runs = read_json_object(path, InvalidInputError) if path.exists() else {}
+    old = runs.get(run_key)
+    if old is not None and old != settings:
+        diff = ", ".join(
+            f"--{k} {old.get(k)!r} (now {settings[k]!r})"
+            for k in settings
+            if old.get(k) != settings[k]
+        )
+        raise InvalidInputError(
+            f"{output_dir} holds seed block {run_key} collected with {diff}: resume it with "
+            "the same flags, or collect into a new --output_dir or with another --seed"
+        )
+    return runs
+
+
 def collect(
     output_dir,
     *,
@@ -151,27 +203,44 @@ def collect(
         raise InvalidInputError(
             f"tasks, jobs and max_strokes must be >= 1, got {tasks}, {jobs}, {max_strokes}"
         )
+    # every argument is checked before the dataset folder is created or touched
+    if dagger is not None:
+        dagger = _checkpoint_argument(dagger, "dagger")
+    if policy is not None:
+        if teacher != "policy_proxy":
+            raise InvalidInputError(f"policy is for teacher='policy_proxy', not {teacher!r}")
+        policy = _checkpoint_argument(policy, "policy")
+    all_tasks = protocol_tasks(tasks, seed, vary_capture=capture == "varied")
+    if dagger is not None:
+        import dataclasses
+
+        all_tasks = [dataclasses.replace(t, key=f"dagger/{t.key}") for t in all_tasks]
+    settings = {
+        "tasks": int(tasks),
+        "max_strokes": int(max_strokes),
+        "teacher": teacher,
+        "capture": capture,
+        "q_th_shape": None if q_th_shape is None else list(q_th_shape),
+        "dagger": dagger,
+        "policy": policy,
+    }
+    run_key = f"{'dagger/' if dagger is not None else ''}s{int(seed)}"
+    runs = _check_settings(output_dir, run_key, settings)
     # the expert is deterministic per task: an unfinished episode is dropped and re-collected
     writer = DemoWriter(
         output_dir, frame=SimConfig().frame, robot_type="pushwiper_proxy", on_partial="discard"
     )
-    all_tasks = protocol_tasks(tasks, seed, vary_capture=capture == "varied")
-    if dagger is not None:
-        import dataclasses
-        from pathlib import Path
+    if run_key not in runs:
+        from pushwiper._io import atomic_write_json
 
-        if not Path(dagger).exists():
-            raise InvalidInputError(f"dagger checkpoint {dagger!r} does not exist")
-        dagger = str(dagger)
-        all_tasks = [dataclasses.replace(t, key=f"dagger/{t.key}") for t in all_tasks]
-    if policy is not None:
-        from pathlib import Path
-
-        if teacher != "policy_proxy":
-            raise InvalidInputError(f"policy is for teacher='policy_proxy', not {teacher!r}")
-        if not Path(policy).exists():
-            raise InvalidInputError(f"policy checkpoint {policy!r} does not exist")
-        policy = str(policy)
+        if any(writer.has_episode(t.key) for t in all_tasks):
+            logger.warning(
+                "%s holds episodes of seed block %s collected before their settings were "
+                "recorded; recording this run's",
+                output_dir,
+                run_key,
+            )
+        atomic_write_json(_runs_path(output_dir), {**runs, run_key: settings})
     todo = [t for t in all_tasks if not writer.has_episode(t.key)]
     bar = None
     if progress:

@@ -43,9 +43,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--policy.path",
         dest="policy_path",
         default=None,
-        help="checkpoint folder for --planner policy (default: the shipped one)",
+        help="checkpoint folder of the policy, policy_proxy and policy_guard planners (a "
+        "folder with config.json + model.safetensors, or a `pushwiper train` output folder; "
+        "default: the shipped one)",
     )
-    parser.add_argument("--max_strokes", type=_args.int_in(0, 1000), default=15)
+    parser.add_argument(
+        "--max_strokes",
+        type=_args.int_in(0, 1000),
+        default=15,
+        help="stroke cap of the gathering phase (0: none, straight to post-processing)",
+    )
     parser.add_argument("--no_post", action="store_true", help="skip post-processing")
     parser.add_argument("--output_dir", default="runs/demo")
     parser.add_argument(
@@ -69,37 +76,48 @@ def run(args: argparse.Namespace) -> int:
     os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
 
     from pushwiper.commands.sim import make_sim_planner
+    from pushwiper.errors import InvalidInputError
+    from pushwiper.eval_cases import CHECKPOINT_PLANNERS
     from pushwiper.registry import make_executor
-    from pushwiper.run_report import load_run, summary_text, write_pictures
+    from pushwiper.run_report import layout_label, load_run, summary_text, write_pictures
     from pushwiper.runner import clean
-    from pushwiper.sim.render import recording_sink
+    from pushwiper.sim.render import annotate, recording_sink
     from pushwiper.sim.video import VideoWriter
     from pushwiper.stop_rule import clean_kwargs
 
-    out = Path(args.output_dir)
-    run_dir = (
-        out / f"run_{args.material}_{args.layout}_{args.seed}_{time.strftime('%Y%m%d-%H%M%S')}"
-    )
-    executor = make_executor("sim", seed=args.seed, layout=args.layout, material=args.material)
     kwargs = {}
-    if args.planner == "policy" and args.policy_path:
+    if args.policy_path is not None:
+        if args.planner not in CHECKPOINT_PLANNERS:
+            raise InvalidInputError(
+                f"--policy.path is read by the planners {CHECKPOINT_PLANNERS}, "
+                f"not by --planner {args.planner!r}"
+            )
         kwargs["checkpoint_dir"] = args.policy_path
+    out = Path(args.output_dir)
+    # a layout PNG path names the run by its stem: no folders nested inside the name
+    label = layout_label(args.layout)
+    run_dir = out / f"run_{args.material}_{label}_{args.seed}_{time.strftime('%Y%m%d-%H%M%S')}"
+    executor = make_executor("sim", seed=args.seed, layout=args.layout, material=args.material)
     planner = make_sim_planner(args.planner, executor.env, args.seed, **kwargs)
 
     writer = None
     if args.video != "none":
         out.mkdir(parents=True, exist_ok=True)
         writer = VideoWriter(out / f"{run_dir.name}.{args.video}", fps=10.0)
-        title = f"{args.planner}: {args.material} {args.layout}"
-        executor.env.start_recording(
-            recording_sink(writer.add, executor.env, title=title), fps=args.fps
-        )
+    title = f"{args.planner}: {args.material} {label}"
     # solid pieces are gathered, not wiped off (paper Sec. IV-D): no post-processing
     post = not args.no_post and not executor.env.material.rigid
     if not args.no_post and not post:
         log.info("post-processing skipped: a sponge gathers solid pieces but cannot remove them")
     t0 = time.perf_counter()
     try:
+        if writer is not None:
+            # the initial stain first (as `pushwiper sim`): a run without motion
+            # (--max_strokes 0, no post-processing) still has a one-frame video
+            writer.add(annotate(executor.env.render(), executor.env, title=title))
+            executor.env.start_recording(
+                recording_sink(writer.add, executor.env, title=title), fps=args.fps
+            )
         result = clean(
             executor,
             planner,

@@ -82,7 +82,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--max_strokes",
-        type=_args.int_in(0, 1000),
+        type=_args.int_in(1, 1000),
         default=None,
         help="Push-Wiper stroke cap (default 25; quick 4)",
     )

@@ -62,7 +62,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--policy.path",
         dest="policy_path",
         default=None,
-        help="resume from this run (output folder, its last/ or pretrained_model/ folder)",
+        help="resume from this run (output folder, its last/ or pretrained_model/ folder); "
+        "it keeps its stored configs and continues to its own step count, or to --steps "
+        "(--train.steps) when given",
     )
     parser.add_argument(
         "--overwrite",
@@ -105,6 +107,12 @@ def run(args: argparse.Namespace) -> int:
     from pushwiper.logs import job_arguments, job_log
 
     resume = False if args.policy_path is None else Path(args.policy_path)
+    # a resumed run keeps its stored configs and continues to its own step count unless
+    # a step count is given (--steps, --train.steps or --config's train.steps), exactly
+    # as train(resume=...) with config=None from the API
+    steps_given = "steps" in train_base or "train__steps" in vars(args)
+    if resume is not False and not steps_given:
+        cfg = None
     with job_log(args.output_dir, "train", job_arguments(args)) as log:
         res = train(
             args.dataset_root,

@@ -4,12 +4,14 @@ Output folder::
 
     output_dir/last/pretrained_model/{model.safetensors, config.json}   EMA weights: load
                                                                         with Planner(dir)
-    output_dir/last/training_state/state.pt    raw weights, EMA, optimiser, step, RNGs
-                                               (torch.save of tensors/dicts, read back
-                                               with weights_only=True)
+    output_dir/last/training_state/state.pt    raw weights, EMA, optimiser, step, RNGs,
+                                               running train loss (torch.save of
+                                               tensors/dicts, read back with
+                                               weights_only=True)
 
 A checkpoint is written every ``val_every`` steps and at the end; ``resume=True``
-continues from ``last`` (the same data and seed give the same run).  Works on CUDA
+continues from ``last`` (the same data and seed give the same run: the same weights
+and the same reported running train loss).  Works on CUDA
 when present (``device="auto"``), CPU otherwise.
 """
 
@@ -147,7 +149,10 @@ def train(
 
     ``resume=True`` continues from ``output_dir/last``; ``resume=PATH`` from another run
     (its output folder, its ``last`` folder or its ``pretrained_model`` folder).  The
-    stored policy/train configs win, except ``config.steps`` when ``config`` is given.
+    stored policy/train configs win, except ``config.steps`` when ``config`` is given
+    (``config=None``: continue to the stored run's own step count).  The running train
+    loss (an exponential average over steps) continues from the stored one; a state
+    written before it was stored restarts it from the next step's loss.
     Progress goes to this module's logger (INFO, with the numbers in ``extra["data"]``),
     or to ``log(message)`` when given.
 
@@ -176,6 +181,7 @@ def train(
     ds = dataset if isinstance(dataset, DemoDataset) else DemoDataset(dataset)
     state_path = out / LAST / STATE_FILE
     saved = None
+    saved_running = math.nan
     if not isinstance(overwrite, bool):
         raise InvalidInputError(f"overwrite must be a bool, got {overwrite!r}")
     own = {out.resolve(), (out / LAST).resolve(), (out / LAST / MODEL_DIR).resolve()}
@@ -191,6 +197,10 @@ def train(
             saved = torch.load(src, map_location="cpu", weights_only=True)
             if not isinstance(saved, dict) or not {"policy", "train", "model"} <= set(saved):
                 raise ValueError("not a pushwiper training state")
+            # the running train loss (absent from states written before it was stored)
+            saved_running = saved.get("running_loss", math.nan)
+            if isinstance(saved_running, bool) or not isinstance(saved_running, int | float):
+                raise ValueError(f"running_loss is not a number: {saved_running!r}")
         except (OSError, EOFError, RuntimeError, ValueError, pickle.UnpicklingError) as exc:
             raise CheckpointError(f"cannot resume: {src} is unreadable or corrupt: {exc}") from exc
         policy = PolicyConfig.from_dict(saved["policy"])
@@ -315,6 +325,7 @@ def train(
                 "scheduler": sched.state_dict(),
                 "generator": gen.get_state(),
                 "step": step,
+                "running_loss": float(train_loss),  # NaN before the first step
             },
             buf,
         )
@@ -336,7 +347,8 @@ def train(
         from tqdm import tqdm
 
         bar = tqdm(total=config.steps, initial=step, desc="train", unit="step")
-    running = float("nan")
+    # the running loss goes on from the stored one (NaN: none yet, or an older state)
+    running = float(saved_running)
     vloss = None
     model.train()
     while step < config.steps:
