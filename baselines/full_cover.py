@@ -8,10 +8,11 @@ planner-independent reference the stain proxy is calibrated against.
 Both sweeps are :class:`~pushwiper.stroke.Stroke` objects with many waypoints (about
 one per centimetre) in the capture frame [m]; the sponge stays broadside to the rows
 (its long side, tool x, across the row direction: yaw = pi/2 for rows along capture x)
-and its face reaches the border of the work area.
+and its face reaches the border of the work area (``inset_m`` inside it) everywhere.
 
 * :func:`boustrophedon`: straight rows joined by straight side steps (sharp corners);
-* :func:`arched`: the rows joined by half-circle turns (no corner stops).
+* :func:`arched`: the rows joined by half-circle turns, plus one pass along each side
+  border (the turns reach it only at their apexes); it stops only in three corners.
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ def _rows(
 ) -> tuple[float, float, np.ndarray]:
     """(x_start, x_end, row y's) of rows along x that cover the area with the sponge broadside."""
     x0, x1, y0, y1 = bounds_m
+    inset_m = positive(inset_m, "inset_m", allow_zero=True)
     half_w, half_l = sponge.width_m / 2.0, sponge.length_m / 2.0
     xa, xb = x0 + half_w + inset_m, x1 - half_w - inset_m
     ya, yb = y0 + half_l + inset_m, y1 - half_l - inset_m
@@ -102,31 +104,49 @@ def arched(
     inset_m: float = 0.004,
     spacing_m: float = 0.01,
 ) -> Stroke:
-    """Rows along capture x joined by half-circle turns inside the work area."""
+    """Rows along capture x joined by half-circle turns, and one pass along each side border.
+
+    A half-circle turn reaches a side border only at its apex, so the sweep also runs
+    once along each side border (the rows' full y range): it starts in the corner
+    (x_min, y_max), runs down the left border, along the first row, up the right border,
+    then back through the remaining rows, joined by half-circle turns inside the area.
+    A sponge that keeps its yaw reaches a corner of the work area only by stopping there:
+    the three corners between the border passes and the first rows are the only stops.
+    Arguments as :func:`boustrophedon`.
+    """
     frame = frame or CaptureFrame.orthographic()
     xa, xb, ys = _rows(frame.bounds_m, sponge, overlap_m, inset_m)
-    r = 0.5 * (ys[1] - ys[0]) if len(ys) > 1 else 0.0
-    xa2, xb2 = xa + r, xb - r
-    if xa2 >= xb2:
-        raise InvalidInputError("work area too narrow for arched turns")
     step = positive(spacing_m, "spacing_m")
-    pts: list[np.ndarray] = []
-    for i, y in enumerate(ys):
-        a, b = (xa2, xb2) if i % 2 == 0 else (xb2, xa2)
-        if i == 0:
-            a = xa
-        if i == len(ys) - 1:
-            b = xb if i % 2 == 0 else xa
-        n = max(1, math.ceil(abs(b - a) / step))
-        pts.extend(
-            np.column_stack((np.linspace(a, b, n + 1), np.full(n + 1, y)))[(1 if pts else 0) :]
-        )
-        if i < len(ys) - 1:
-            cx, cy = b, y + r
-            side = 1.0 if i % 2 == 0 else -1.0  # turn outwards at the row end
-            m = max(4, math.ceil(math.pi * r / step))
-            th = np.linspace(-math.pi / 2, math.pi / 2, m + 1)[1:]
-            pts.extend(np.column_stack((cx + side * r * np.cos(th), cy + r * np.sin(th))))
+    if len(ys) == 1:  # a single row: nothing to turn
+        pts = list(_polyline([np.array([xa, ys[0]]), np.array([xb, ys[0]])], step))
+    else:
+        r = 0.5 * (ys[1] - ys[0])
+        xa2, xb2 = xa + r, xb - r
+        if xa2 >= xb2:
+            raise InvalidInputError("work area too narrow for arched turns")
+        if r > sponge.width_m:  # the border passes would not reach the row ends
+            raise InvalidInputError(
+                f"arched turns of radius {r:.4f} m leave a gap beside the border passes "
+                f"(sponge width {sponge.width_m} m): raise overlap_m or use boustrophedon"
+            )
+        ya, yb = float(ys[0]), float(ys[-1])
+        corners = [(xa, yb), (xa, ya), (xb, ya), (xb, yb)]  # left border, first row, right
+        pts = list(_polyline([np.array(c) for c in corners], step))
+        rows = ys[:0:-1]  # the last row down to the second
+        for j, y in enumerate(rows):
+            leftward = j % 2 == 0
+            a, b = (xb2, xa2) if leftward else (xa2, xb2)
+            if j == 0:
+                a = xb
+            if j == len(rows) - 1:
+                b = xa if leftward else xb
+            n = max(1, math.ceil(abs(b - a) / step))
+            pts.extend(np.column_stack((np.linspace(a, b, n + 1), np.full(n + 1, y)))[1:])
+            if j < len(rows) - 1:  # half circle down to the next row, bulging outwards
+                side = -1.0 if leftward else 1.0
+                m = max(4, math.ceil(math.pi * r / step))
+                th = np.linspace(math.pi / 2, -math.pi / 2, m + 1)[1:]
+                pts.extend(np.column_stack((b + side * r * np.cos(th), y - r + r * np.sin(th))))
     xy = np.array(pts)
     yaw = np.full(len(xy), math.pi / 2.0)
     return Stroke(

@@ -40,7 +40,14 @@ import numpy as np
 from pushwiper._validate import as_mask, in_range, positive
 from pushwiper.errors import InvalidInputError, InvalidTypeError, NothingToClean
 from pushwiper.frames import CaptureFrame
-from pushwiper.stroke import N_ACTIONS, SPONGE, Stroke, resample_polyline, sponge_corners
+from pushwiper.stroke import (
+    N_ACTIONS,
+    ROTATION_ARM_M,
+    SPONGE,
+    Stroke,
+    resample_polyline,
+    sponge_corners,
+)
 
 #: RGB colours of the rendering (paper's PO figure: blue start, green end).
 COLOR_BACKGROUND = (235, 235, 228)
@@ -406,8 +413,12 @@ class LabelSession:
         d = np.asarray(self.drag)
         if np.linalg.norm(np.diff(d[:, :2], axis=0), axis=1).sum() <= 0:
             return None
-        stroke = resample_polyline(
-            d[:, :2], d[:, 2], n=self.n_actions, bounds_m=self.frame.bounds_m
+        stroke = resample_polyline(  # a rotation while the cursor is still keeps its actions
+            d[:, :2],
+            d[:, 2],
+            n=self.n_actions,
+            bounds_m=self.frame.bounds_m,
+            rotation_arm_m=ROTATION_ARM_M,
         )
         stroke = Stroke(stroke.actions, stroke.bounds_m, {"planner": "hand_label"})
         self.accepted.append(stroke)

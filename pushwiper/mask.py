@@ -139,7 +139,8 @@ class DetectorConfig:
         blur_px: Gaussian pre-blur kernel [px] against sensor noise (odd, or 0 = off).
         open_px: elliptic kernel of the morphological opening [px] (0 = off).
         close_px: elliptic kernel of the closing [px] (0 = off).
-        max_hole_px: enclosed holes up to this area [px] are filled (0 = off).
+        max_hole_px: enclosed holes of at most this many pixels are filled (0 = off); a
+            hole is a 4-connected background region not touching the image border.
         min_area_px: connected regions (8-connected) smaller than this [px] are dropped.
         meta: free-form provenance (e.g. what calibration used); not compared.
     """
@@ -278,19 +279,20 @@ def _ellipse(size: int) -> np.ndarray:
 
 
 def _fill_holes(mask_u8: np.ndarray, max_hole_px: int) -> np.ndarray:
-    """Fill holes (background regions enclosed by stain) of at most ``max_hole_px`` pixels."""
+    """Fill holes of at most ``max_hole_px`` pixels: 4-connected background regions that
+    do not touch the image border (the complement's connectivity of 8-connected stain)."""
     import cv2
 
-    contours, hierarchy = cv2.findContours(mask_u8, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
-    if hierarchy is None:
-        return mask_u8
-    holes = [
-        c
-        for c, (_, _, _, parent) in zip(contours, hierarchy[0], strict=True)
-        if parent >= 0 and cv2.contourArea(c) <= max_hole_px
-    ]
-    if holes:
-        cv2.drawContours(mask_u8, holes, -1, 1, thickness=cv2.FILLED)
+    background = (mask_u8 == 0).view(np.uint8)
+    _, labels, stats, _ = cv2.connectedComponentsWithStats(
+        background, connectivity=4, ltype=cv2.CV_32S
+    )
+    fill = stats[:, cv2.CC_STAT_AREA] <= max_hole_px
+    fill[0] = False  # label 0: the stain itself
+    for edge in (labels[0], labels[-1], labels[:, 0], labels[:, -1]):
+        fill[edge] = False  # open to the border: not enclosed
+    if fill.any():
+        mask_u8[fill[labels]] = 1
     return mask_u8
 
 

@@ -95,6 +95,17 @@ def _vec3(v: object, name: str) -> np.ndarray:
     return a
 
 
+def _axis_yaw(value: float, name: str) -> float:
+    """A yaw [rad] in [-pi, pi] that is a multiple of pi/2 (sponge sides along capture x, y)."""
+    v = in_range(value, name, -math.pi, math.pi)
+    if abs(v / (0.5 * math.pi) - round(v / (0.5 * math.pi))) > 1e-9:
+        raise InvalidInputError(
+            f"{name} must be a multiple of pi/2 (0, +-pi/2, +-pi): at another yaw the rows "
+            f"of the wipe leave gaps along the borders; got {value}"
+        )
+    return v
+
+
 @dataclass(frozen=True, eq=False)
 class StationConfig:
     """Where the stations are and how the primitives move (base frame, SI units).
@@ -123,7 +134,9 @@ class StationConfig:
         transit_speed_mps: speed of the free moves [m/s].
         wipe_overlap: fraction of the sponge length by which wipe rows overlap.
         wipe_margin_m: extra inset of the wipe from the work-area border [m].
-        wipe_yaw_rad: sponge yaw of the wipe (pi/2: long side across the rows).
+        wipe_yaw_rad: sponge yaw of the wipe, a multiple of pi/2 (pi/2: long side across
+            the rows; 0: along them); see :func:`boustrophedon`.
+        squeeze_lift_m: lift above the plate between squeeze presses [m].
     """
 
     scraper_edge_m: np.ndarray = field(default_factory=lambda: np.array([0.30, -0.32, 0.04]))
@@ -149,6 +162,7 @@ class StationConfig:
     wipe_overlap: float = 0.2
     wipe_margin_m: float = 0.0
     wipe_yaw_rad: float = math.pi / 2
+    squeeze_lift_m: float = 0.01
 
     def __post_init__(self) -> None:
         for name in ("scraper_edge_m", "rinse_water_surface_m", "squeeze_plate_m"):
@@ -173,6 +187,7 @@ class StationConfig:
             "dab_depth_m",
             "dab_dwell_s",
             "dab_lift_m",
+            "squeeze_lift_m",
             "transit_height_m",
             "transit_speed_mps",
         ):
@@ -180,12 +195,13 @@ class StationConfig:
         positive(self.scrape_overtravel_m, "scrape_overtravel_m", allow_zero=True)
         positive(self.wipe_margin_m, "wipe_margin_m", allow_zero=True)
         in_range(self.wipe_overlap, "wipe_overlap", 0.0, 0.9)
-        in_range(self.wipe_yaw_rad, "wipe_yaw_rad", -math.pi, math.pi)
-        if self.dab_lift_m >= self.transit_height_m:
-            raise InvalidInputError(
-                f"dab_lift_m ({self.dab_lift_m}) must be below transit_height_m "
-                f"({self.transit_height_m})"
-            )
+        _axis_yaw(self.wipe_yaw_rad, "wipe_yaw_rad")
+        for name in ("dab_lift_m", "squeeze_lift_m"):
+            if getattr(self, name) >= self.transit_height_m:
+                raise InvalidInputError(
+                    f"{name} ({getattr(self, name)}) must be below transit_height_m "
+                    f"({self.transit_height_m})"
+                )
 
 
 # ---------------------------------------------------------------------------------------
@@ -395,7 +411,14 @@ def squeeze(
     R = _down(0.0)
     plate = st.squeeze_plate_m
     traj = _press_cycle(
-        plate, R, st.squeeze_count, st.squeeze_depth_m, st.squeeze_dwell_s, 0.01, st, cfg
+        plate,
+        R,
+        st.squeeze_count,
+        st.squeeze_depth_m,
+        st.squeeze_dwell_s,
+        st.squeeze_lift_m,
+        st,
+        cfg,
     )
     contact = tuple(
         aspi.hold(plate, R, st.squeeze_dwell_s, cfg.rate_hz) for _ in range(st.squeeze_count)
@@ -422,14 +445,24 @@ def boustrophedon(
     """(M, 3) capture-plane actions of a full-coverage back-and-forth path over ``bounds_m``.
 
     Rows run along capture x, joined by connectors along the left/right border; the
-    sponge (constant yaw ``yaw_rad``) sweeps its extent across the row direction and rows
-    are spaced by at most that extent times ``1 - overlap``.  The sponge centre path keeps
-    the whole sponge inside the (inset) bounds; its 90 degree corners are rounded with
-    ``corner_radius_m`` (default 15 mm ~ v^2 / a at ASPI's default limits) so the spline
-    stays on the path.  The only area left uncovered are four corner patches smaller
-    than ``corner_radius_m``.  Points every ``step_m`` (at least 4 per corner).
+    sponge (constant yaw ``yaw_rad``, a multiple of pi/2 so that its sides lie along the
+    borders) sweeps its extent across the row direction and rows are spaced by at most
+    that extent times ``1 - overlap`` (``overlap`` in [0, 0.9]).  The sponge centre path
+    keeps the whole sponge ``margin_m`` inside ``bounds_m``; its 90 degree corners are
+    rounded with ``corner_radius_m`` (default 15 mm ~ v^2 / a at ASPI's default limits)
+    so the spline stays on the path; rows are added where needed so that neighbouring
+    rows overlap by at least twice the rounding radius, which keeps the side borders
+    covered at the turns.  All that is left uncovered is a patch within
+    ``corner_radius_m`` of the two work-area corners where the first and the last row
+    turn.  Points every ``step_m`` (at least 4 per corner).
     """
-    x0, x1, y0, y1 = (float(b) for b in bounds_m)
+    b = as_array(bounds_m, "bounds_m", shape=(4,))
+    x0, x1, y0, y1 = (float(v) for v in b)
+    if not (x0 < x1 and y0 < y1):
+        raise InvalidInputError(f"bounds_m must be (x_min, x_max, y_min, y_max), got {bounds_m}")
+    yaw_rad = _axis_yaw(yaw_rad, "yaw_rad")
+    in_range(overlap, "overlap", 0.0, 0.9)
+    positive(margin_m, "margin_m", allow_zero=True)
     positive(corner_radius_m, "corner_radius_m")
     positive(step_m, "step_m")
     c, s = abs(math.cos(yaw_rad)), abs(math.sin(yaw_rad))
@@ -443,8 +476,13 @@ def boustrophedon(
             f"bounds_m {bounds_m} are too small for the sponge with margin {margin_m} m"
         )
     n_rows = max(2, math.ceil((yb - ya) / (2.0 * half_y * (1.0 - overlap)) - 1e-9) + 1)
-    ys = np.linspace(ya, yb, n_rows)
-    rho = min(corner_radius_m, (ys[1] - ys[0]) / 2.0)
+    while True:  # a turn pulls the face off the side border by up to rho: rows that
+        # overlap by at least 2 rho keep the border covered between the turns
+        ys = np.linspace(ya, yb, n_rows)
+        rho = min(corner_radius_m, (ys[1] - ys[0]) / 2.0)
+        if ys[1] - ys[0] + 2.0 * rho <= 2.0 * half_y + 1e-12:
+            break
+        n_rows += 1
     # corner polyline: (xa, y0) -> (xb, y0) -> (xb, y1) -> (xa, y1) -> (xa, y2) ...
     verts = []
     for i, y in enumerate(ys):

@@ -23,6 +23,9 @@ from pushwiper.paper import N_ACTIONS, SPONGE_LENGTH_M, SPONGE_WIDTH_M  # n: act
 MAX_ACTIONS = 100_000
 #: Stroke JSON schema version.
 STROKE_FORMAT = 1
+#: Lever arm [m] the recorders pass to :func:`resample_polyline` to count a rotation in
+#: place as path length: half the sponge length (the end of its long side per radian).
+ROTATION_ARM_M = SPONGE_LENGTH_M / 2.0
 
 
 @dataclass(frozen=True)
@@ -205,26 +208,46 @@ def resample_polyline(
     *,
     n: int = N_ACTIONS,
     bounds_m: tuple[float, float, float, float] | None = None,
+    rotation_arm_m: float | None = None,
 ) -> Stroke:
     """Resample a recorded path to a ``Stroke`` of ``n`` actions evenly spaced in arc length.
 
+    By default a rotation in place gets no action: steps where the centre does not move
+    are dropped with their yaw.  A recorder that turns the sponge on the spot (hand
+    labelling, teleoperation) passes ``rotation_arm_m`` (e.g. :data:`ROTATION_ARM_M`,
+    half the sponge length): each step of the path then counts as the larger of the
+    distance the centre travels and the arc ``rotation_arm_m * |dyaw|`` the end of that
+    lever sweeps, so a rotation in place keeps its share of the actions; where the
+    centre moves farther (an ordinary push) the spacing is still the arc length.
+
     Args:
-        points_m: (M, 2) sponge centres [m], M >= 2, in the capture frame.
+        points_m: (M, 2) sponge centres [m], M >= 2, in the capture frame; the centres
+            must not all coincide.
         yaws: (M,) sponge yaw [rad] at each point; unwrapped before interpolation so a
             turn through +-pi is interpolated the short way.  None: each action's yaw is
             set broadside to the local direction of travel (push along the sponge's short
             axis), ``yaw = atan2(dy, dx) - pi/2``.
         n: number of actions (default 16).
+        bounds_m: ``(x_min, x_max, y_min, y_max)`` [m] every action must lie in, or None.
+        rotation_arm_m: lever arm [m] that counts a yaw change as path length (needs
+            ``yaws``); None: arc length only.
     """
     pts = as_array(points_m, "points_m", shape=(None, 2))
     if pts.shape[0] < 2:
         raise InvalidInputError(f"points_m must hold at least 2 points, got {pts.shape[0]}")
     count(n, "n", 2, MAX_ACTIONS)
     seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
-    s = np.concatenate(([0.0], np.cumsum(seg)))
-    if s[-1] <= 0:
+    if seg.sum() <= 0:
         raise InvalidInputError("points_m has zero length: all points coincide")
-    keep = np.concatenate(([True], seg > 0))
+    step = seg
+    if rotation_arm_m is not None:
+        arm = positive(rotation_arm_m, "rotation_arm_m")
+        if yaws is None:
+            raise InvalidInputError("rotation_arm_m needs yaws (a yaw at every point)")
+        dyaw = np.diff(np.unwrap(as_array(yaws, "yaws", shape=(pts.shape[0],))))
+        step = np.maximum(seg, arm * np.abs(dyaw))
+    s = np.concatenate(([0.0], np.cumsum(step)))
+    keep = np.concatenate(([True], step > 0))
     pts, s = pts[keep], s[keep]
     targets = np.linspace(0.0, s[-1], int(n))
     out = np.column_stack((np.interp(targets, s, pts[:, 0]), np.interp(targets, s, pts[:, 1])))

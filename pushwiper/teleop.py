@@ -40,7 +40,7 @@ import numpy as np
 
 from pushwiper._validate import as_array, positive
 from pushwiper.errors import ExecutionFault, InvalidInputError
-from pushwiper.stroke import N_ACTIONS, Stroke, resample_polyline
+from pushwiper.stroke import N_ACTIONS, ROTATION_ARM_M, Stroke, resample_polyline
 
 
 @dataclass(frozen=True)
@@ -161,8 +161,12 @@ def stroke_from_path(
     n: int = N_ACTIONS,
     bounds_m: tuple[float, float, float, float] | None = None,
 ) -> Stroke:
-    """A recorded sponge path -> a ``Stroke`` of ``n`` actions evenly spaced in arc length."""
-    return resample_polyline(xy_m, yaw_rad, n=n, bounds_m=bounds_m)
+    """A recorded sponge path -> a ``Stroke`` of ``n`` actions evenly spaced in arc length.
+
+    A rotation in place (the centre still, or almost) keeps its share of the actions:
+    yaw changes count as path length over the lever :data:`~pushwiper.stroke.ROTATION_ARM_M`
+    (see :func:`~pushwiper.stroke.resample_polyline`)."""
+    return resample_polyline(xy_m, yaw_rad, n=n, bounds_m=bounds_m, rotation_arm_m=ROTATION_ARM_M)
 
 
 # ---------------------------------------------------------------------------------------
@@ -313,7 +317,11 @@ class DemoRecorder:
         self._log = log if log is not None else logging.getLogger(__name__).info
 
     def record_push(self) -> PushRecord | None:
-        """Observe, record one push, store it.  Returns None if the mask holds no stain."""
+        """Observe, record one push, store it.  Returns None if the mask holds no stain.
+
+        Raises :class:`~pushwiper.errors.ExecutionFault` (``reason`` ``"outside_work_area"``)
+        and stores nothing if the sponge centre left the capture frame's work area
+        (``obs.frame.bounds_m``) during the push."""
         ex, cfg = self.executor, self.config
         obs = ex.observe()
         if not obs.mask.any():
@@ -322,7 +330,19 @@ class DemoRecorder:
         times, poses, forces, recording = self._sample()
         seg = self._segment(times, poses, forces, recording)
         xy, yaw = path_in_capture_frame(poses[seg[0] : seg[1]], obs.T_base_cap)
-        stroke = stroke_from_path(xy, yaw, n=cfg.n_actions)
+        bounds = obs.frame.bounds_m
+        x0, x1, y0, y1 = bounds
+        out = np.nonzero((xy[:, 0] < x0) | (xy[:, 0] > x1) | (xy[:, 1] < y0) | (xy[:, 1] > y1))[0]
+        if out.size:  # every recorded sample, not only the resampled actions
+            i = int(out[0])
+            raise ExecutionFault(
+                f"the push left the camera's work area bounds_m "
+                f"{tuple(round(float(b), 4) for b in bounds)} at sample {i} "
+                f"(x, y) = ({xy[i, 0]:.4f}, {xy[i, 1]:.4f}) m in the capture frame; "
+                "it was not stored",
+                "outside_work_area",
+            )
+        stroke = stroke_from_path(xy, yaw, n=cfg.n_actions, bounds_m=bounds)
         fi = self.writer.add(obs.mask, obs.T_base_cap, stroke.actions)
         self._log(
             f"push {fi}: {seg[1] - seg[0]} samples, {stroke.length_m:.3f} m, "

@@ -209,6 +209,61 @@ def test_specular_hole_is_filled_and_speckle_removed() -> None:
     assert not detect_stain(img, no_fill)[55, 75]  # the highlight is a hole without filling
 
 
+def _brute_force_fill(mask: np.ndarray, max_hole_px: int) -> np.ndarray:
+    """Flood-fill every 4-connected background region by hand; fill it when it does not
+    touch the image border and holds at most ``max_hole_px`` pixels."""
+    h, w = mask.shape
+    out, seen = mask.copy(), mask.copy()
+    for v0 in range(h):
+        for u0 in range(w):
+            if seen[v0, u0]:
+                continue
+            region, stack, seen[v0, u0] = [], [(v0, u0)], True
+            while stack:
+                v, u = stack.pop()
+                region.append((v, u))
+                for dv, du in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+                    a, b = v + dv, u + du
+                    if 0 <= a < h and 0 <= b < w and not seen[a, b]:
+                        seen[a, b] = True
+                        stack.append((a, b))
+            rows, cols = zip(*region, strict=True)
+            on_border = min(rows) == 0 or min(cols) == 0 or max(rows) == h - 1 or max(cols) == w - 1
+            if not on_border and len(region) <= max_hole_px:
+                out[rows, cols] = True
+    return out
+
+
+_PLAIN = {"blur_px": 0, "open_px": 0, "close_px": 0, "min_area_px": 1}
+
+
+@pytest.mark.parametrize("k", [8, 12, 13])
+def test_max_hole_px_counts_hole_pixels(k: int) -> None:
+    img = np.full((200, 200, 3), 230, np.uint8)
+    img[50:150, 50:150] = (40, 40, 200)  # ketchup red
+    img[94 : 94 + k, 94 : 94 + k] = 230  # a k x k hole of k^2 pixels
+    cfg = dataclasses.replace(default_detector_config(), max_hole_px=150, **_PLAIN)
+    hole = ~detect_stain(img, cfg)[50:150, 50:150]
+    assert int(hole.sum()) == (0 if k * k <= 150 else k * k)
+    exact = dataclasses.replace(cfg, max_hole_px=k * k)
+    assert detect_stain(img, exact)[50:150, 50:150].all()  # "up to this many pixels"
+    short = dataclasses.replace(cfg, max_hole_px=k * k - 1)
+    assert int((~detect_stain(img, short)[50:150, 50:150]).sum()) == k * k
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_hole_filling_matches_a_brute_force_flood_fill(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    mask = rng.random((40, 50)) < 0.62  # many holes of every size and shape
+    img = np.full((*mask.shape, 3), 230, np.uint8)
+    img[mask] = (40, 40, 200)
+    for max_hole in (1, 2, 5, 20):
+        cfg = dataclasses.replace(default_detector_config(), max_hole_px=max_hole, **_PLAIN)
+        got = detect_stain(img, cfg)
+        np.testing.assert_array_equal(got, _brute_force_fill(mask, max_hole))
+        assert (got & ~mask).any() or max_hole == 1  # something was filled
+
+
 def test_min_area_drops_small_regions() -> None:
     img, _ = _disk_image(radius=5)  # area ~ 81 px
     cfg = default_detector_config()

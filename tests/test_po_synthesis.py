@@ -276,6 +276,32 @@ def test_label_session_records_and_undoes():
     assert s.accept() is None  # nothing to accept
 
 
+def test_label_session_keeps_a_rotation_while_the_cursor_is_still():
+    step = math.pi / 12
+    # turn at the end of a drag: the drag stays at yaw 0, the stroke ends turned by 30 deg
+    s = LabelSession(FRAME)
+    s.press((100, 240))
+    s.move((300, 240))
+    s.move((500, 240))
+    s.rotate(+1)
+    s.rotate(+1)
+    end = s.accept()
+    moving = end.positions[:, 0] < end.positions[-1, 0] - 1e-12
+    assert moving.sum() >= 12 and np.all(end.yaws[moving] == 0.0)  # not smeared
+    assert end.yaws[-1] == pytest.approx(2 * step)
+    np.testing.assert_allclose(np.diff(end.yaws[~moving]), np.diff(end.yaws[~moving]).mean())
+    # turn before moving: the whole drag is at 30 deg
+    s = LabelSession(FRAME)
+    s.press((100, 240))
+    s.rotate(+1)
+    s.rotate(+1)
+    s.move((300, 240))
+    s.move((500, 240))
+    start = s.accept()
+    still = start.positions[:, 0] == start.positions[0, 0]
+    assert start.yaws[0] == 0.0 and np.all(start.yaws[~still] == pytest.approx(2 * step))
+
+
 def test_interactive_mode_headless_with_posted_events():
     import pygame
 

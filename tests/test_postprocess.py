@@ -12,7 +12,7 @@ from pushwiper.aspi import ASPIConfig
 from pushwiper.errors import InvalidInputError, InvalidTypeError
 from pushwiper.frames import CaptureFrame, default_capture_pose
 from pushwiper.planar import PlanarPath
-from pushwiper.stroke import SPONGE
+from pushwiper.stroke import SPONGE, Stroke
 from pushwiper.surfaces import Cylinder, Sphere
 from pushwiper.trajectory import PoseTrajectory
 
@@ -195,6 +195,74 @@ def test_boustrophedon_rows_and_spacing():
     assert steps.max() <= 0.01 + 1e-12 and steps.min() > 0
     with pytest.raises(InvalidInputError, match="too small"):
         pp.boustrophedon((0.0, 0.05, 0.0, 0.05))
+
+
+def _uncovered_pixel_centres(actions: np.ndarray, frame: CaptureFrame) -> np.ndarray:
+    """Pixel centres [m] of ``frame`` that no sponge face of the path ever covers (the
+    hull of each pair of consecutive faces, as the sponge sweeps between samples)."""
+    from shapely import contains_xy
+
+    h, w = frame.image_shape
+    u, v = np.meshgrid(np.arange(w), np.arange(h))
+    xy = frame.pixels_to_metres(np.column_stack((u.ravel(), v.ravel())))
+    region = Stroke(actions, frame.bounds_m).swept_region().buffer(1e-9)
+    return xy[~contains_xy(region, *xy.T)]
+
+
+@pytest.mark.parametrize("yaw", [math.pi / 2, 0.0, math.pi, -math.pi / 2])
+@pytest.mark.parametrize(("overlap", "radius"), [(0.0, 0.015), (0.2, 0.015), (0.1, 0.03)])
+def test_boustrophedon_misses_only_two_rounded_corners_at_any_axis_yaw(yaw, overlap, radius):
+    frame = CaptureFrame.orthographic((240, 300), (0.5, 0.4))
+    x0, x1, y0, y1 = frame.bounds_m
+    acts = pp.boustrophedon(frame.bounds_m, yaw_rad=yaw, overlap=overlap, corner_radius_m=radius)
+    missed = _uncovered_pixel_centres(acts, frame)
+    corners = np.array([[x0, y0], [x1, y0], [x0, y1], [x1, y1]])
+    cheb = np.abs(missed[:, None, :] - corners[None]).max(axis=2)  # (M, 4)
+    assert np.all(cheb.min(axis=1) <= radius), "uncovered area away from the corners"
+    assert np.count_nonzero((cheb <= radius).any(axis=0)) <= 2
+
+
+def test_wipe_yaw_must_be_a_multiple_of_half_pi():
+    with pytest.raises(InvalidInputError, match="yaw_rad must be a multiple of pi/2"):
+        pp.boustrophedon(FRAME.bounds_m, yaw_rad=math.pi / 4)
+    with pytest.raises(InvalidInputError, match="wipe_yaw_rad must be a multiple of pi/2"):
+        pp.StationConfig(wipe_yaw_rad=0.3)
+    for yaw in (-math.pi, -math.pi / 2, 0.0, math.pi / 2, math.pi):
+        assert pp.StationConfig(wipe_yaw_rad=yaw).wipe_yaw_rad == yaw
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "argument"),
+    [
+        ({"overlap": -0.5}, "overlap"),
+        ({"overlap": 1.0}, "overlap"),
+        ({"overlap": math.nan}, "overlap"),
+        ({"yaw_rad": math.nan}, "yaw_rad"),
+        ({"margin_m": math.nan}, "margin_m"),
+        ({"margin_m": -0.05}, "margin_m"),
+        ({"bounds_m": (math.nan, 0.25, -0.2, 0.2)}, "bounds_m"),
+        ({"bounds_m": (0.25, -0.25, -0.2, 0.2)}, "bounds_m"),
+        ({"bounds_m": (0.0, 1.0)}, "bounds_m"),
+    ],
+)
+def test_boustrophedon_refuses_bad_input_naming_it(kwargs, argument):
+    kw = {"bounds_m": (-0.25, 0.25, -0.2, 0.2), **kwargs}
+    with pytest.raises(InvalidInputError, match=argument):
+        pp.boustrophedon(kw.pop("bounds_m"), **kw)
+
+
+def test_squeeze_lift_is_a_validated_station_field():
+    assert ST.squeeze_lift_m == 0.01
+    with pytest.raises(InvalidInputError, match=r"squeeze_lift_m .* transit_height_m"):
+        pp.StationConfig(transit_height_m=0.006, dab_lift_m=0.005)  # default lift 0.01
+    with pytest.raises(InvalidInputError, match="squeeze_lift_m"):
+        pp.StationConfig(squeeze_lift_m=math.nan)
+    st = pp.StationConfig(squeeze_lift_m=0.02)
+    z = pp.squeeze(stations=st).trajectory.positions[:, 2]
+    plate_z = st.squeeze_plate_m[2]
+    # between the presses the sponge rises to the lift, not to the transit height
+    between = z[np.argmax(z < plate_z) : len(z) - np.argmax(z[::-1] < plate_z)]
+    assert between.max() == pytest.approx(plate_z + 0.02)
 
 
 def test_sequence_is_the_papers_order():

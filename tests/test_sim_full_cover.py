@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from shapely import contains_xy
 from shapely.geometry import box
 
 from pushwiper.baselines.full_cover import FullCoverPlanner, arched, boustrophedon
@@ -18,13 +19,40 @@ def test_sweep_covers_the_work_area_and_stays_inside(sweep):
     s = sweep(frame)
     x0, x1, y0, y1 = frame.bounds_m
     area = box(x0, y0, x1, y1)
-    covered = s.swept_region().intersection(area).area / area.area
-    assert covered > 0.95, covered
+    # every pixel centre of the work area (inset_m = 0.004 inside the border) is wiped
+    h, w = frame.image_shape
+    u, v = np.meshgrid(np.arange(w), np.arange(h))
+    xy = frame.pixels_to_metres(np.column_stack((u.ravel(), v.ravel())))
+    inset = box(x0 + 0.004, y0 + 0.004, x1 - 0.004, y1 - 0.004)
+    inside = contains_xy(inset, xy[:, 0], xy[:, 1])
+    wiped = contains_xy(s.swept_region().buffer(1e-9), xy[:, 0], xy[:, 1])
+    assert inside.sum() > 0.95 * h * w
+    assert int((inside & ~wiped).sum()) == 0
     assert len(s) > 100  # dense waypoints (about one per cm)
     steps = np.linalg.norm(np.diff(s.positions, axis=0), axis=1)
     assert steps.max() <= 0.0101
     assert np.allclose(s.yaws, np.pi / 2)  # broadside along the rows (capture x)
     assert s.swept_region().difference(area).area < 0.002  # face stays (almost) inside
+
+
+@pytest.mark.parametrize("work_area_m", [(0.4, 0.3), (0.6, 0.5), (0.5, 0.12)])  # 3, 5, 1 rows
+def test_arched_sweep_wipes_every_pixel_centre_for_any_row_count(work_area_m):
+    frame = CaptureFrame.orthographic((240, 320), work_area_m)
+    s = arched(frame)
+    x0, x1, y0, y1 = frame.bounds_m
+    u, v = np.meshgrid(np.arange(320), np.arange(240))
+    xy = frame.pixels_to_metres(np.column_stack((u.ravel(), v.ravel())))
+    inside = contains_xy(box(x0 + 0.004, y0 + 0.004, x1 - 0.004, y1 - 0.004), *xy.T)
+    wiped = contains_xy(s.swept_region().buffer(1e-9), *xy.T)
+    assert int((inside & ~wiped).sum()) == 0
+    assert s.swept_region().difference(box(x0, y0, x1, y1)).area < 1e-9
+
+
+@pytest.mark.parametrize("sweep", [boustrophedon, arched])
+@pytest.mark.parametrize("inset_m", [float("nan"), -0.05])
+def test_sweep_refuses_a_bad_inset_naming_it(sweep, inset_m):
+    with pytest.raises(InvalidInputError, match="inset_m"):
+        sweep(CaptureFrame.orthographic(), inset_m=inset_m)
 
 
 def test_planner_returns_the_same_fixed_sweep_and_refuses_empty_masks():

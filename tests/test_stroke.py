@@ -14,6 +14,7 @@ from hypothesis.extra.numpy import arrays
 from pushwiper.errors import InvalidInputError, InvalidTypeError
 from pushwiper.stroke import (
     N_ACTIONS,
+    ROTATION_ARM_M,
     SPONGE,
     STROKE_FORMAT,
     SpongeSize,
@@ -222,6 +223,31 @@ def test_resample_duplicate_points_and_given_yaws() -> None:
     s = resample_polyline(pts, np.array([0.0, 0.0, 1.0, 1.0]), n=5)
     np.testing.assert_allclose(s.positions[:, 0], np.linspace(0, 0.2, 5))
     np.testing.assert_allclose(s.yaws, np.linspace(0, 1.0, 5))
+
+
+@pytest.mark.parametrize("jitter_m", [0.0, 1e-6])
+def test_resample_keeps_a_rotation_in_place_with_a_rotation_arm(jitter_m) -> None:
+    # 0.2 m along x at yaw 0, then a quarter turn on the spot (centre still, or jittering)
+    k = 50
+    turn = np.linspace(0.0, math.pi / 2, k + 1)[1:]
+    wobble = jitter_m * np.column_stack((np.sin(7 * turn), np.cos(5 * turn)))
+    pts = np.vstack(([[0.0, 0.0], [0.2, 0.0]], np.array([0.2, 0.0]) + wobble))
+    yaws = np.concatenate(([0.0, 0.0], turn))
+    arm = ROTATION_ARM_M
+    s = resample_polyline(pts, yaws, n=16, rotation_arm_m=arm)
+    # truth: the parameter runs 0.2 m of travel, then arm * pi/2 of turning
+    t = np.linspace(0.0, 0.2 + arm * math.pi / 2, 16)
+    np.testing.assert_allclose(s.positions[:, 0], np.minimum(t, 0.2), atol=3 * jitter_m + 1e-12)
+    np.testing.assert_allclose(s.yaws, np.clip((t - 0.2) / arm, 0.0, None), atol=1e-3)
+    assert s.yaws[-1] == pytest.approx(math.pi / 2)
+    # without the arm the turn gets no action of its own (arc length only: as before)
+    if jitter_m == 0.0:
+        plain = resample_polyline(pts, yaws, n=16)
+        np.testing.assert_allclose(plain.positions[:, 0], np.linspace(0.0, 0.2, 16))
+    with pytest.raises(InvalidInputError, match="rotation_arm_m needs yaws"):
+        resample_polyline(pts, n=16, rotation_arm_m=arm)
+    with pytest.raises(InvalidInputError, match="rotation_arm_m"):
+        resample_polyline(pts, yaws, rotation_arm_m=-1.0)
 
 
 def test_resample_keeps_bounds_and_stroke_resampled() -> None:

@@ -203,6 +203,49 @@ def test_spacemouse_stops_at_the_workspace_box(tmp_path):
     assert ex.config.inside_workspace(cell.pose()[:3])[0]
 
 
+class OutsideOperator(Operator):
+    """Like :class:`Operator`, but the push runs on to base x = 0.75 m (capture x = 0.30 m),
+    beyond the camera's work area (capture x <= 0.24 m)."""
+
+    def __call__(self, t: float) -> np.ndarray:
+        if 1.5 <= t < 3.5:
+            x = float(_lerp([0.40], [0.75], (t - 1.5) / 2.0)[0])
+            return _pose(x, -0.05, -0.004, 0.0)
+        if t >= 3.5:
+            return _pose(0.75, -0.05, float(_lerp([-0.004], [0.03], (t - 3.5) / 0.5)[0]), 0.0)
+        if t < 1.0:
+            x, y, z = _lerp(CAP[:3], (0.40, -0.05, 0.02), t)
+            return _pose(x, y, z, 0.0)
+        return _pose(0.40, -0.05, float(_lerp([0.02], [-0.004], (t - 1.0) / 0.5)[0]), 0.0)
+
+
+def test_push_leaving_the_work_area_is_a_fault_and_not_stored(tmp_path):
+    ex, _, writer = _setup(tmp_path, OutsideOperator())
+    rec = DemoRecorder(ex, writer, log=lambda _m: None)
+    with pytest.raises(ExecutionFault, match="work area") as exc:
+        rec.record_episode("outside")
+    assert exc.value.reason == "outside_work_area"
+    ds = DemoDataset(tmp_path / "demos")
+    assert len(ds) == 0 and ds.episodes[0]["interrupted"]
+
+
+def test_recorded_rotation_in_place_keeps_its_actions():
+    # the operator pushes 0.1 m along base x, then turns the tool by 0.6 rad on the spot
+    # (the TCP wobbling by a micrometre, as a hand on the arm does)
+    from pushwiper.executors.ur7e_math import pose_to_matrix
+    from pushwiper.teleop import stroke_from_path
+
+    push = [_pose(0.40 + 0.1 * s, -0.05, -0.004, 0.0) for s in np.linspace(0, 1, 101)]
+    turn = [_pose(0.50 + 1e-6 * math.sin(9 * p), -0.05, -0.004, p) for p in np.linspace(0, 0.6, 61)]
+    T = np.array([pose_to_matrix(p) for p in push + turn[1:]])
+    xy, yaw = path_in_capture_frame(T, pose_to_matrix(np.array(CAP)))
+    s = stroke_from_path(xy, yaw, n=16, bounds_m=FRAME.bounds_m)
+    # capture yaw = -tool yaw (the capture frame looks down); the push keeps yaw 0
+    turned = np.abs(s.yaws) > 1e-6
+    assert 2 <= turned.sum() <= 6 and s.yaws[-1] == pytest.approx(-0.6)
+    np.testing.assert_allclose(s.positions[turned, 0], 0.05, atol=1e-5)  # on the spot
+
+
 def test_segment_contacts_with_hysteresis():
     t = np.arange(20) * 0.1
     f = np.array([0, 0, 6, 8, 4, 8, 2, 1, 1, 0, 0, 7, 7, 7, 0, 0, 0, 0, 0, 7], float)
