@@ -29,6 +29,7 @@ import numpy as np
 
 from pushwiper._validate import positive
 from pushwiper.errors import InvalidInputError
+from pushwiper.eval_stats import sample_std
 from pushwiper.frames import CaptureFrame, default_capture_pose
 from pushwiper.paper import CURVED_TRIALS_PER_MATERIAL, FORCE_SETPOINT_N, Q_TH_PX, TABLE_II_CURVED
 from pushwiper.stop_rule import Q_TH_SHAPE
@@ -84,7 +85,7 @@ class CurvedCell:
     def _ms(v: list[float]) -> tuple[float, float]:
         a = np.asarray(v, dtype=float)
         a = a[np.isfinite(a)]
-        return (float(a.mean()), float(a.std())) if a.size else (math.nan, math.nan)
+        return (float(a.mean()), sample_std(a)) if a.size else (math.nan, math.nan)
 
     @property
     def cs_mean_std(self) -> tuple[float, float]:

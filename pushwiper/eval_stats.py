@@ -18,15 +18,22 @@ from pushwiper.eval_cases import (
 )
 
 
+def sample_std(a: np.ndarray) -> float:
+    """The sample standard deviation (divisor n - 1), as the paper's tables give it (its
+    pooled cells rebuild from its per-layout cells only with n - 1); 0.0 for one value."""
+    return float(a.std(ddof=1)) if a.size > 1 else 0.0
+
+
 def _stats(values: Sequence[float]) -> dict:
     a = np.asarray(values, dtype=float)
     if a.size == 0:
         return {"mean": None, "std": None, "n": 0}
-    return {"mean": float(a.mean()), "std": float(a.std()), "n": int(a.size)}
+    return {"mean": float(a.mean()), "std": sample_std(a), "n": int(a.size)}
 
 
 def summarise(results: Sequence[dict]) -> dict:
-    """Mean +- std (population std over trials) per table cell, with timings."""
+    """Mean +- std (the sample std over trials, :func:`sample_std`) per table cell, with
+    timings."""
     out: dict = {}
     main = [r for r in results if r["table"] == "main"]
     if main:

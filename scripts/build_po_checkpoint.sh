@@ -27,8 +27,11 @@ if [ ! -f "$DEMO/meta/info.json" ]; then
   exit 1
 fi
 "$PY" -m pushwiper.baselines.po_dataset "$DEMO" "$WORK/dataset" --no_progress
+RESUME=()  # a run already in $WORK/train is resumed to its steps instead of refused
+if [ -d "$WORK/train/last" ]; then RESUME=(--policy.path "$WORK/train"); fi
 "$PY" -m pushwiper.cli train --dataset.root "$WORK/dataset" --output_dir "$WORK/train" \
-  --steps "$PO_STEPS" --val_every 200 --batch_size 64 --seed "$SEED" --policy.device cpu --num_threads "$THREADS" --no_progress
+  --steps "$PO_STEPS" --val_every 200 --batch_size 64 --seed "$SEED" --policy.device cpu --num_threads "$THREADS" --no_progress \
+  ${RESUME[@]+"${RESUME[@]}"}
 mkdir -p "$DEST"
 cp "$WORK/train/last/pretrained_model/config.json" "$WORK/train/last/pretrained_model/model.safetensors" "$DEST/"
 ls -l "$DEST"

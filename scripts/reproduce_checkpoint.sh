@@ -14,8 +14,13 @@ HERE=$(cd "$(dirname "$0")/.." && pwd)
 
 "$PY" -m pushwiper.cli collect --output_dir "$WORK/demos" --tasks 150 --seed 0 --max_strokes 12 \
     --teacher lookahead --capture varied --jobs "$JOBS" --no_progress
+# a training run already in $WORK/train (killed midway, or finished) is resumed to its
+# 2,000 steps (bit for bit what an uninterrupted run gives) instead of refused
+RESUME=()
+if [ -d "$WORK/train/last" ]; then RESUME=(--policy.path "$WORK/train"); fi
 "$PY" -m pushwiper.cli train --dataset.root "$WORK/demos" --output_dir "$WORK/train" \
-    --steps 2000 --batch_size 64 --seed 0 --policy.device cpu --num_threads 1 --no_progress
+    --steps 2000 --batch_size 64 --seed 0 --policy.device cpu --num_threads 1 --no_progress \
+    ${RESUME[@]+"${RESUME[@]}"}
 mkdir -p "$HERE/pushwiper/checkpoints/pushwiper_dp"
 cp "$WORK/train/last/pretrained_model/config.json" "$WORK/train/last/pretrained_model/model.safetensors" \
     "$HERE/pushwiper/checkpoints/pushwiper_dp/"

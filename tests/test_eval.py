@@ -279,11 +279,13 @@ def test_summary_statistics_and_markdown_labels_paper_numbers():
         _fake_result({"push_wiper": 70.0, "fc": 10.0, "po": 20.0}, layout="complex"),
     ]
     s = summarise(res)["main"]
-    assert s["push_wiper/ketchup/simple"]["cs"] == {"mean": 85.0, "std": 5.0, "n": 2}
+    # the sample std (n - 1), as the paper's tables: 90 and 80 -> 50 ** 0.5
+    assert s["push_wiper/ketchup/simple"]["cs"] == {"mean": 85.0, "std": 50**0.5, "n": 2}
     assert s["push_wiper/ketchup/avg"]["cs"]["mean"] == pytest.approx(80.0)
+    assert s["push_wiper/ketchup/avg"]["cs"]["std"] == pytest.approx(10.0)  # 90, 80, 70
     assert s["fc/overall/avg"]["cs"]["n"] == 3
     md = markdown_tables({"main": s}, EvalConfig())
-    assert "85.00 ± 5.00" in md
+    assert "85.00 ± 7.07" in md
     mean, std = TABLE_I_MAIN[("push_wiper", "ketchup", "simple")]
     assert "(*paper, real robot*)" in md and f"{mean:.2f} ± {std:.2f}" in md
     assert PAPER["main"] is TABLE_I_MAIN

@@ -306,7 +306,10 @@ def train(
                         # the folder's name, not its path: nothing of the machine
                         "dataset": ds.root.resolve().name,
                         "dataset_episodes": len(ds.episodes),
-                        "dataset_frames": len(arrays),
+                        # pushes (samples before augmentation) and LeRobot frames
+                        # (rows: one per action, N_ACTIONS per push)
+                        "dataset_pushes": len(arrays),
+                        "dataset_frames": int(ds.info.get("total_frames", len(arrays))),
                         "device": device,
                     },
                 },
