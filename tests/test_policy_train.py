@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -104,15 +105,7 @@ def test_resume_needs_a_state(tmp_path):
 
 def test_training_is_seeded(tmp_path):
     ds = _demos(tmp_path / "demos", n=4)
-    cfg = TrainConfig(
-        steps=3,
-        batch_size=8,
-        warmup_steps=1,
-        val_every=3,
-        device="cpu",
-        val_fraction=0.0,
-        num_threads=1,
-    )
+    cfg = dataclasses.replace(RESUME_CFG, steps=3)
     a = train(ds, tmp_path / "a", policy=SMALL, config=cfg, progress=False, log=lambda *_: None)
     b = train(ds, tmp_path / "b", policy=SMALL, config=cfg, progress=False, log=lambda *_: None)
     assert a.train_loss == b.train_loss
@@ -138,15 +131,7 @@ def test_training_reads_the_older_layout_exactly_like_the_new_one(tmp_path):
             for m, s, a in zip(masks, states, acts, strict=True):
                 w.add(m, s, a)
             w.end_episode()
-    cfg = TrainConfig(
-        steps=2,
-        batch_size=4,
-        warmup_steps=1,
-        val_every=2,
-        device="cpu",
-        val_fraction=0.0,
-        num_threads=1,
-    )
+    cfg = dataclasses.replace(RESUME_CFG, steps=2, batch_size=4, val_every=2)
     quiet = {"policy": SMALL, "config": cfg, "progress": False, "log": lambda *_: None}
     a = train(legacy, tmp_path / "a", **quiet)
     b = train(tmp_path / "v3", tmp_path / "b", **quiet)
