@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Build the PushAll-Onetime (PO) checkpoint shipped in pushwiper/checkpoints/po_dp/.
 #
-# 1. the Push-Wiper demonstration dataset (pushwiper collect; reused if present),
+# 1. the Push-Wiper demonstration dataset of scripts/reproduce_checkpoint.sh (DEMO; the
+#    script stops if it is missing),
 # 2. the PO dataset: for every demo push, the global sweep synthesised for the *same*
 #    mask by the pygame synthesis tool (python -m pushwiper.baselines.po_dataset),
 # 3. the same diffusion policy and trainer as Push-Wiper (pushwiper train), with the

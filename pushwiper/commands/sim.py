@@ -5,8 +5,8 @@ Example::
     pushwiper sim --layout complex --material peanut_butter --record out.mp4
 
 The pushes come from ``--planner``: any planner registered in the ``pushwiper.planners``
-entry-point group (``pushwiper planners`` lists them: ``policy``, ``teacher``, ``expert``,
-``fc``, ``po``, ``po_synth``), or ``inward``, a built-in script of broadside pushes from
+entry-point group (``pushwiper planners`` lists them: ``policy``, ``policy_guard``,
+``policy_proxy``, ``teacher``, ``expert``, ``fc``, ``po``, ``po_synth``), or ``inward``, a built-in script of broadside pushes from
 the stain's far side towards its centroid; ``auto`` (the default) is the scripted expert.
 The episode runs through :func:`pushwiper.runner.clean` on the sim executor, the same
 loop as on the robot (plan, ASPI, execute, scrape, observe; the stop rule, ``--strokes``
