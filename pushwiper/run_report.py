@@ -10,6 +10,15 @@ A run folder written by :func:`pushwiper.runner.clean` holds::
     reports/step_NNN.json    the execution report's scalars (fault, duration, message ...)
     reports/step_NNN.npz     the report's arrays (times, positions, forces, joints ...)
 
+``run.json``'s ``steps`` hold one entry per observation (``index``, ``stain_pixels``,
+``time_s``; from step 1 on also the ``stroke`` and ``report`` links and the stroke's
+``fault``).  A run that stopped on a fault ends with the faulted stroke's entry, which
+has no observation and no mask (``"observed": false``, ``time_s`` the executor clock at
+the fault, ``fault`` its reason, ``fault_primitive`` when the scrape after the stroke
+faulted); the ``events`` list then ends with a ``"fault"`` event and ``status`` is
+``"fault"``.  A post-processing phase a fault stopped has ``post.complete`` false and no
+``masks/post.png``.
+
 Every file is written atomically (:mod:`pushwiper._io`), ``run.json`` last after each
 step, so a crashed run leaves a consistent folder.  :func:`load_run` reads it back,
 :func:`summary_text` prints CS, time and strokes, and :func:`write_pictures` draws a
@@ -60,7 +69,7 @@ class RunRecord:
     Attributes:
         path: the folder.
         meta: the parsed ``run.json``.
-        masks: (K+1,) list of bool masks, initial first (K strokes executed).
+        masks: bool masks of the observed steps (:attr:`observed_steps`), initial first.
         post_mask: mask after post-processing, or None.
     """
 
@@ -71,15 +80,21 @@ class RunRecord:
 
     @property
     def steps(self) -> list[dict]:
+        """Every step entry, a faulted stroke's unobserved one included."""
         return list(self.meta.get("steps", []))
 
     @property
+    def observed_steps(self) -> list[dict]:
+        """The step entries with an observation (a mask, ``stain_pixels``)."""
+        return [s for s in self.steps if _observed(s)]
+
+    @property
     def stain_pixels(self) -> list[int]:
-        return [int(s["stain_pixels"]) for s in self.steps]
+        return [int(s["stain_pixels"]) for s in self.observed_steps]
 
     @property
     def times_s(self) -> list[float]:
-        return [float(s["time_s"]) for s in self.steps]
+        return [float(s["time_s"]) for s in self.observed_steps]
 
     @property
     def result(self) -> dict:
@@ -99,6 +114,11 @@ def _is_num(v: object) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
+def _observed(step: dict) -> bool:
+    """False for a faulted stroke's entry written without an observation."""
+    return step.get("observed", True) is not False
+
+
 def _check_meta(meta: dict, f: Path) -> None:
     """Refuse a run.json whose steps or result do not have the written layout."""
     steps = meta.get("steps")
@@ -110,12 +130,16 @@ def _check_meta(meta: dict, f: Path) -> None:
             and isinstance(st.get("index"), int)
             and not isinstance(st.get("index"), bool)
             and 0 <= st["index"] < 10**6
-            and _is_num(st.get("stain_pixels"))
+            and (
+                _is_num(st.get("stain_pixels"))
+                if _observed(st)
+                else isinstance(st.get("fault"), str)
+            )
             and _is_num(st.get("time_s"))
         ):
             raise InvalidInputError(
                 f"{f}: steps[{i}] must be an object with integer 'index', numeric "
-                "'stain_pixels' and 'time_s'"
+                "'stain_pixels' (a string 'fault' when not observed) and 'time_s'"
             )
     result = meta.get("result")
     if result is not None and not isinstance(result, dict):
@@ -154,7 +178,11 @@ def load_run(path: str | Path) -> RunRecord:
             f"{f}: run format {meta.get('format')!r} is not supported (expected {RUN_FORMAT})"
         )
     _check_meta(meta, f)
-    masks = [_read_mask(path / MASK_DIR / f"{step_name(s['index'])}.png") for s in meta["steps"]]
+    masks = [
+        _read_mask(path / MASK_DIR / f"{step_name(s['index'])}.png")
+        for s in meta["steps"]
+        if _observed(s)
+    ]
     post = path / MASK_DIR / "post.png"
     return RunRecord(path, meta, masks, _read_mask(post) if post.is_file() else None)
 
@@ -196,11 +224,20 @@ def summary_text(run: RunRecord) -> str:
         lines.append(
             f"time         {r['sim_time_s']:.1f} s (gathering {r.get('gathering_time_s', math.nan):.1f} s)"
         )
-    faults = [s for s in run.steps if s.get("fault")]
+    faults = [
+        f"step {s['index']}: {s['fault']}"
+        + (f" ({s['fault_primitive']})" if s.get("fault_primitive") else "")
+        for s in run.steps
+        if s.get("fault")
+    ]
+    post = m.get("post") if isinstance(m.get("post"), dict) else {}
+    faults += [
+        f"post {p.get('kind', '?')}: {p['fault']}"
+        for p in post.get("primitives", [])
+        if isinstance(p, dict) and p.get("fault")
+    ]
     if faults:
-        lines.append(
-            "faults       " + ", ".join(f"step {s['index']}: {s['fault']}" for s in faults)
-        )
+        lines.append("faults       " + ", ".join(faults))
     return "\n".join(lines)
 
 

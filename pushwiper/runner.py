@@ -6,12 +6,19 @@
 
 until the stain area is below ``q_th_px`` (the paper's 100 px), a stroke cap or a time
 budget is reached; then the post-processing phase (dab, scrape, rinse, squeeze, final
-wipe; :func:`pushwiper.postprocess.post_processing_sequence`).  Every step can be
+wipe; :func:`pushwiper.postprocess.post_processing_sequence`).  A fault ends the run
+where it happens: after a faulted stroke or primitive (a report with ``fault`` set, or an
+:class:`~pushwiper.errors.ExecutionFault` raised) nothing else is sent to the executor,
+and the run folder is closed with status ``"fault"``.  Every step can be
 logged to a run folder (:mod:`pushwiper.run_report` describes the layout) that
 ``pushwiper report RUN`` summarises.
 
 The runner only knows the :class:`~pushwiper.executor.Executor` protocol and the
 ``plan(obs) -> Stroke`` planner protocol; executors come from the registry.
+
+Length (~680 lines), one module: the cycle, its post-processing phase and the run-folder
+writer share one fault path (a faulted run ends, and is logged, one way); splitting them
+would spread it over three files.
 """
 
 from __future__ import annotations
@@ -214,6 +221,20 @@ class _RunLog:
             self._pending = None
             self._flush()
 
+    def fault_step(
+        self, index: int, time_s: float, reason: str, primitive: str | None = None
+    ) -> None:
+        """The step entry of stroke ``index`` that ended in a fault (the stroke's own, or
+        that of the ``primitive`` run after it): its links, the fault, no observation."""
+        entry = {"index": index, "time_s": float(time_s), "observed": False}
+        entry.update(getattr(self, "_pending", None) or {})
+        entry["fault"] = reason
+        if primitive is not None:
+            entry["fault_primitive"] = primitive
+        self._pending = None
+        self.meta["steps"].append(entry)
+        self._flush()
+
     def event(self, kind: str, **info) -> None:
         self.meta["events"].append({"kind": kind, **info})
         self._flush()
@@ -221,6 +242,12 @@ class _RunLog:
     def post(self, obs: Observation, primitives: list[dict]) -> None:
         write_png(self.path / MASK_DIR / "post.png", obs.mask)
         self.meta["post"] = {"primitives": primitives, "time_s": float(obs.time_s)}
+        self._flush()
+
+    def post_stopped(self, time_s: float, primitives: list[dict]) -> None:
+        """The post entry of a post-processing phase a fault stopped: the primitives that
+        ran (the faulted one last), no observation (no ``post.png``)."""
+        self.meta["post"] = {"primitives": primitives, "time_s": float(time_s), "complete": False}
         self._flush()
 
     def finish(self, result: CleaningResult, status: str = "done") -> None:
@@ -283,7 +310,16 @@ def residue_sites(
     return sites
 
 
-def _post_process(executor, obs, surface, dab_rounds, fail, log) -> Observation:
+class _ReportedFault(Exception):
+    """A primitive's report came back with ``fault`` set: the run stops there."""
+
+    def __init__(self, kind: str, report: ExecutionReport) -> None:
+        super().__init__(report.message or f"{kind} faulted: {report.fault}")
+        self.kind = kind
+        self.report = report
+
+
+def _post_process(executor, obs, surface, dab_rounds, log) -> Observation:
     """The post-processing phase: dab the residue piles (scraping the sponge after each
     dab) for up to ``dab_rounds`` rounds while a round still lowers the stain area, then
     rinse, squeeze and the final full-coverage wipe with a clean sponge.
@@ -291,6 +327,10 @@ def _post_process(executor, obs, surface, dab_rounds, fail, log) -> Observation:
     The paper's primitive order is kept (dab, scrape, rinse, squeeze, final wipe); the dab
     and scrape pair is repeated per pile because a sponge lifts at most its capacity per
     dab, and a final wipe over an un-lifted pile smears it.
+
+    A fault stops the phase at once: a primitive raising, or reporting a fault
+    (:class:`_ReportedFault` is raised then), runs nothing more; the post entry of the
+    run folder records the primitives that ran, the faulted one last.
     """
     from pushwiper import postprocess
 
@@ -300,28 +340,39 @@ def _post_process(executor, obs, surface, dab_rounds, fail, log) -> Observation:
     def run(prim) -> None:
         try:
             rep = executor.run_primitive(prim)
-        except ExecutionFault as exc:
-            fail(exc)
+        except BaseException as exc:
+            reason = getattr(exc, "reason", type(exc).__name__)
+            done.append({"kind": prim.kind, "duration_s": None, "fault": reason})
             raise
         done.append({"kind": prim.kind, "duration_s": rep.duration_s, "fault": rep.fault})
+        if rep.fault is not None:
+            raise _ReportedFault(prim.kind, rep)
 
-    pixels = int(np.count_nonzero(obs.mask))
-    for _ in range(dab_rounds):
-        sites = residue_sites(obs)
-        if not sites:
-            break
-        for xy in sites:
-            run(postprocess.dab(xy, obs.T_base_cap, surface, **kw))
-            run(postprocess.scrape(obs.T_base_cap, surface, **kw))
-        obs = executor.observe()
-        now = int(np.count_nonzero(obs.mask))
-        if now > 0.95 * pixels:  # this round lifted (almost) nothing more
-            break
-        pixels = now
-    run(postprocess.rinse(obs.T_base_cap, surface, **kw))
-    run(postprocess.squeeze(obs.T_base_cap, surface, **kw))
-    run(postprocess.final_wipe(obs.T_base_cap, obs.frame, surface, **kw))
-    post_obs = executor.observe()
+    try:
+        pixels = int(np.count_nonzero(obs.mask))
+        for _ in range(dab_rounds):
+            sites = residue_sites(obs)
+            if not sites:
+                break
+            for xy in sites:
+                run(postprocess.dab(xy, obs.T_base_cap, surface, **kw))
+                run(postprocess.scrape(obs.T_base_cap, surface, **kw))
+            obs = executor.observe()
+            now = int(np.count_nonzero(obs.mask))
+            if now > 0.95 * pixels:  # this round lifted (almost) nothing more
+                break
+            pixels = now
+        run(postprocess.rinse(obs.T_base_cap, surface, **kw))
+        run(postprocess.squeeze(obs.T_base_cap, surface, **kw))
+        run(postprocess.final_wipe(obs.T_base_cap, obs.frame, surface, **kw))
+        post_obs = executor.observe()
+    except BaseException:
+        if log is not None:
+            try:
+                log.post_stopped(float(executor.elapsed_s), done)
+            except Exception as log_exc:  # the phase's own error is the one to raise
+                logger.warning("could not record the post phase in %s: %s", log.path, log_exc)
+        raise
     if log is not None:
         log.post(post_obs, done)
     return post_obs
@@ -379,7 +430,11 @@ def clean(
         meta: extra entries for ``run.json`` (layout, material, seed ...).
 
     Returns:
-        :class:`CleaningResult`.
+        :class:`CleaningResult`.  A stroke or primitive whose report holds a ``fault``
+        ends the run there (``stop_reason`` ``"fault"``, no further motion, no
+        post-processing or none after the faulted primitive, ``cs_after_post`` None);
+        the run folder records the fault (a ``"fault"`` event and the faulted step) and
+        is closed with status ``"fault"``.
 
     Raises:
         NothingToClean: the first observation holds no stain.
@@ -475,16 +530,20 @@ def clean(
     refusals: list[str] = []
     consecutive_refusals = 0
     stop = "max_strokes"
+    t_gather: float | None = None  # executor clock at the end of the gathering phase
 
-    def _fail(exc: BaseException) -> None:
-        """Close the run folder with status "fault" (once) before ``exc`` propagates."""
+    def _fail(exc: BaseException, result: CleaningResult | None = None, **where: object) -> None:
+        """Close the run folder with status "fault" (once): a "fault" (or "interrupted")
+        event naming ``exc`` and ``where`` it happened (step, primitive), and
+        ``result`` (default: the run so far, stop reason "fault")."""
         if log is None or log.meta["status"] != "running":
             return
         interrupted = isinstance(exc, KeyboardInterrupt)
         try:
-            res = _result(stop_reason="fault")
+            res = result if result is not None else _result("fault", t_gather=t_gather)
             log.event(
                 "interrupted" if interrupted else "fault",
+                **where,
                 message=str(exc) or type(exc).__name__,
                 reason=getattr(exc, "reason", "interrupted" if interrupted else "error"),
                 error=type(exc).__name__,
@@ -492,6 +551,24 @@ def clean(
             log.finish(res, status="fault")
         except Exception as log_exc:  # the run's own error is the one to raise
             logger.warning("could not close the run folder %s: %s", log.path, log_exc)
+
+    def _stop_on_report(report: ExecutionReport, step: int, primitive: str | None = None):
+        """End the run on a faulted report (nothing more moves): log the faulted step,
+        close the run folder as "fault", return the result."""
+        what = f"stroke {step}" if primitive is None else f"{primitive} after stroke {step}"
+        fault = ExecutionFault(report.message or f"{what} faulted", reason=str(report.fault))
+        result = _result("fault", t_gather=t_gather)
+        if log is not None:
+            try:
+                log.fault_step(step, executor.elapsed_s, str(report.fault), primitive)
+            except Exception as log_exc:
+                logger.warning("could not log the faulted step in %s: %s", log.path, log_exc)
+        where: dict = {"phase": "gathering", "step": step}
+        if primitive is not None:
+            where["primitive"] = primitive
+        _fail(fault, result, **where)
+        logger.warning("run stopped on a fault: %s (%s)", fault, fault.reason)
+        return result
 
     def _result(
         stop_reason: str, post_obs: Observation | None = None, t_gather: float | None = None
@@ -564,10 +641,13 @@ def clean(
             if log is not None:
                 log.stroke(len(strokes), stroke, report)
             if report.fault is not None:  # a faulted executor is not asked to scrape
-                stop = "fault"
-                break
+                t_gather = float(executor.elapsed_s)
+                return _stop_on_report(report, len(strokes))
             if scrape_after_stroke:
-                executor.run_primitive(_scrape(obs, surf, executor.stations))
+                rep = executor.run_primitive(_scrape(obs, surf, executor.stations))
+                if rep.fault is not None:
+                    t_gather = float(executor.elapsed_s)
+                    return _stop_on_report(rep, len(strokes), "scrape")
             obs = executor.observe()
             n = int(np.count_nonzero(obs.mask))
             pixels.append(n)
@@ -580,9 +660,16 @@ def clean(
         t_gather = float(executor.elapsed_s)
         post_obs = None
         if post_process:
-            post_obs = _post_process(executor, obs, surf, dab_rounds, _fail, log)
+            try:
+                post_obs = _post_process(executor, obs, surf, dab_rounds, log)
+            except _ReportedFault as exc:  # a primitive reported a fault: stop there
+                result = _result("fault", t_gather=t_gather)
+                fault = ExecutionFault(str(exc), reason=str(exc.report.fault))
+                _fail(fault, result, phase="post", primitive=exc.kind)
+                logger.warning("run stopped on a fault: %s (%s)", fault, fault.reason)
+                return result
     except BaseException as exc:  # observe(), planner, ASPI, executor, Ctrl-C ...
-        _fail(exc)
+        _fail(exc, phase="gathering" if t_gather is None else "post")
         raise
     result = _result(stop, post_obs, t_gather)
     if log is not None:

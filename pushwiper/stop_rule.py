@@ -1,7 +1,7 @@
 """The paper's stop rule for the gathering phase, with the resolution it is counted at.
 
 "Planning terminates once the detected stain area drops below 100 pixels" (paper,
-Sec. III).  The paper's own numbers fix the resolution: its Push-Wiper CS of 86-94 with
+Sec. IV-B).  The paper's own numbers fix the resolution: its Push-Wiper CS of 86-94 with
 fewer than 100 px left means the stain covered only about 700-1,700 px at the start
 (``100 / (1 - CS/100)``), far fewer than a 480 x 640 camera mask of the same stains
 holds.  The count is therefore taken on a low-resolution map; the most likely one is the
@@ -19,7 +19,7 @@ so their area never drops and the area rule cannot tell a pile from scattered pi
 the paper's five disks cover 100-108 px of the 96 x 96 map (measured on 40 seeded
 layouts), so a push that moves one disk across a cell boundary can end the gathering
 with five pieces apart.  For them the gathering is done when the pieces form one region,
-the paper's own success rule for solids (Sec. IV-D: "if the final number of connected
+the paper's own success rule for solids (Sec. IV-E: "if the final number of connected
 regions is one, the CS is set to 100"): :func:`gathered`, used by
 :func:`pushwiper.runner.clean` through ``stop_regions``.  Regions are counted as the
 detector sees them, after its closing (:data:`SOLID_CLOSE_PX`, the 7-px kernel of
@@ -73,7 +73,7 @@ def gathered(
 def solid_score(before: np.ndarray, after: np.ndarray) -> float:
     """CS of solid pieces, as :func:`pushwiper.runner.clean`'s ``score`` callback: 100 if
     ``after`` (bool (H, W)) is one region as the detector counts them (its closing and
-    its minimum area, :class:`pushwiper.mask.DetectorConfig`), else 0 (paper Sec. IV-D).
+    its minimum area, :class:`pushwiper.mask.DetectorConfig`), else 0 (paper Sec. IV-E).
     ``before`` is not used: pieces keep their area."""
     from pushwiper.mask import DetectorConfig, solid_cleaning_score
 

@@ -106,3 +106,29 @@ def test_bad_arguments_name_themselves():
         env.step(np.zeros((8, 3), np.float32))
     with pytest.raises(InvalidInputError, match="finite"):
         env.step(np.full((16, 3), np.nan, np.float32))
+
+
+def test_a_rigid_material_follows_the_runners_solid_rule():
+    """Solid pieces: terminated once they form one region, CS the paper's solid score
+    (100 / 0), as :func:`pushwiper.runner.clean` with ``stop_rule.clean_kwargs(True)``
+    scores and stops the same strokes; the rewards add up to the final CS."""
+    from pushwiper.executors.sim import SimExecutor
+    from pushwiper.expert import ExpertPlanner
+    from pushwiper.runner import clean
+    from pushwiper.stop_rule import clean_kwargs
+
+    env = StainGymEnv(layout="solid", material="solid", action_units="metric")
+    _, info = env.reset(seed=3)
+    assert info["cs"] == 0.0 and "area_cs" in info  # five pieces apart
+    ex = SimExecutor(env=env.sim.clone())
+    res = clean(ex, ExpertPlanner(seed=0), post_process=False, max_strokes=10, **clean_kwargs(True))
+    assert res.stop_reason == "gathered" and res.cs_before_post == 100.0
+    total, flags = 0.0, []
+    for s in res.strokes:
+        _, r, terminated, _, info = env.step(s.actions)
+        total += r
+        flags.append(terminated)
+        assert info["cs"] in (0.0, 100.0)
+    assert flags == [False] * (len(flags) - 1) + [True]  # stops where the runner stopped
+    assert info["cs"] == res.cs_before_post and math.isclose(total, info["cs"])
+    np.testing.assert_array_equal(env.sim.world.mask(), ex.env.world.mask())

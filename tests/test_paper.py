@@ -73,3 +73,17 @@ def test_version_has_one_source():
     assert source_tree_version(ROOT / "no-such-pyproject.toml") == UNKNOWN_VERSION
     text = (ROOT / "pushwiper" / "__init__.py").read_text()
     assert declared not in text  # no second copy in the package
+
+
+def test_stop_rule_quotes_cite_the_papers_sections():
+    """The area rule ("below 100 pixels") is the paper's IV-B (Implementation), the
+    solids rule ("connected regions is one") its IV-E (unseen objects and stains)."""
+    import re
+
+    from pushwiper import stop_rule
+
+    text = (ROOT / "pushwiper" / "stop_rule.py").read_text()
+    assert "IV-D" not in text and "Sec. III" not in text
+    assert re.search(r"below 100 pixels\" \(paper,\s+Sec\. IV-B\)", stop_rule.__doc__)
+    assert '(Sec. IV-E: "if the final number of connected' in stop_rule.__doc__
+    assert "paper Sec. IV-E" in stop_rule.solid_score.__doc__

@@ -517,3 +517,96 @@ def test_clean_kwargs_give_solids_the_region_rule_and_their_score():
     assert solid_score(pieces, pieces) == 0.0
     with pytest.raises(InvalidTypeError, match="rigid"):
         clean_kwargs("solid")
+
+
+# ---------------------------------------------------------------------------------------
+# a faulted report (stroke or primitive) ends the run: nothing more moves, closed "fault"
+# ---------------------------------------------------------------------------------------
+class _PrimitiveFaults(WipeFake):
+    """Primitives of ``kind`` report ``over_force`` (the executor stops them itself)."""
+
+    def __init__(self, mask, kind, **kw):
+        super().__init__(mask, **kw)
+        self.faulty = kind
+
+    def run_primitive(self, primitive):
+        rep = super().run_primitive(primitive)
+        if primitive.kind == self.faulty:
+            return ExecutionReport(duration_s=1.0, fault="over_force", message="edge over force")
+        return rep
+
+
+def test_a_faulted_stroke_runs_no_post_processing_and_closes_run_json_as_fault(tmp_path):
+    ex = WipeFake(_square_mask(), fault_at=1)
+    res = clean(ex, ColumnPlanner(), run_dir=tmp_path / "r")  # post_process on
+    assert ex.primitives == [] and ex.executed == 1  # nothing moved after the fault
+    assert res.stop_reason == "fault" and res.cs_after_post is None and res.post_mask is None
+    assert res.cs_before_post == 0.0  # the stroke's effect was never observed
+    meta = json.loads((tmp_path / "r" / "run.json").read_text())
+    assert meta["status"] == "fault" and "post" not in meta
+    assert meta["result"]["stop_reason"] == "fault" and meta["result"]["cs_after_post"] is None
+    (event,) = meta["events"]
+    assert event["kind"] == "fault" and event["step"] == 1 and event["reason"] == "over_force"
+    assert event["message"]
+
+
+def test_the_faulted_stroke_is_a_step_of_run_json_and_the_summary_lists_it(tmp_path):
+    ex = WipeFake(_square_mask(), fault_at=2)
+    res = clean(ex, ColumnPlanner(), post_process=False, run_dir=tmp_path / "r")
+    assert res.n_strokes == 2
+    run = load_run(tmp_path / "r")
+    last = run.steps[-1]
+    assert last["index"] == 2 and last["fault"] == "over_force" and last["observed"] is False
+    assert last["stroke"] == "strokes/step_002.json" and last["report"] == "reports/step_002"
+    assert (tmp_path / "r" / "strokes" / "step_002.json").is_file()
+    assert len(run.masks) == len(run.stain_pixels) == len(run.times_s) == 2  # observed ones
+    text = summary_text(run)
+    assert "faults       step 2: over_force" in text and "status       fault" in text
+    write_pictures(run)  # the unobserved step does not break the pictures
+
+
+@pytest.mark.parametrize("kind", ["scrape", "rinse", "final_wipe"])
+def test_a_faulted_primitive_report_stops_the_run(kind, tmp_path):
+    ex = _PrimitiveFaults(_square_mask(), kind)
+    res = clean(ex, ColumnPlanner(), q_th_px=1, run_dir=tmp_path / "r")
+    assert ex.primitives[-1] == kind and ex.primitives.count(kind) == 1  # nothing after it
+    assert res.stop_reason == "fault" and res.cs_after_post is None
+    meta = json.loads((tmp_path / "r" / "run.json").read_text())
+    assert meta["status"] == "fault" and meta["events"][-1]["kind"] == "fault"
+    assert meta["events"][-1]["primitive"] == kind
+    assert meta["events"][-1]["reason"] == "over_force"
+    text = summary_text(load_run(tmp_path / "r"))
+    if kind == "scrape":  # after the first stroke: no second stroke, no post phase
+        assert ex.executed == 1 and "post" not in meta
+        assert meta["steps"][-1]["fault_primitive"] == "scrape"
+        assert "faults       step 1: over_force (scrape)" in text
+    else:
+        prims = meta["post"]["primitives"]
+        assert meta["post"]["complete"] is False and prims[-1]["kind"] == kind
+        assert prims[-1]["fault"] == "over_force"
+        assert f"post {kind}: over_force" in text
+        assert res.gathering_time_s < res.sim_time_s
+
+
+def test_a_post_processing_exception_keeps_the_post_record_and_the_gathering_time(tmp_path):
+    class WipeFails(WipeFake):
+        def run_primitive(self, primitive):
+            if primitive.kind == "final_wipe":
+                raise ExecutionFault("force sensor lost", reason="stale_measurement")
+            return super().run_primitive(primitive)
+
+    ex = WipeFails(_square_mask())
+    with pytest.raises(ExecutionFault):
+        clean(ex, ColumnPlanner(), q_th_px=1, run_dir=tmp_path / "r")
+    meta = json.loads((tmp_path / "r" / "run.json").read_text())
+    assert meta["status"] == "fault" and meta["events"][-1]["phase"] == "post"
+    prims = meta["post"]["primitives"]
+    ran = ex.primitives[ex.primitives.index("rinse") :]
+    assert [p["kind"] for p in prims] == [*ran, "final_wipe"]
+    assert prims[-1]["fault"] == "stale_measurement" and meta["post"]["complete"] is False
+    r = meta["result"]
+    gather_end = meta["steps"][-1]["time_s"] + 0.0  # last gathering observation
+    assert r["gathering_time_s"] == pytest.approx(gather_end - meta["steps"][0]["time_s"])
+    assert r["sim_time_s"] == pytest.approx(r["gathering_time_s"] + len(ran))  # 1 s each
+    assert not (tmp_path / "r" / "masks" / "post.png").exists()
+    load_run(tmp_path / "r")  # still a readable run folder

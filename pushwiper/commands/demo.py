@@ -6,7 +6,7 @@ it into a 100 Hz trajectory, the pymunk proxy executes it pressed at 20 N, the s
 scraped, and so on until fewer than 100 stain pixels remain (or the stroke cap); then
 the post-processing primitives (dab, scrape, rinse, squeeze, final wipe).  Solid pieces
 (``--material solid``) are gathered until they form one region, and not post-processed:
-a sponge cannot remove them (paper Sec. IV-D).
+a sponge cannot remove them (paper Sec. IV-E).
 
 Writes ``OUTPUT_DIR/run_...`` (every mask, stroke and report; ``pushwiper report`` reads
 it), a video ``OUTPUT_DIR/run_....mp4`` (or ``.gif``) beside it, and prints the cleaning
@@ -105,7 +105,7 @@ def run(args: argparse.Namespace) -> int:
         out.mkdir(parents=True, exist_ok=True)
         writer = VideoWriter(out / f"{run_dir.name}.{args.video}", fps=10.0)
     title = f"{args.planner}: {args.material} {label}"
-    # solid pieces are gathered, not wiped off (paper Sec. IV-D): no post-processing
+    # solid pieces are gathered, not wiped off (paper Sec. IV-E): no post-processing
     post = not args.no_post and not executor.env.material.rigid
     if not args.no_post and not post:
         log.info("post-processing skipped: a sponge gathers solid pieces but cannot remove them")

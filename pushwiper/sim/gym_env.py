@@ -28,7 +28,9 @@ when more than half of it is); ``p_cap`` the capture pose ``T_base_cap`` (base f
 metres; every entry within +-:data:`P_CAP_BOUND_M`).
 
 **Reward**: the cleaning-score gain of the push [percentage points of the initial stain
-pixels]; **terminated**: fewer than ``SimConfig.q_th_px`` stain pixels remain;
+pixels]; **terminated**: fewer than ``SimConfig.q_th_px`` stain pixels remain (for a
+rigid material, solid pieces: the score and stop rule of :func:`pushwiper.runner.clean`
+with :func:`pushwiper.stop_rule.clean_kwargs`, see :class:`StainGymEnv`);
 **truncated**: ``SimConfig.time_budget_s`` of simulated time is spent (the registered
 ids also truncate after ``max_episode_steps`` pushes).  A stroke whose interpolation
 leaves the work area is refused before anything moves: reward 0, ``info["refused"]``
@@ -76,6 +78,16 @@ class StainGymEnv(gym.Env):
         material: default material name; ``options={"material": ...}`` overrides it.
         obs_shape: (H, W) of the observed mask [px], or None for ``config.image_shape``.
         action_units: "normalized" (Box [-1, 1]) or "metric" (metres, radians).
+
+    Solids: for a rigid material (``Material.rigid``, e.g. "solid") the episode follows
+    the runner's solid rule (:func:`pushwiper.stop_rule.clean_kwargs`), not the area
+    rule of :meth:`StainEnv.step`: ``terminated`` once the pieces form one region as
+    the detector counts them (:func:`pushwiper.stop_rule.gathered`), and ``info["cs"]``
+    the paper's solid score (:func:`pushwiper.stop_rule.solid_score`: 100 if one region,
+    else 0; Sec. IV-E); the area CS is kept in ``info["area_cs"]``.  The reward is the
+    step's gain in that score, so the rewards of an episode add up to the last
+    ``info["cs"]`` minus the reset's (0 unless the pieces start as one region).
+    :class:`StainEnv` itself is unchanged.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 4}
@@ -103,6 +115,7 @@ class StainGymEnv(gym.Env):
         self.action_units = action_units
         self.sim = StainEnv(config)
         self._defaults = {"layout": layout, "material": material}
+        self._solid_cs = 0.0  # solid score after the last step (rigid materials)
         cfg = self.sim.config
         if obs_shape is None:
             obs_shape = cfg.image_shape
@@ -130,6 +143,25 @@ class StainGymEnv(gym.Env):
         )
 
     # ------------------------------------------------------------------ helpers --
+    def _rigid(self) -> bool:
+        return bool(self.sim.material.rigid)
+
+    def _solid_info(self, info: dict[str, Any]) -> dict[str, Any]:
+        """``info`` with the solid score as ``cs`` (the area CS as ``area_cs``)."""
+        from pushwiper.stop_rule import solid_score
+
+        m = self.sim.world.mask()
+        info["area_cs"] = info["cs"]
+        info["cs"] = solid_score(m, m)
+        return info
+
+    def _solid_gathered(self) -> bool:
+        """The runner's solid stop rule: the pieces form one region (detector's count)."""
+        from pushwiper.mask import DetectorConfig
+        from pushwiper.stop_rule import gathered
+
+        return gathered(self.sim.world.mask(), 1, min_area=DetectorConfig.min_area_px)
+
     def to_metric(self, action: np.ndarray) -> np.ndarray:
         """(16, 3) action in this env's units -> metres / radians (clipped to the Box)."""
         a = np.asarray(action, dtype=np.float64)
@@ -170,6 +202,9 @@ class StainGymEnv(gym.Env):
         # the proxy's layout draw follows this env's seeded generator
         inner_seed = int(self.np_random.integers(0, 2**63 - 1))
         obs, info = self.sim.reset(seed=inner_seed, options=opts)
+        if self._rigid():
+            info = self._solid_info(info)
+            self._solid_cs = info["cs"]
         return self._observe(obs), info
 
     def step(
@@ -190,6 +225,11 @@ class StainGymEnv(gym.Env):
             terminated = False
             budget = self.sim.config.time_budget_s
             truncated = budget is not None and self.sim.sim_time_s >= budget
+        if self._rigid():  # the runner's solid rule (class docstring)
+            info = self._solid_info(info)
+            reward = info["cs"] - self._solid_cs
+            self._solid_cs = info["cs"]
+            terminated = "refused" not in info and self._solid_gathered()
         return self._observe(obs), float(reward), bool(terminated), bool(truncated), info
 
     def render(self) -> np.ndarray | None:
