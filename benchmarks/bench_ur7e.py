@@ -1,6 +1,6 @@
 """UR7e executor on the fake arm: loop cost per cycle and the force/tracking figures.
 
-    python benchmarks/bench_ur7e.py
+    python benchmarks/bench_ur7e.py [--reps 5]
 
 Runs a 3 s straight push (0.15 m along base x on the table plane, 100 Hz and 500 Hz)
 through the full executor (checks, free move, zeroing, hybrid controller, servoL) against
@@ -11,6 +11,7 @@ the repetitions.  The wall time measures the host-side Python cost of the loop (
 
 from __future__ import annotations
 
+import argparse
 import math
 import statistics
 import time
@@ -80,7 +81,14 @@ def run(rate_hz: float, reps: int) -> None:
 
 
 if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument(
+        "--reps", type=int, default=5, help="timed repetitions at 100 Hz (500 Hz: 3/5 of it)"
+    )
+    args = parser.parse_args()
+    if args.reps < 1:
+        parser.error(f"--reps must be >= 1, got {args.reps}")
     print(machine_line())
-    run(100.0, reps=5)
-    run(500.0, reps=3)
+    run(100.0, reps=args.reps)
+    run(500.0, reps=max(1, round(0.6 * args.reps)))
     print(machine_line() + " (after)")
