@@ -38,7 +38,7 @@ import logging
 import numpy as np
 
 from pushwiper._validate import seed_value
-from pushwiper.errors import InvalidInputError, InvalidTypeError, NothingToClean
+from pushwiper.errors import InvalidInputError, InvalidTypeError, NothingToClean, UnknownNameError
 from pushwiper.frames import map_actions
 from pushwiper.objective import _cost
 from pushwiper.stroke import Stroke
@@ -50,6 +50,24 @@ log = logging.getLogger(__name__)
 MIN_REGION_PX = 40
 #: Relative weight of J in the score (the teacher's default).
 J_WEIGHT = 0.25
+#: The SimConfig fields :meth:`ProxyScoredPolicy.bind` takes from the episode: what a
+#: robot knows (camera, stop rule, its sponge, its timings); the contact physics and the
+#: layout generator stay at their defaults, whatever the episode's overrides.
+KNOWN_CONFIG_FIELDS = (
+    "image_shape",
+    "work_area_m",
+    "sponge",
+    "q_th_px",
+    "q_th_shape",
+    "scrape_after_step",
+    "time_budget_s",
+    "approach_retract_s",
+    "scrape_time_s",
+    "capture_plan_time_s",
+    "dab_time_s",
+    "rinse_time_s",
+    "squeeze_time_s",
+)
 
 
 class ProxyScoredPolicy:
@@ -96,6 +114,10 @@ class ProxyScoredPolicy:
         if width is not None:
             _check_num_samples(width, "width")
         self.width = None if width is None else int(width)
+        if material is not None:
+            from pushwiper.sim import get_material
+
+            material = get_material(material)  # an unknown name fails here, not at plan()
         self.material = material
         self._config = None
         self._capture = None
@@ -105,17 +127,24 @@ class ProxyScoredPolicy:
             self.bind(env)
 
     def bind(self, env) -> ProxyScoredPolicy:
-        """Take the stain's material and the proxy's configuration from ``env`` (a
-        StainEnv, or a sim executor holding one as ``.env``); nothing of its state."""
-        from pushwiper.sim import StainEnv
+        """Take what a robot knows of ``env`` (a StainEnv, or a sim executor holding one
+        as ``.env``): the material's *name* (its catalogue values, not a scaled copy the
+        episode may run with), the camera, the stop rule, the sponge and the timings
+        (:data:`KNOWN_CONFIG_FIELDS`; every other field at its default, not the
+        episode's overrides), and the capture pose; nothing of its state."""
+        from pushwiper.sim import SimConfig, StainEnv, get_material
 
         env = getattr(env, "env", env) if not isinstance(env, StainEnv) else env
         if not isinstance(env, StainEnv):
             raise InvalidTypeError(
                 f"env must be a StainEnv or a sim executor, got {type(env).__name__}"
             )
-        self.material = env.material
-        self._config = env.base_config
+        try:
+            self.material = get_material(env.material.name)
+        except UnknownNameError:  # a material the catalogue does not hold: the one given
+            self.material = env.material
+        cfg = env.base_config
+        self._config = SimConfig(**{k: getattr(cfg, k) for k in KNOWN_CONFIG_FIELDS})
         self._capture = env.T_base_cap.copy()
         return self
 
@@ -205,7 +234,9 @@ class ProxyScoredPolicy:
                 "ProxyScoredPolicy needs the stain's material: pass material= or bind(env)"
             )
         if self._config is not None:
-            config, capture = self._config, self._capture
+            # the observation's capture pose (a camera gives it), which is the bound one
+            # unless the episode moved the camera since bind()
+            config, capture = self._config, np.asarray(obs.T_base_cap, dtype=float)
             if tuple(config.image_shape) != tuple(obs.frame.image_shape):
                 raise InvalidInputError(
                     f"obs.frame's image_shape {obs.frame.image_shape} is not the bound "

@@ -49,7 +49,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pushwiper._validate import positive
+from pushwiper._validate import positive, seed_value
 from pushwiper.errors import InvalidInputError, InvalidTypeError, NothingToClean
 from pushwiper.maskops import _start_overlap
 from pushwiper.objective import _cost
@@ -148,7 +148,7 @@ class LookaheadTeacher:
         if config is not None and not isinstance(config, TeacherConfig):
             raise InvalidTypeError(f"config must be a TeacherConfig, got {type(config).__name__}")
         self.config = config or TeacherConfig()
-        self.rng = np.random.default_rng(seed)
+        self.rng = np.random.default_rng(seed_value(seed))
         self.env = None
         self.stats = {"steps": 0, "simulated_strokes": 0}
         self._policy = None
@@ -205,7 +205,7 @@ class LookaheadTeacher:
             if not beam:
                 break
         self.stats["steps"] += 1
-        if best is None or best.score > 1.0 - cfg.min_gain:
+        if best is None or best.score >= 1.0 - cfg.min_gain:  # improving: below it
             raise NothingToClean(
                 "no candidate push improves the state "
                 f"(best score {best.score if best else float('nan'):.3f} of 1)"

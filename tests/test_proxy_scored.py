@@ -188,6 +188,38 @@ def test_sees_the_mask_only_and_leaves_the_episode_untouched():
     assert a.sim_time_s == t_before
 
 
+def test_bind_takes_what_a_robot_knows_not_the_episodes_hidden_settings():
+    """An episode run with a scaled material and contact overrides (a sensitivity run):
+    the rebuilt proxy gets the material's catalogue values and the default physics, but
+    the episode's camera, stop rule and sponge; it is seen from the observation's capture
+    pose, also after the episode moved the camera; an unknown material fails at once."""
+    from pushwiper.errors import UnknownNameError
+    from pushwiper.frames import capture_pose
+    from pushwiper.sim import SimConfig, get_material
+
+    base = get_material("peanut_butter")
+    scaled = base.replace(yield_stress_pa=2.0 * base.yield_stress_pa)
+    env = StainEnv(SimConfig(face_carry=False, q_th_px=150))
+    env.reset(seed=3, options={"layout": "simple", "material": scaled})
+    pol = ProxyScoredPolicy(num_samples=2, depth=1, seed=0).bind(env)
+    assert pol.material == base
+    assert pol._config.face_carry is SimConfig().face_carry and pol._config.q_th_px == 150
+    env.reset(
+        seed=3,
+        options={
+            "layout": "simple",
+            "material": "peanut_butter",
+            "capture_pose": capture_pose(height_m=0.6),
+        },
+    )
+    obs = env.observation()
+    rebuilt = pol._rebuild(obs)
+    assert rebuilt.frame == obs.frame  # not the bind-time view from 0.45 m
+    np.testing.assert_array_equal(rebuilt.mask(), obs.mask)
+    with pytest.raises(UnknownNameError, match="no_such"):
+        ProxyScoredPolicy(material="no_such")
+
+
 def test_needs_a_material_and_a_matching_view_and_a_stain():
     env = _env()
     obs = env.observation()

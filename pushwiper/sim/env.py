@@ -151,8 +151,13 @@ class StainEnv:
         Copies the world (blobs, film grid, sponge load, ledger, counters; its pymunk
         space rebuilt from the arrays), the RNG state, the clock and time log, and the
         stroke count.  The copy and the original, given the same strokes, give
-        bit-identical masks and ledgers; stepping one leaves the other untouched.  A
-        recording sink is not copied.  Costs well under one stroke (benchmarks/bench_sim.py).
+        bit-identical masks and ledgers; stepping one leaves the other untouched.
+        Cloning rebuilds the *original's* pymunk space too (:meth:`World.clone`: no
+        contact cache, velocity or sleep timer carries over), so an episode that is
+        cloned between strokes (the look-ahead teacher's) steps slightly differently
+        from the same strokes replayed without cloning (CS within about 3 points in
+        one measurement; docs/sim.md).  A recording sink is not copied.  Costs well under
+        one stroke (benchmarks/bench_sim.py).
         """
         import copy
 
