@@ -70,6 +70,10 @@ class UR7eConfig:
         max_torque_nm: abort if the torque magnitude exceeds this [N m].
         max_command_step_m: abort if a servo command is farther than this from the
             measured TCP [m] (guards against a controller jump).
+        max_zero_offset_n: abort (``unexpected_contact``) before zeroing the F/T sensor if
+            the force at the settled approach point differs from the free-air reading
+            taken before the approach by more than this [N]: a contact already present
+            would otherwise be zeroed away and hidden from every force limit.
         capture_pose: TCP pose at which the wrist camera sees the work area (UR pose).
         camera_in_tcp: camera optical frame in the TCP frame (UR pose; z = viewing
             direction, x = image columns, y = image rows); zeros = camera at the TCP.
@@ -115,6 +119,7 @@ class UR7eConfig:
     max_force_n: float = 60.0
     max_torque_nm: float = 8.0
     max_command_step_m: float = 0.02
+    max_zero_offset_n: float = 5.0
     capture_pose: tuple[float, ...] = (0.45, 0.0, 0.45, math.pi, 0.0, 0.0)
     camera_in_tcp: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     stations: StationConfig | None = None
@@ -161,6 +166,7 @@ class UR7eConfig:
             "max_force_n",
             "max_torque_nm",
             "max_command_step_m",
+            "max_zero_offset_n",
             "approach_clearance_m",
             "retract_m",
             "retract_speed_mps",

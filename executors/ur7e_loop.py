@@ -5,6 +5,12 @@ moves the arm: the monitored free moves (``moveL``, polled every control period)
 contact run (approach, sensor zeroing, the hybrid controller at 100 or 500 Hz with
 ``servoL``, every check before each command) and the safety path (``servoStop``, retract,
 ``stopScript``, each attempted, SIGINT held back) that latches the executor on a fault.
+
+Length (~640 lines), one module: the free moves, the servo loop and the safety stop share
+one set of checks (stale and non-finite data, safety modes, force and command-speed
+limits) and the retract that every fault path ends in; split, each half would have to
+re-import the other's private state, and a reader of the safety path would lose the one
+place where every command to the arm is sent.
 """
 
 from __future__ import annotations
@@ -46,12 +52,24 @@ def _sigint_deferred() -> Iterator[list[int]]:
         signal.signal(signal.SIGINT, previous)
 
 
+_RETRACT_RETRIES = 3
+"""Extra attempts of the safety retract's moveL when it raises ``RuntimeError``."""
+_RETRACT_RETRY_SLEEP_S = 0.02
+"""Pause between those attempts [s] (well inside the 0.1 s watchdog at 10 Hz)."""
+_RETRACT_MARGIN_S = 1.0
+"""Time over the expected retract duration the safety path waits before stopScript [s]."""
+
+_COMMAND_SPEED_MARGIN = 1.1
+"""Factor over ``max_tcp_speed_mps`` allowed for the speed of one servo command to the next."""
+
+
 class _PositionPlayback:
     """Controller-shaped player of a position-level trajectory (no force control).
 
     Same ``reset`` / ``step`` / ``command`` interface as the hybrid controller; the
-    command is the trajectory sample at time ``t`` (previous sample, no interpolation:
-    the trajectory is sampled at the control rate)."""
+    command is the trajectory interpolated at time ``t`` (linear position, slerp of the
+    rotation between the two neighbouring samples, clamped to the span), so the servoL
+    stream moves at the planned speed whatever the ratio of sample and control rates."""
 
     def __init__(self) -> None:
         self.command = np.eye(4)
@@ -59,16 +77,31 @@ class _PositionPlayback:
         self.fault_reason = None
 
     def reset(self, trajectory: PoseTrajectory) -> None:
-        self._T = trajectory.as_matrices()
-        self._t = trajectory.times
-        self.command[:] = self._T[0]
+        self._t = np.asarray(trajectory.times, dtype=float)
+        self._p = np.asarray(trajectory.positions, dtype=float)
+        q = np.array(trajectory.quaternions, dtype=float)
+        for i in range(1, q.shape[0]):  # sign-continuous once, so each step slerps 2 keys
+            if np.dot(q[i], q[i - 1]) < 0:
+                q[i] = -q[i]
+        self._q = q
+        self.command[:] = trajectory.as_matrices()[0]
 
     def step(self, T_base_tcp: np.ndarray, wrench_tool: np.ndarray, t: float):
         from pushwiper.control import ControlStatus
+        from pushwiper.rotations import quat_to_matrix, slerp
 
-        i = int(np.searchsorted(self._t, t, side="right")) - 1
-        self.command[:] = self._T[min(max(i, 0), len(self._t) - 1)]
-        return ControlStatus.FINISHED if t >= self._t[-1] else ControlStatus.WORKING
+        times = self._t
+        n = times.size
+        i = min(max(int(np.searchsorted(times, t, side="right")) - 1, 0), max(n - 2, 0))
+        if n == 1:
+            self.command[:3, 3] = self._p[0]
+            q = self._q[:1]
+        else:
+            h = min(max((t - times[i]) / (times[i + 1] - times[i]), 0.0), 1.0)
+            self.command[:3, 3] = self._p[i] + h * (self._p[i + 1] - self._p[i])
+            q = slerp(times[i : i + 2], self._q[i : i + 2], np.array([float(t)]))
+        self.command[:3, :3] = quat_to_matrix(q)[0]
+        return ControlStatus.FINISHED if t >= times[-1] else ControlStatus.WORKING
 
 
 def _concat_reports(reports: list[ExecutionReport]) -> ExecutionReport:
@@ -160,6 +193,25 @@ class ServoLoop:
         self._last_T = T
         return T
 
+    def _read_force_checked(self) -> np.ndarray:
+        f = np.asarray(self.rtde_r.getActualTCPForce(), dtype=float)
+        if f.shape != (6,) or not np.all(np.isfinite(f)):
+            raise ExecutionFault(f"non-finite TCP force {f.tolist()}", "nan_input")
+        return f
+
+    def _check_no_preload(self, f_free: np.ndarray) -> None:
+        """Fault (``unexpected_contact``) if the force at the settled approach point differs
+        from the free-air reading ``f_free`` by more than ``max_zero_offset_n``: zeroing
+        the sensor there would hide that contact from every force limit."""
+        offset = float(np.linalg.norm((self._read_force_checked() - f_free)[:3]))
+        if offset > self.config.max_zero_offset_n:
+            raise ExecutionFault(
+                f"force at the approach point differs by {offset:.1f} N from free air "
+                f"(limit max_zero_offset_n {self.config.max_zero_offset_n} N): the tool is "
+                "already in contact; the sensor was not zeroed",
+                "unexpected_contact",
+            )
+
     def _wait(self, seconds: float, *, monitor: bool = False) -> None:
         """Wait ``seconds``, kicking the watchdog every control period.
 
@@ -174,16 +226,18 @@ class ServoLoop:
                 check(self._clock())
             self._sleep(min(self.config.period_s, remaining))
 
-    def _free_monitor(self) -> Callable[[float], np.ndarray]:
+    def _free_monitor(self, f0: np.ndarray | None = None) -> Callable[[float], np.ndarray]:
         """A checker of one cycle of receive data while the arm moves freely (or rests).
 
         Each call reads the pose, timestamp, force and safety mode; on a safety stop,
         stale timestamps (not advancing for ``stale_after_s``), NaN, or a change of force
-        above ``max_force_n`` since the monitor was made it sends stopL and raises
-        ExecutionFault.  Returns the measured pose (UR pose)."""
+        above ``max_force_n`` since the monitor was made (or since ``f0``, a reference
+        reading given by the caller) it sends stopL and raises ExecutionFault.  Returns
+        the measured pose (UR pose)."""
         cfg = self.config
         c, r = self.rtde_c, self.rtde_r
-        f0 = np.asarray(r.getActualTCPForce(), dtype=float)
+        if f0 is None:
+            f0 = np.asarray(r.getActualTCPForce(), dtype=float)
         state = {"ts": None, "t_change": self._clock()}
 
         def check(now: float) -> np.ndarray:
@@ -196,7 +250,7 @@ class ServoLoop:
                 raise ExecutionFault(
                     f"the controller reports a {stop.replace('_', ' ')} during a free move", stop
                 )
-            if ts != state["ts"]:
+            if ts != state["ts"] and math.isfinite(ts):
                 state["ts"], state["t_change"] = ts, now
             elif now - state["t_change"] > cfg.stale_after_s:
                 c.stopL(cfg.stop_decel_mps2)
@@ -223,14 +277,22 @@ class ServoLoop:
 
         return check
 
-    def _move_to(self, T_target: np.ndarray, *, monitor: str, speed: float | None = None) -> None:
+    def _move_to(
+        self,
+        T_target: np.ndarray,
+        *,
+        monitor: str,
+        speed: float | None = None,
+        f0: np.ndarray | None = None,
+    ) -> None:
         """Asynchronous moveL to ``T_target``, polled every control period.
 
         ``monitor="free"``: kicks the watchdog and aborts (stopL + ExecutionFault) on a
         stale or NaN measurement or a force change above ``max_force_n`` (unexpected
         contact).  ``monitor="retract"`` (the safety path): uses the control interface only
         (progress + watchdog), so it still works when the receive side is stale, NaN or
-        lost.  Returns when the move has finished."""
+        lost.  ``f0``: the free monitor's reference force (default: read at the start).
+        Returns when the move has finished."""
         cfg = self.config
         c = self.rtde_c
         if not cfg.inside_workspace(T_target[:3, 3])[0]:
@@ -241,8 +303,12 @@ class ServoLoop:
         free = monitor == "free"
         target = transform_to_ur_pose(T_target)
         speed = cfg.move_speed_mps if speed is None else speed
-        check = self._free_monitor() if free else None
-        if not c.moveL(target.tolist(), speed, cfg.move_accel_mps2, True):
+        check = self._free_monitor(f0) if free else None
+        if free:
+            accepted = c.moveL(target.tolist(), speed, cfg.move_accel_mps2, True)
+        else:
+            accepted = self._retract_moveL(target, speed)
+        if not accepted:
             raise ExecutionFault("moveL was rejected by the controller", "command_rejected")
         t0 = self._clock()
         expected_s = (
@@ -251,13 +317,31 @@ class ServoLoop:
             else 0.0
         )
         started = False
+        poll_errors = 0
         while True:
-            c.kickWatchdog()
-            progress = c.getAsyncOperationProgress()
-            started = started or progress >= 0
+            if free:
+                c.kickWatchdog()
+                progress = c.getAsyncOperationProgress()
+            else:  # the safety path: a transient control-link error must not end the wait
+                try:
+                    c.kickWatchdog()
+                    progress = c.getAsyncOperationProgress()
+                except RuntimeError as exc:
+                    poll_errors += 1
+                    self._log(f"retract: poll failed ({exc}); still waiting for the retract")
+                    progress = None
+            started = started or (progress is not None and progress >= 0)
             now = self._clock()
             near = False
-            if check is not None:
+            if progress is None:
+                if now - t0 > expected_s + _RETRACT_MARGIN_S:
+                    raise ExecutionFault(
+                        f"retract not confirmed: {poll_errors} progress poll(s) failed; "
+                        f"waited {now - t0:.2f} s (expected {expected_s:.2f} s + "
+                        f"{_RETRACT_MARGIN_S} s)",
+                        "connection_lost",
+                    )
+            elif check is not None:
                 try:
                     pose = check(now)
                 except RuntimeError:  # the receive side is lost: stop the move at once
@@ -265,8 +349,8 @@ class ServoLoop:
                     raise
                 near = float(np.linalg.norm(pose[:3] - target[:3])) < 1e-3
             else:
-                near = now - t0 > expected_s + 1.0
-            if progress < 0 and (started or near):
+                near = now - t0 > expected_s + _RETRACT_MARGIN_S
+            if progress is not None and progress < 0 and (started or near):
                 return
             if now - t0 > cfg.move_timeout_s:
                 c.stopL(cfg.stop_decel_mps2)
@@ -275,10 +359,32 @@ class ServoLoop:
                 )
             self._sleep(cfg.period_s)
 
+    def _retract_moveL(self, target: np.ndarray, speed: float) -> bool:
+        """The safety retract's asynchronous moveL, retried up to ``_RETRACT_RETRIES`` times
+        (``_RETRACT_RETRY_SLEEP_S`` apart, kicking the watchdog in between) when the call
+        raises ``RuntimeError`` (a transient loss of the control link).  Returns what
+        moveL returned; re-raises the last error if every attempt raised."""
+        c, cfg = self.rtde_c, self.config
+        for attempt in range(_RETRACT_RETRIES + 1):
+            try:
+                return bool(c.moveL(target.tolist(), speed, cfg.move_accel_mps2, True))
+            except RuntimeError as exc:
+                if attempt == _RETRACT_RETRIES:
+                    raise
+                self._log(f"retract: moveL failed ({exc}); retrying")
+                self._sleep(_RETRACT_RETRY_SLEEP_S)
+                with contextlib.suppress(RuntimeError):
+                    c.kickWatchdog()
+        return False  # not reached
+
     def _run_contact(
         self, traj: PoseTrajectory, plan: MotionPlan, *, position_only: bool = False
     ) -> ExecutionReport:
         """Approach, zero the sensor, run the controller loop; the safety path on any fault.
+
+        Before zeroing, the force at the settled approach point is compared with the
+        free-air reading taken before the approach (``max_zero_offset_n``,
+        ``unexpected_contact``).
 
         ``position_only``: the trajectory starts in free air and is played as is (servoL
         of the samples, no admittance), e.g. the rinse.  Faults (:class:`ExecutionFault`, ``RuntimeError`` from ``ur_rtde``) end in a report
@@ -293,8 +399,10 @@ class ServoLoop:
         self._interrupt_pending = False
         try:
             self._begin_motion()
-            self._move_to(ur_pose_to_transform(start), monitor="free")
+            f_free = self._read_force_checked()  # free air, before the approach
+            self._move_to(ur_pose_to_transform(start), monitor="free", f0=f_free)
             self._wait(self.config.settle_s, monitor=True)
+            self._check_no_preload(f_free)
             self.ft.zero()
             ctrl.reset(traj)
             self._servo_loop(ctrl, traj, rec)
@@ -321,7 +429,8 @@ class ServoLoop:
         source); safety mode (a protective / safeguard / emergency stop ends the loop);
         stale (timestamps not advancing for ``stale_after_s``), NaN, over-force
         and over-torque checks; ``controller.step``; command checks (finite, inside the
-        workspace box, within ``max_command_step_m`` of the measured TCP); ``servoL``;
+        workspace box, within ``max_command_step_m`` of the measured TCP, at most 1.1 x
+        ``max_tcp_speed_mps`` from the previous command: ``command_speed``); ``servoL``;
         ``kickWatchdog``; ``waitPeriod``.  Any failed check raises ExecutionFault before
         the command is sent.  Scalar maths on Python floats keeps a cycle well under 1 ms.
         """
@@ -334,6 +443,11 @@ class ServoLoop:
         (x0, y0, z0), (x1, y1, z1) = cfg.workspace_min_m, cfg.workspace_max_m
         max_f2, max_t2 = cfg.max_force_n**2, cfg.max_torque_nm**2
         max_step2 = cfg.max_command_step_m**2
+        # servoL reaches each command within one period: |cmd - previous cmd| / dt is the
+        # commanded TCP speed, held to max_tcp_speed_mps (with a 10 % margin)
+        max_cmd_speed = _COMMAND_SPEED_MARGIN * cfg.max_tcp_speed_mps
+        max_cmd_step2 = (max_cmd_speed * dt) ** 2
+        prev_cmd: tuple[float, float, float] | None = None
         stale_s, ft_frame = cfg.stale_after_s, ft.frame
         t_end = traj.duration + cfg.loop_timeout_margin_s
         t_ref0 = float(traj.times[0])
@@ -356,9 +470,10 @@ class ServoLoop:
                     f"the controller reports a {stop.replace('_', ' ')} (safety mode {mode})",
                     stop,
                 )
-            if ts_pose != ts_pose_prev:
+            # a non-finite timestamp never counts as advancing (NaN != NaN is always True)
+            if ts_pose != ts_pose_prev and math.isfinite(ts_pose):
                 ts_pose_prev, t_pose_change = ts_pose, now
-            if ts_ft != ts_ft_prev:
+            if ts_ft != ts_ft_prev and math.isfinite(ts_ft):
                 ts_ft_prev, t_ft_change = ts_ft, now
             age = now - min(t_pose_change, t_ft_change)
             if age > stale_s:
@@ -369,6 +484,12 @@ class ServoLoop:
                 )
             pose = np.asarray(pose, dtype=float)
             wrench = np.asarray(wrench, dtype=float)
+            if pose.shape != (6,) or wrench.shape != (6,):
+                raise ExecutionFault(
+                    f"malformed pose {pose.shape} or wrench {wrench.shape} from the robot "
+                    "(expected 6 values each)",
+                    "nan_input",
+                )
             if not math.isfinite(float(pose.sum() + wrench.sum())):
                 raise ExecutionFault("non-finite pose or wrench from the robot", "nan_input")
             T = pose_to_matrix(pose)
@@ -409,11 +530,21 @@ class ServoLoop:
                     f"(limit {cfg.max_command_step_m * 1e3:.1f} mm); not sent",
                     "command_jump",
                 )
+            if prev_cmd is not None:
+                d2 = (cx - prev_cmd[0]) ** 2 + (cy - prev_cmd[1]) ** 2 + (cz - prev_cmd[2]) ** 2
+                if d2 > max_cmd_step2:
+                    raise ExecutionFault(
+                        f"servo command moves {math.sqrt(d2) / dt:.3f} m/s from the previous "
+                        f"one (limit {max_cmd_speed:.3f} m/s = {_COMMAND_SPEED_MARGIN} x "
+                        "max_tcp_speed_mps); not sent",
+                        "command_speed",
+                    )
             if not c.servoL(matrix_to_pose(cmd_T).tolist(), 0.0, 0.0, dt, lookahead, gain):
                 raise ExecutionFault(
                     "servoL was rejected (control script not running?)", "command_rejected"
                 )
             c.kickWatchdog()
+            prev_cmd = (cx, cy, cz)
             rt.append(t)
             rtau.append(getattr(ctrl, "trajectory_time_s", t))
             rp.append((px, py, pz))
@@ -433,6 +564,12 @@ class ServoLoop:
 
     def _safe_stop(self, reason: str) -> str:
         """servoStop, retract along -tool z, stopScript: each attempted; latch the fault.
+
+        The order is always ``servoStop`` -> ``moveL`` (the retract) -> ``stopScript``,
+        each called exactly once, except the retract's ``moveL``, retried up to
+        ``_RETRACT_RETRIES`` times when it raises ``RuntimeError``.  A failed progress or
+        watchdog poll does not end the retract: ``stopScript`` is sent only once the
+        retract has finished or its expected time plus ``_RETRACT_MARGIN_S`` has passed.
 
         SIGINT is held back while the sequence runs (main thread), and any exception of a
         step, ``KeyboardInterrupt`` included, is noted and the next step attempted: a

@@ -107,7 +107,7 @@ def test_nominal_exact_call_sequence(nominal):
         "isProgramRunning getActualTCPForce moveL "  # free move to the approach point
         f"({poll})+"
         f"getActualTCPForce (kickWatchdog {state})+"  # settle, monitored
-        "zeroFtSensor "
+        "getActualTCPForce zeroFtSensor "  # preload check against free air, then zero
         f"({cycle}waitPeriod )+{cycle}"  # the controller loop, last cycle ends FINISHED
         "servoStop $"
     )
@@ -283,7 +283,8 @@ def test_permanent_connection_loss_attempts_every_safety_step():
     report = ex.execute(push())
     assert report.fault == "connection_lost"
     tail = _safety_tail(cell)
-    assert tail == ["servoStop", "moveL", "stopScript"]  # each attempted although each raised
+    # each attempted although each raised; the retract's moveL is retried 3 times
+    assert tail == ["servoStop", "moveL", "moveL", "moveL", "moveL", "stopScript"]
     assert "servoStop failed" in report.message and "stopScript failed" in report.message
 
 
