@@ -41,6 +41,7 @@ from pushwiper._validate import seed_value
 from pushwiper.errors import InvalidInputError, InvalidTypeError, NothingToClean, UnknownNameError
 from pushwiper.frames import map_actions
 from pushwiper.objective import _cost
+from pushwiper.sim.config import TIMING_FIELDS
 from pushwiper.stroke import Stroke
 from pushwiper.teacher import simulate_push
 
@@ -61,12 +62,7 @@ KNOWN_CONFIG_FIELDS = (
     "q_th_shape",
     "scrape_after_step",
     "time_budget_s",
-    "approach_retract_s",
-    "scrape_time_s",
-    "capture_plan_time_s",
-    "dab_time_s",
-    "rinse_time_s",
-    "squeeze_time_s",
+    *TIMING_FIELDS,
 )
 
 

@@ -15,6 +15,16 @@ from pushwiper.errors import InvalidInputError, InvalidTypeError
 from pushwiper.frames import DEFAULT_IMAGE_SHAPE, DEFAULT_WORK_AREA_M, CaptureFrame
 from pushwiper.stroke import SPONGE, SpongeSize
 
+#: SimConfig's simulated durations [s] of the robot's own motions (each >= 0).
+TIMING_FIELDS = (
+    "approach_retract_s",
+    "scrape_time_s",
+    "capture_plan_time_s",
+    "dab_time_s",
+    "rinse_time_s",
+    "squeeze_time_s",
+)
+
 
 @dataclass(frozen=True)
 class SimConfig:
@@ -180,14 +190,7 @@ class SimConfig:
             raise InvalidInputError(f"bow_zone_m must be in (0, 0.1] m, got {self.bow_zone_m}")
         if self.time_budget_s is not None:
             positive(self.time_budget_s, "time_budget_s")
-        for name in (
-            "approach_retract_s",
-            "scrape_time_s",
-            "capture_plan_time_s",
-            "dab_time_s",
-            "rinse_time_s",
-            "squeeze_time_s",
-        ):
+        for name in TIMING_FIELDS:
             positive(getattr(self, name), name, allow_zero=True)
         if self.layout_border_m is None:
             object.__setattr__(self, "layout_border_m", float(self.sponge.width_m))
