@@ -30,6 +30,7 @@ from pushwiper.executors.ur7e_checks import MotionPlan, _offset_along_tool_z
 from pushwiper.executors.ur7e_config import SAFETY_MODES_OK, UR7eConfig, safety_mode_fault
 from pushwiper.executors.ur7e_math import matrix_to_pose, pose_to_matrix
 from pushwiper.frames import transform_to_ur_pose, ur_pose_to_transform
+from pushwiper.rotations import quat_to_matrix, slerp
 from pushwiper.trajectory import PoseTrajectory
 
 
@@ -79,16 +80,11 @@ class _PositionPlayback:
     def reset(self, trajectory: PoseTrajectory) -> None:
         self._t = np.asarray(trajectory.times, dtype=float)
         self._p = np.asarray(trajectory.positions, dtype=float)
-        q = np.array(trajectory.quaternions, dtype=float)
-        for i in range(1, q.shape[0]):  # sign-continuous once, so each step slerps 2 keys
-            if np.dot(q[i], q[i - 1]) < 0:
-                q[i] = -q[i]
-        self._q = q
+        self._q = np.asarray(trajectory.quaternions, dtype=float)  # slerp takes the short arc
         self.command[:] = trajectory.as_matrices()[0]
 
     def step(self, T_base_tcp: np.ndarray, wrench_tool: np.ndarray, t: float):
         from pushwiper.control import ControlStatus
-        from pushwiper.rotations import quat_to_matrix, slerp
 
         times = self._t
         n = times.size

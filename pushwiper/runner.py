@@ -552,18 +552,27 @@ def clean(
         except Exception as log_exc:  # the run's own error is the one to raise
             logger.warning("could not close the run folder %s: %s", log.path, log_exc)
 
-    def _stop_on_report(report: ExecutionReport, step: int, primitive: str | None = None):
-        """End the run on a faulted report (nothing more moves): log the faulted step,
-        close the run folder as "fault", return the result."""
-        what = f"stroke {step}" if primitive is None else f"{primitive} after stroke {step}"
-        fault = ExecutionFault(report.message or f"{what} faulted", reason=str(report.fault))
+    def _stop_on_report(
+        report: ExecutionReport,
+        message: str,
+        *,
+        phase: str = "gathering",
+        step: int | None = None,
+        primitive: str | None = None,
+    ):
+        """End the run on a faulted report (nothing more moves): log the faulted step
+        (of the gathering phase), close the run folder as "fault", return the result;
+        ``message`` stands in for an empty ``report.message``."""
+        fault = ExecutionFault(report.message or message, reason=str(report.fault))
         result = _result("fault", t_gather=t_gather)
-        if log is not None:
+        if log is not None and step is not None:
             try:
                 log.fault_step(step, executor.elapsed_s, str(report.fault), primitive)
             except Exception as log_exc:
                 logger.warning("could not log the faulted step in %s: %s", log.path, log_exc)
-        where: dict = {"phase": "gathering", "step": step}
+        where: dict = {"phase": phase}
+        if step is not None:
+            where["step"] = step
         if primitive is not None:
             where["primitive"] = primitive
         _fail(fault, result, **where)
@@ -642,12 +651,16 @@ def clean(
                 log.stroke(len(strokes), stroke, report)
             if report.fault is not None:  # a faulted executor is not asked to scrape
                 t_gather = float(executor.elapsed_s)
-                return _stop_on_report(report, len(strokes))
+                n = len(strokes)
+                return _stop_on_report(report, f"stroke {n} faulted", step=n)
             if scrape_after_stroke:
                 rep = executor.run_primitive(_scrape(obs, surf, executor.stations))
                 if rep.fault is not None:
                     t_gather = float(executor.elapsed_s)
-                    return _stop_on_report(rep, len(strokes), "scrape")
+                    n = len(strokes)
+                    return _stop_on_report(
+                        rep, f"scrape after stroke {n} faulted", step=n, primitive="scrape"
+                    )
             obs = executor.observe()
             n = int(np.count_nonzero(obs.mask))
             pixels.append(n)
@@ -663,11 +676,7 @@ def clean(
             try:
                 post_obs = _post_process(executor, obs, surf, dab_rounds, log)
             except _ReportedFault as exc:  # a primitive reported a fault: stop there
-                result = _result("fault", t_gather=t_gather)
-                fault = ExecutionFault(str(exc), reason=str(exc.report.fault))
-                _fail(fault, result, phase="post", primitive=exc.kind)
-                logger.warning("run stopped on a fault: %s (%s)", fault, fault.reason)
-                return result
+                return _stop_on_report(exc.report, str(exc), phase="post", primitive=exc.kind)
     except BaseException as exc:  # observe(), planner, ASPI, executor, Ctrl-C ...
         _fail(exc, phase="gathering" if t_gather is None else "post")
         raise
