@@ -1,0 +1,73 @@
+"""scripts/imitation_gap.py: distances against hand arithmetic, the noisy teacher at
+sigma 0 against the teacher itself, and argument checks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+
+def test_path_distance_is_the_mean_over_actions_of_the_xy_distance(load_script):
+    ig = load_script("imitation_gap")
+    target = np.zeros((16, 3))
+    same = target.copy()
+    same[:, 2] = 1.0  # yaw does not count
+    moved = target.copy()
+    moved[:, :2] = (0.003, 0.004)  # 5 mm everywhere
+    half = target.copy()
+    half[8:, 0] = 0.010  # 10 mm on half of the actions
+    d = ig.path_distances_mm(np.stack([same, moved, half]), target)
+    assert d == pytest.approx([0.0, 5.0, 5.0])
+    with pytest.raises(ValueError, match="expected"):
+        ig.path_distances_mm(np.zeros((2, 16, 3)), np.zeros((15, 3)))
+
+
+def test_shift_moves_positions_exactly_and_keeps_yaw(load_script):
+    ig = load_script("imitation_gap")
+    a = np.random.default_rng(0).normal(size=(16, 3))
+    b = ig.shifted(a, (0.01, -0.02))
+    assert np.array_equal(b[:, 2], a[:, 2])
+    assert b[:, :2] - a[:, :2] == pytest.approx(np.tile([0.01, -0.02], (16, 1)))
+    assert not np.shares_memory(a, b)
+
+
+def test_episodes_are_grouped_by_push_count_against_their_demonstrations(load_script):
+    ig = load_script("imitation_gap")
+    demos = {"a": (90.0, 2), "b": (80.0, 2), "c": (70.0, 3), "d": (60.0, 1)}
+    rows = [("a", 85.0, 2), ("b", 50.0, 1), ("c", 74.0, 3), ("d", 66.0, 4), ("x", 1.0, 1)]
+    out = {g: (n, d) for g, n, d in ig.compare_to_demonstrations(rows, demos)}
+    assert out["as many pushes"] == (2, pytest.approx((-5.0 + 4.0) / 2))
+    assert out["fewer pushes"] == (1, pytest.approx(-30.0))
+    assert out["more pushes"] == (1, pytest.approx(6.0))
+    assert out["all"] == (4, pytest.approx((-5.0 - 30.0 + 4.0 + 6.0) / 4))  # "x": no demo
+    empty = {g: n for g, n, _ in ig.compare_to_demonstrations([("a", 1.0, 2)], demos)}
+    assert empty == {"as many pushes": 1, "fewer pushes": 0, "more pushes": 0, "all": 1}
+
+
+def test_noise_at_sigma_zero_is_the_teacher(load_script):
+    ig = load_script("imitation_gap")
+    from pushwiper.policy.closed_loop import cell_tasks, run_episode
+    from pushwiper.teacher import LookaheadTeacher
+
+    task = cell_tasks(1, 1)[2]  # peanut butter, simple
+    sigma, material, cs, pushes, _ = ig._noise_one((0.0, task, 1))
+    ref = run_episode(task, LookaheadTeacher(seed=task.seed), max_strokes=1)
+    assert (sigma, material, pushes) == (0.0, "peanut_butter", len(ref.actions))
+    assert cs == ref.cs
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["replay", "--blocks", "-1"],
+        ["noise", "--sigma_mm", "-5"],
+        ["noise", "--per_cell", "0"],
+        ["replay", "--jobs", "0"],
+        ["fit"],  # --dataset is required
+    ],
+)
+def test_bad_arguments_are_refused_by_name(argv, capsys, load_script):
+    ig = load_script("imitation_gap")
+    with pytest.raises(SystemExit):
+        ig.main(argv)
+    assert "--" in capsys.readouterr().err
