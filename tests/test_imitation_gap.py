@@ -44,6 +44,7 @@ def test_episodes_are_grouped_by_push_count_against_their_demonstrations(load_sc
     assert empty == {"as many pushes": 1, "fewer pushes": 0, "more pushes": 0, "all": 1}
 
 
+@pytest.mark.slow  # ~12 s (two default teacher plans); CI time
 def test_noise_at_sigma_zero_is_the_teacher(load_script):
     ig = load_script("imitation_gap")
     from pushwiper.policy.closed_loop import cell_tasks, run_episode
