@@ -132,38 +132,33 @@ def compare_to_demonstrations(rows: list[tuple], demos: dict[str, tuple[float, i
     demonstration) for the groups "as many pushes", "fewer pushes", "more pushes" and
     "all" (tasks without a demonstration are left out; a group without tasks: NaN).
     """
-    groups: dict[str, list[float]] = {"as many pushes": [], "fewer pushes": [], "more": []}
-    every = []
+    groups: dict[str, list[float]] = {"as many pushes": [], "fewer pushes": [], "more pushes": []}
     for key, cs, pushes in rows:
         if key not in demos:
             continue
         d_cs, d_pushes = demos[key]
-        g = (
-            "as many pushes"
-            if pushes == d_pushes
-            else "fewer pushes"
-            if pushes < d_pushes
-            else "more"
-        )
-        groups[g].append(cs - d_cs)
-        every.append(cs - d_cs)
-    groups["all"] = every
-    return [
-        (g if g != "more" else "more pushes", len(v), statistics.mean(v) if v else float("nan"))
-        for g, v in groups.items()
-    ]
+        if pushes == d_pushes:
+            groups["as many pushes"].append(cs - d_cs)
+        elif pushes < d_pushes:
+            groups["fewer pushes"].append(cs - d_cs)
+        else:
+            groups["more pushes"].append(cs - d_cs)
+    groups["all"] = [d for v in groups.values() for d in v]
+    return [(g, len(v), statistics.mean(v) if v else float("nan")) for g, v in groups.items()]
 
 
 def _demonstrations(root: str) -> dict[str, tuple[float, int]]:
-    """Task key -> (CS, pushes) of each episode of a ``pushwiper collect`` dataset."""
+    """Task key -> (CS, pushes) of each finished episode of a ``pushwiper collect``
+    dataset (an interrupted one records no CS and is left out)."""
     import json
 
     from pushwiper.policy.dataset import DemoDataset
 
     out = {}
     for e in DemoDataset(root).episodes:
-        meta = json.loads(e["meta"]) if isinstance(e["meta"], str) else e["meta"]
-        out[e["key"]] = (float(meta["cs"]), int(meta["strokes"]))
+        meta = json.loads(e["meta"])  # the writer stores it as a JSON string
+        if not e["interrupted"] and "cs" in meta:
+            out[e["key"]] = (float(meta["cs"]), int(meta["strokes"]))
     return out
 
 
