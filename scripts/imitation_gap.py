@@ -1,6 +1,6 @@
-"""Where the plain policy's gap to its teacher comes from: fit, replay and execution noise.
+"""Where the plain policy's gap to its teacher comes from: fit, replay, execution noise, DAgger.
 
-Three measurements, each printed as a Markdown table:
+Four measurements, each printed as a Markdown table:
 
 * ``fit``: for every push of a dataset (``--dataset``, a ``pushwiper collect`` folder),
   K policy samples of its mask and p_cap.  It prints the distance of their sponge-centre
@@ -20,10 +20,19 @@ Three measurements, each printed as a Markdown table:
   ``benchmarks/bench_plan_closed_loop.py`` (seed block ``--seed``, default capture pose).
   Every push it plays is shifted rigidly by a fresh N(0, sigma) per axis.  This shows how
   much of its score survives an imitation error of that size.
+* ``dagger``: for a dataset that holds the teacher's demonstrations and a DAgger round
+  on the same tasks (``pushwiper collect --dagger CHECKPOINT`` with the demonstrations'
+  seed, episode keys ``<key>`` and ``dagger/<key>``).  It prints how far the samples of a
+  policy (``--checkpoint``: the one that drove the round, or one trained on it) lie from
+  the teacher's labels at the pushes after the first, on the teacher's own states and on
+  the states the driving policy visited.  It also sets the teacher's label at push
+  ``--push`` of its own episode beside its label at the same push of the DAgger episode:
+  the two states differ only by what the policy's earlier pushes did differently.
 
     python scripts/imitation_gap.py fit --dataset DEMOS [--checkpoint DIR] [--samples 8]
     python scripts/imitation_gap.py replay [--checkpoint DIR] [--blocks 0,1] [--dataset DEMOS]
     python scripts/imitation_gap.py noise [--per_cell 10] [--sigma_mm 0,5,10,20] [--jobs 2]
+    python scripts/imitation_gap.py dagger --dataset DEMOS+ROUND --checkpoint DIR [--push 1]
 """
 
 from __future__ import annotations
@@ -256,6 +265,95 @@ def _noise(args) -> None:
     )
 
 
+# -- dagger --------------------------------------------------------------------------------
+def paired_labels(
+    keys: np.ndarray, frame_index: np.ndarray, masks: np.ndarray, actions: np.ndarray, push: int
+) -> list[tuple[int, int, int, float]]:
+    """The teacher's label at push ``push`` of its own episode and of the DAgger episode
+    of the same task (key ``dagger/<key>``).
+
+    Arguments are per push of a dataset: episode key, push index within the episode,
+    (H, W) bool mask and (16, 3) actions.  Returns (own row, DAgger row, mask pixels that
+    differ between the two states, distance [mm] between the two labels' sponge paths)
+    for every task that has push ``push`` in both episodes.
+    """
+    rows = {(str(k), int(f)): i for i, (k, f) in enumerate(zip(keys, frame_index, strict=True))}
+    out = []
+    for (key, f), i in rows.items():
+        if f != push or key.startswith("dagger/"):
+            continue
+        j = rows.get(("dagger/" + key, push))
+        if j is None:
+            continue
+        xor = int(np.count_nonzero(masks[i] != masks[j]))
+        d = float(path_distances_mm(actions[j][None], actions[i])[0])
+        out.append((i, j, xor, d))
+    return out
+
+
+def dagger_round(key: str) -> str | None:
+    """The DAgger round an episode key belongs to ("dagger/s<seed>"), None for a teacher
+    episode.  Seed block 0 keys carry no seed part (``protocol_tasks``)."""
+    parts = key.split("/")
+    if parts[0] != "dagger":
+        return None
+    seed = parts[1] if len(parts) > 1 and parts[1][:1] == "s" and parts[1][1:].isdigit() else "s0"
+    return f"dagger/{seed}"
+
+
+def _dagger(args) -> None:
+    import torch
+
+    from pushwiper.policy.dataset import DemoDataset
+    from pushwiper.policy.planner import Planner
+
+    torch.set_num_threads(1)
+    ds = DemoDataset(args.dataset)
+    a = ds.arrays()
+    keys = np.array([ds.episodes[i]["key"] for i in a.episode_index])
+    rounds = np.array([dagger_round(k) or "" for k in keys])
+    if not rounds.any() or rounds.all():
+        raise SystemExit(f"--dataset {args.dataset}: needs teacher episodes and DAgger episodes")
+    planner = Planner(args.checkpoint)
+    later = a.frame_index > 0
+    dist = np.full(len(a), np.nan)
+    for i in np.flatnonzero(later):
+        s = planner.sample(a.masks[i].astype(np.float32), a.states[i], args.samples, int(i))
+        dist[i] = float(path_distances_mm(s, a.actions[i]).mean())
+    print(
+        f"| states (pushes after the first) | paste | n | samples' path to the teacher's label, "
+        f"mean of {args.samples}: median | 75th percentile |"
+    )
+    print("|---|---|---|---|---|")
+    groups = [("the teacher's own", rounds == "")]
+    groups += [(f"the driving policy's, {r}", rounds == r) for r in sorted(set(rounds) - {""})]
+    for name, sel in groups:
+        for mat in ("ketchup", "peanut_butter"):
+            m = later & sel & (a.material == mat)
+            if m.any():
+                print(
+                    f"| {name} | {mat} | {int(m.sum())} | {np.median(dist[m]):.0f} mm "
+                    f"| {np.percentile(dist[m], 75):.0f} mm |"
+                )
+    pairs = paired_labels(keys, a.frame_index, a.masks, a.actions, args.push)
+    print(
+        f"\n| paste | tasks | state difference at push {args.push}: mask pixels (median) "
+        "| stain pixels (median) | teacher's two labels apart: median | share > 30 mm |"
+    )
+    print("|---|---|---|---|---|---|")
+    for mat in ("ketchup", "peanut_butter"):
+        ps = [p for p in pairs if a.material[p[0]] == mat]
+        if not ps:
+            continue
+        d = np.array([p[3] for p in ps])
+        print(
+            f"| {mat} | {len(ps)} | {np.median([p[2] for p in ps]):.0f} "
+            f"| {np.median([a.masks[p[0]].sum() for p in ps]):.0f} "
+            f"| {np.median(d):.0f} mm | {np.mean(d > 30.0):.2f} |"
+        )
+    print(f"\ncheckpoint {args.checkpoint or 'shipped'}, dataset {args.dataset}")
+
+
 def _map(fn, jobs: list, args) -> list:
     if args.jobs == 1:
         return [fn(j) for j in jobs]
@@ -291,7 +389,13 @@ def main(argv: list[str] | None = None) -> None:
     noise.add_argument("--per_cell", type=int, default=10, help="tasks per material x layout")
     noise.add_argument("--sigma_mm", type=_floats, default=[0.0, 5.0, 10.0, 20.0])
     noise.add_argument("--seed", type=int, default=1, help="held-out task seed block")
-    for sp in (fit, replay):
+    dagger = sub.add_parser("dagger", help="a DAgger round's labels beside the demonstrations")
+    dagger.add_argument(
+        "--dataset", required=True, help="a collect folder: demonstrations + a DAgger round"
+    )
+    dagger.add_argument("--samples", type=int, default=8, help="policy samples per push")
+    dagger.add_argument("--push", type=int, default=1, help="push index (0 = first) compared")
+    for sp in (fit, replay, dagger):
         sp.add_argument("--checkpoint", default=None, help="policy checkpoint (default: shipped)")
     for sp in (replay, noise):
         sp.add_argument("--max_strokes", type=int, default=12)
@@ -305,7 +409,9 @@ def main(argv: list[str] | None = None) -> None:
         p.error("--blocks must be >= 0")
     if any(s < 0 for s in getattr(args, "sigma_mm", [])):
         p.error("--sigma_mm must be >= 0")
-    {"fit": _fit, "replay": _replay, "noise": _noise}[args.what](args)
+    if getattr(args, "push", 1) < 1:
+        p.error("--push must be >= 1 (at push 0 both episodes have the same state)")
+    {"fit": _fit, "replay": _replay, "noise": _noise, "dagger": _dagger}[args.what](args)
 
 
 if __name__ == "__main__":

@@ -65,6 +65,8 @@ def test_noise_at_sigma_zero_is_the_teacher(load_script):
         ["noise", "--per_cell", "0"],
         ["replay", "--jobs", "0"],
         ["fit"],  # --dataset is required
+        ["dagger", "--dataset", "x", "--push", "0"],
+        ["dagger"],
     ],
 )
 def test_bad_arguments_are_refused_by_name(argv, capsys, load_script):
@@ -72,3 +74,32 @@ def test_bad_arguments_are_refused_by_name(argv, capsys, load_script):
     with pytest.raises(SystemExit):
         ig.main(argv)
     assert "--" in capsys.readouterr().err
+
+
+def test_dagger_round_is_read_from_the_episode_key(load_script):
+    ig = load_script("imitation_gap")
+    assert ig.dagger_round("ketchup/simple/0000") is None
+    assert ig.dagger_round("s11/ketchup/simple/0000") is None
+    assert ig.dagger_round("dagger/ketchup/simple/0000") == "dagger/s0"
+    assert ig.dagger_round("dagger/s11/peanut_butter/complex/0120") == "dagger/s11"
+    assert ig.dagger_round("dagger/simple/0001") == "dagger/s0"  # "simple" is not a seed
+
+
+def test_labels_are_paired_by_task_at_the_asked_push(load_script):
+    ig = load_script("imitation_gap")
+    keys = np.array(["a", "a", "dagger/a", "dagger/a", "b", "b", "dagger/c", "dagger/c"])
+    frame = np.array([0, 1, 0, 1, 0, 1, 0, 1])
+    masks = np.zeros((8, 4, 4), dtype=bool)
+    masks[1, 0, :] = True  # the teacher's own state at push 1: 4 px
+    masks[3, 0, :2] = True  # the DAgger state at push 1: 2 of them
+    actions = np.zeros((8, 16, 3))
+    actions[3, :, 1] = 0.012  # the DAgger label 12 mm away in y
+    actions[3, :, 2] = 3.0  # yaw does not count
+    pairs = ig.paired_labels(keys, frame, masks, actions, push=1)
+    assert len(pairs) == 1  # "b" has no DAgger episode, "c" no demonstration
+    i, j, xor, d = pairs[0]
+    assert (i, j, xor) == (1, 3, 2)
+    assert d == pytest.approx(12.0)
+    assert ig.paired_labels(keys, frame, masks, actions, push=2) == []
+    with pytest.raises(ValueError):  # per-push arrays of different lengths
+        ig.paired_labels(keys[:-1], frame, masks, actions, push=1)
