@@ -394,7 +394,12 @@ def main(argv: list[str] | None = None) -> None:
         "--dataset", required=True, help="a collect folder: demonstrations + a DAgger round"
     )
     dagger.add_argument("--samples", type=int, default=8, help="policy samples per push")
-    dagger.add_argument("--push", type=int, default=1, help="push index (0 = first) compared")
+    dagger.add_argument(
+        "--push",
+        type=int,
+        default=1,
+        help="push index compared, 1 = the second push (at 0 both episodes share the state)",
+    )
     for sp in (fit, replay, dagger):
         sp.add_argument("--checkpoint", default=None, help="policy checkpoint (default: shipped)")
     for sp in (replay, noise):
