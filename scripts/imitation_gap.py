@@ -68,6 +68,19 @@ def shifted(actions: np.ndarray, shift_m: np.ndarray) -> np.ndarray:
 
 
 # -- fit -----------------------------------------------------------------------------------
+def _sample_distances(planner, arrays, rows: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """(mean over ``k`` samples, nearest sample) path distance [mm] to the dataset's stroke
+    at each push where ``rows`` (bool, one per push) is True; NaN elsewhere.  Push i's
+    samples are seeded with i."""
+    mean_d = np.full(len(arrays), np.nan)
+    near_d = np.full(len(arrays), np.nan)
+    for i in np.flatnonzero(rows):
+        s = planner.sample(arrays.masks[i].astype(np.float32), arrays.states[i], k, int(i))
+        d = path_distances_mm(s, arrays.actions[i])
+        mean_d[i], near_d[i] = d.mean(), d.min()
+    return mean_d, near_d
+
+
 def _fit(args) -> None:
     import torch
 
@@ -77,13 +90,7 @@ def _fit(args) -> None:
     torch.set_num_threads(1)
     arrays = DemoDataset(args.dataset).arrays()
     planner = Planner(args.checkpoint)
-    mean_d, near_d = [], []
-    for i in range(len(arrays)):
-        s = planner.sample(arrays.masks[i].astype(np.float32), arrays.states[i], args.samples, i)
-        d = path_distances_mm(s, arrays.actions[i])
-        mean_d.append(float(d.mean()))
-        near_d.append(float(d.min()))
-    mean_d, near_d = np.array(mean_d), np.array(near_d)
+    mean_d, near_d = _sample_distances(planner, arrays, np.ones(len(arrays), bool), args.samples)
     losses = _losses(planner, arrays)
     print(
         "| pushes | paste | n | samples' path to the demonstration, mean of "
@@ -311,22 +318,22 @@ def _dagger(args) -> None:
     ds = DemoDataset(args.dataset)
     a = ds.arrays()
     keys = np.array([ds.episodes[i]["key"] for i in a.episode_index])
-    rounds = np.array([dagger_round(k) or "" for k in keys])
-    if not rounds.any() or rounds.all():
+    rounds = np.array([dagger_round(k) or "" for k in keys])  # "" = a teacher episode
+    is_teacher = rounds == ""
+    if is_teacher.all() or not is_teacher.any():
         raise SystemExit(f"--dataset {args.dataset}: needs teacher episodes and DAgger episodes")
     planner = Planner(args.checkpoint)
     later = a.frame_index > 0
-    dist = np.full(len(a), np.nan)
-    for i in np.flatnonzero(later):
-        s = planner.sample(a.masks[i].astype(np.float32), a.states[i], args.samples, int(i))
-        dist[i] = float(path_distances_mm(s, a.actions[i]).mean())
+    dist, _ = _sample_distances(planner, a, later, args.samples)
     print(
         f"| states (pushes after the first) | paste | n | samples' path to the teacher's label, "
         f"mean of {args.samples}: median | 75th percentile |"
     )
     print("|---|---|---|---|---|")
-    groups = [("the teacher's own", rounds == "")]
-    groups += [(f"the driving policy's, {r}", rounds == r) for r in sorted(set(rounds) - {""})]
+    groups = [("the teacher's own", is_teacher)]
+    groups += [
+        (f"the driving policy's, {r}", rounds == r) for r in sorted(set(rounds[~is_teacher]))
+    ]
     for name, sel in groups:
         for mat in ("ketchup", "peanut_butter"):
             m = later & sel & (a.material == mat)
