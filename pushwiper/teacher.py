@@ -85,6 +85,12 @@ class TeacherConfig:
         max_start_overlap: pushes whose first sponge face covers more than this fraction
             of stain are dropped (they would touch down on the stain).
         margin_m: the sponge face stays this far inside the work area.
+        coach_slack: coaching (He, Daume and Eisner, NIPS 2012), for DAgger labels:
+            when :meth:`LookaheadTeacher.plan` is given the learner's push as
+            ``reference``, that push is simulated as one more candidate and the teacher
+            plays, among the first pushes whose line keeps at least ``1 - coach_slack``
+            of the best line's gain (gain = 1 - score), the one nearest the reference
+            (mean distance of the sponge-centre paths).  0: the best line, always.
     """
 
     width: int = 3
@@ -98,6 +104,7 @@ class TeacherConfig:
     lead_gap_m: float = 0.01
     max_start_overlap: float = 0.05
     margin_m: float = 0.005
+    coach_slack: float = 0.0
 
     def __post_init__(self) -> None:
         for name, lo, hi in (
@@ -120,6 +127,8 @@ class TeacherConfig:
                 f"max_start_overlap must be in [0, 1], got {self.max_start_overlap}"
             )
         positive(self.margin_m, "margin_m", allow_zero=True)
+        if not 0 <= positive(self.coach_slack, "coach_slack", allow_zero=True) < 1:
+            raise InvalidInputError(f"coach_slack must be in [0, 1), got {self.coach_slack}")
         if self.expert_candidates + self.sides + self.policy_samples == 0:
             raise InvalidInputError("the teacher needs at least one candidate source")
 
@@ -168,15 +177,20 @@ class LookaheadTeacher:
         return self
 
     # -- the planner protocol ----------------------------------------------------------
-    def plan(self, obs=None) -> Stroke:
+    def plan(self, obs=None, *, reference: Stroke | None = None) -> Stroke:
         """The first push of the best simulated line from the bound episode's state.
 
         ``obs`` is accepted for the planner protocol; the state comes from the bound
-        environment (its observation is the same mask).  Raises NothingToClean when the
-        stain is gone or no candidate line improves the state.
+        environment (its observation is the same mask).  ``reference``: the learner's
+        push at this state (a DAgger rollout); with ``config.coach_slack > 0`` the
+        teacher coaches toward it (see :class:`TeacherConfig`), otherwise it is only
+        one more candidate.  Raises NothingToClean when the stain is gone or no
+        candidate line improves the state.
         """
         if self.env is None:
             raise InvalidInputError("bind(env) the teacher to a StainEnv before planning")
+        if reference is not None and not isinstance(reference, Stroke):
+            raise InvalidTypeError(f"reference must be a Stroke, got {type(reference).__name__}")
         root = self.env
         mask = root.mask()
         if not mask.any():
@@ -185,15 +199,23 @@ class LookaheadTeacher:
         cfg = self.config
         beam = [_Node(root, None, 1.0)]
         best: _Node | None = None
+        lines: dict[int, tuple[Stroke, float]] = {}  # first push -> its line's best score
         for level in range(cfg.depth):
             children: list[_Node] = []
             for node in beam:
-                for stroke in self.candidates(node.env, policy=level == 0):
+                cands = self.candidates(node.env, policy=level == 0)
+                if level == 0 and reference is not None:
+                    if _start_overlap(mask, reference.actions, root.frame) <= cfg.max_start_overlap:
+                        cands = [reference, *cands]
+                for stroke in cands:
                     child = self._simulate(node.env, stroke, ref)
                     if child is None:
                         continue
                     child.first = node.first or stroke
                     children.append(child)
+                    key = id(child.first)
+                    if key not in lines or child.score < lines[key][1]:
+                        lines[key] = (child.first, child.score)
             if not children:
                 break
             children.sort(key=lambda n: n.score)
@@ -210,9 +232,18 @@ class LookaheadTeacher:
                 "no candidate push improves the state "
                 f"(best score {best.score if best else float('nan'):.3f} of 1)"
             )
-        out = best.first
-        log.debug("teacher step %d: score %.3f", self.stats["steps"], best.score)
-        return Stroke(out.actions, out.bounds_m, {**out.meta, "teacher_score": best.score})
+        out, score = best.first, best.score
+        if reference is not None and cfg.coach_slack > 0:
+            out, score = coached_choice(
+                list(lines.values()), best.score, reference, cfg.coach_slack
+            )
+            self.stats["coached"] = self.stats.get("coached", 0) + (out is not best.first)
+        log.debug("teacher step %d: score %.3f", self.stats["steps"], score)
+        return Stroke(
+            out.actions,
+            out.bounds_m,
+            {**out.meta, "teacher_score": score, "teacher_best_score": best.score},
+        )
 
     # -- candidates --------------------------------------------------------------------
     def candidates(self, env, *, policy: bool = True) -> list[Stroke]:
@@ -349,6 +380,25 @@ def simulate_push(
     else:
         terminal = n == 0 or bool(info["stop_pixels"] < twin.config.q_th_px)
     return twin, state_score(n, j, ref[0], ref[1], j_weight), terminal
+
+
+def coached_choice(
+    lines: list[tuple[Stroke, float]], best_score: float, reference: Stroke, slack: float
+) -> tuple[Stroke, float]:
+    """Among ``lines`` (first push, its line's best score), the push nearest
+    ``reference`` (mean distance of the sponge-centre paths, action by action) whose
+    gain ``1 - score`` is at least ``(1 - slack)`` times the best gain ``1 -
+    best_score``; ties go to the better score.  Returns (push, its line's score)."""
+    need = (1.0 - slack) * (1.0 - best_score)
+    r = np.asarray(reference.actions, dtype=float)[:, :2]
+    ok = [(s, sc) for s, sc in lines if sc <= best_score or 1.0 - sc >= need - 1e-12]
+    if not ok:
+        raise InvalidInputError("coached_choice needs the best line among lines")
+
+    def dist(s: Stroke) -> float:
+        return float(np.linalg.norm(np.asarray(s.actions)[:, :2] - r, axis=1).mean())
+
+    return min(ok, key=lambda t: (dist(t[0]), t[1]))
 
 
 def state_score(n: int, j: float, n0: int, j0: float, j_weight: float) -> float:

@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from pushwiper.errors import InvalidInputError, InvalidTypeError, NothingToClean
 from pushwiper.sim import StainEnv
+from pushwiper.stroke import Stroke
 from pushwiper.teacher import LookaheadTeacher, TeacherConfig
 
 FAST = TeacherConfig(width=2, depth=1, expert_candidates=4, sides=4, policy_samples=0)
@@ -258,3 +263,110 @@ def test_teacher_gathers_two_solid_pieces_into_one_region_as_the_detector_counts
             break
     assert gathered(env.mask(), 1, min_area=40)
     assert int(env.mask().sum()) == info["stain_pixels"]  # rigid: no piece shrinks or overlaps
+
+
+# -- coaching (DAgger labels near the learner's push) --------------------------------------
+def _line(x0: float, y: float) -> Stroke:
+    from pushwiper.stroke import straight_stroke
+
+    return straight_stroke(np.array([x0, y]), np.array([x0 + 0.05, y]), bounds_m=_BOUNDS)
+
+
+_BOUNDS = (-0.3, 0.3, -0.2, 0.2)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    scores=st.lists(st.floats(0.0, 1.0), min_size=1, max_size=12),
+    ys=st.lists(st.floats(-0.15, 0.15), min_size=12, max_size=12),
+    ref_y=st.floats(-0.15, 0.15),
+    slack=st.floats(0.0, 0.95),
+)
+def test_coached_choice_is_the_nearest_push_that_keeps_the_gain(scores, ys, ref_y, slack):
+    """Brute force: of the lines whose gain 1 - score is at least (1 - slack) of the best
+    line's, the one whose path is nearest the reference; the best line always qualifies."""
+    from pushwiper.teacher import coached_choice
+
+    lines = [(_line(-0.1, ys[i]), sc) for i, sc in enumerate(scores)]
+    best = min(scores)
+    ref = _line(-0.1, ref_y)
+    push, score = coached_choice(lines, best, ref, slack)
+    ok = [
+        (float(np.abs(lines[i][0].actions[:, 1] - ref.actions[:, 1]).mean()), sc, i)
+        for i, sc in enumerate(scores)
+        if sc == best or 1 - sc >= (1 - slack) * (1 - best) - 1e-12
+    ]
+    want = min(ok)
+    assert score == want[1] and (score == best or 1 - score >= (1 - slack) * (1 - best) - 1e-12)
+    np.testing.assert_allclose(push.actions, lines[want[2]][0].actions)
+    _, score0 = coached_choice(lines, best, ref, 0.0)
+    assert score0 <= best + 1e-12
+
+
+def test_coaching_keeps_a_good_learner_push_and_replaces_a_useless_one():
+    """Depth 1: with the teacher's own second-best candidate as the learner's push, a
+    slack that admits it returns it unchanged, one that does not returns the best; a
+    push on clean table (no gain) is replaced by a push that keeps the gain."""
+    env = _env()
+    plain = LookaheadTeacher(env, FAST, seed=0)
+    best = plain.plan()
+    cands = LookaheadTeacher(env, FAST, seed=0).candidates(env, policy=False)
+    ref = plain._reference(env.mask())
+    scored = sorted(
+        ((plain._simulate(env, c, ref).score, i) for i, c in enumerate(cands)), key=lambda t: t[0]
+    )
+    (s_best, _), (s_two, i_two) = scored[0], scored[1]
+    assert best.meta["teacher_score"] == pytest.approx(s_best, rel=1e-12)
+    need = 1 - (1 - s_two) / (1 - s_best)  # the slack at which the second best qualifies
+    loose = dataclasses.replace(FAST, coach_slack=min(need + 0.05, 0.95))
+    got = LookaheadTeacher(env, loose, seed=0).plan(reference=cands[i_two])
+    np.testing.assert_array_equal(got.actions, cands[i_two].actions)
+    assert got.meta["teacher_best_score"] == pytest.approx(s_best, rel=1e-12)
+    if need > 0.02:
+        tight = dataclasses.replace(FAST, coach_slack=need - 0.01)
+        got = LookaheadTeacher(env, tight, seed=0).plan(reference=cands[i_two])
+        assert not np.array_equal(got.actions, cands[i_two].actions)
+    idle = _line(0.2, 0.17)  # a push along the clean edge of the work area
+    coached = LookaheadTeacher(env, loose, seed=0).plan(reference=idle)
+    assert 1 - coached.meta["teacher_score"] >= (1 - loose.coach_slack) * (1 - s_best) - 1e-12
+    assert not np.array_equal(coached.actions, idle.actions)
+    with pytest.raises(InvalidTypeError, match="reference"):
+        LookaheadTeacher(env, loose).plan(reference=np.zeros((16, 3)))
+    with pytest.raises(InvalidInputError, match="coach_slack"):
+        TeacherConfig(coach_slack=1.0)
+
+
+class _RecordingTeacher(LookaheadTeacher):
+    """A coaching teacher that records the reference it is given and labels with a fixed push."""
+
+    def __init__(self) -> None:
+        super().__init__(config=dataclasses.replace(FAST, coach_slack=0.2))
+        self.references: list = []
+
+    def plan(self, obs=None, *, reference=None):
+        self.references.append(None if reference is None else np.array(reference.actions))
+        return _Labeler(10).plan(obs)
+
+
+def test_a_coached_dagger_episode_gives_the_teacher_the_executed_push():
+    from pushwiper.expert import ExpertPlanner
+    from pushwiper.policy.closed_loop import Task, run_episode
+
+    task = Task("k/complex/0", "ketchup", "complex", 7)
+    alone = run_episode(task, ExpertPlanner(seed=7), max_strokes=2)
+    teacher = _RecordingTeacher()
+    mixed = run_episode(task, ExpertPlanner(seed=7), max_strokes=2, labeler=teacher)
+    assert len(teacher.references) == len(alone.actions) == 2
+    for r, a in zip(teacher.references, alone.actions, strict=True):
+        np.testing.assert_array_equal(r, a)  # the planner's push, the one executed
+    assert mixed.final_pixels == alone.final_pixels
+
+
+def test_collect_refuses_coaching_without_a_dagger_rollout(tmp_path):
+    from pushwiper.commands.collect import collect
+
+    with pytest.raises(InvalidInputError, match="coach needs dagger"):
+        collect(tmp_path / "d", tasks=1, progress=False, teacher="lookahead", coach=0.2)
+    with pytest.raises(InvalidInputError, match="coach must be"):
+        collect(tmp_path / "d", tasks=1, progress=False, teacher="lookahead", coach=1.0)
+    assert not (tmp_path / "d").exists()

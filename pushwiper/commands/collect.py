@@ -66,6 +66,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "episodes are keyed dagger/s<seed>/..., so they join an existing dataset (use a "
         "seed block of their own)",
     )
+    parser.add_argument(
+        "--coach",
+        metavar="SLACK",
+        type=_args.float_in(0.0, 0.99),
+        default=0.0,
+        help="with --dagger and --teacher lookahead: label each state with the push "
+        "nearest the rolled-out policy's among those whose line keeps at least 1-SLACK of "
+        "the best line's gain (coaching; the policy's own push is one candidate); "
+        "0: the best line",
+    )
     _args.add_stop_map_argument(parser)
     parser.add_argument("--no_progress", action="store_true", help="no progress bar")
 
@@ -81,7 +91,7 @@ def _episode(args: tuple):
     from pushwiper.policy.closed_loop import run_episode
     from pushwiper.sim import SimConfig
 
-    task, max_strokes, teacher, dagger, policy, q_th_shape = args
+    task, max_strokes, teacher, dagger, policy, q_th_shape, coach = args
     sim_config = SimConfig(q_th_shape=q_th_shape)
     if teacher == "policy_proxy":
         key = ("policy_proxy", policy)
@@ -95,7 +105,9 @@ def _episode(args: tuple):
         from pushwiper.teacher import LookaheadTeacher, TeacherConfig
 
         # no policy samples: the demonstrations must not depend on an earlier checkpoint
-        demonstrator = LookaheadTeacher(config=TeacherConfig(policy_samples=0), seed=task.seed)
+        demonstrator = LookaheadTeacher(
+            config=TeacherConfig(policy_samples=0, coach_slack=coach), seed=task.seed
+        )
     else:
         from pushwiper.expert import ExpertPlanner
 
@@ -176,6 +188,7 @@ def collect(
     dagger=None,
     policy=None,
     q_th_shape: tuple[int, int] | None = (96, 96),
+    coach: float = 0.0,
 ) -> dict:
     """Run a demonstrator (``teacher``: "expert", "lookahead" or "policy_proxy") on the
     protocol tasks and write the dataset; returns totals.  Each is deterministic per task
@@ -187,7 +200,10 @@ def collect(
     ``policy``: the checkpoint whose samples ``teacher="policy_proxy"`` scores (None: the
     shipped one); that demonstrator depends on it, so a dataset it writes is one round of
     self-distillation of that checkpoint.  ``q_th_shape``: where the episodes' stop rule
-    counts (:attr:`pushwiper.sim.SimConfig.q_th_shape`; None = the full mask)."""
+    counts (:attr:`pushwiper.sim.SimConfig.q_th_shape`; None = the full mask).
+    ``coach``: with ``dagger`` and ``teacher="lookahead"``, the teacher's
+    :attr:`~pushwiper.teacher.TeacherConfig.coach_slack` (its label is the good push
+    nearest the rolled-out policy's; 0: the best push)."""
     from pushwiper.errors import InvalidInputError
     from pushwiper.policy.closed_loop import protocol_tasks
     from pushwiper.policy.dataset import DemoWriter
@@ -203,6 +219,10 @@ def collect(
         raise InvalidInputError(
             f"tasks, jobs and max_strokes must be >= 1, got {tasks}, {jobs}, {max_strokes}"
         )
+    if not (isinstance(coach, int | float) and not isinstance(coach, bool) and 0 <= coach < 1):
+        raise InvalidInputError(f"coach must be a number in [0, 1), got {coach!r}")
+    if coach and (dagger is None or teacher != "lookahead"):
+        raise InvalidInputError("coach needs dagger (a checkpoint) and teacher='lookahead'")
     # every argument is checked before the dataset folder is created or touched
     if dagger is not None:
         dagger = _checkpoint_argument(dagger, "dagger")
@@ -224,6 +244,8 @@ def collect(
         "dagger": dagger,
         "policy": policy,
     }
+    if coach:  # recorded only when used: runs recorded before the flag resume as they were
+        settings["coach"] = float(coach)
     run_key = f"{'dagger/' if dagger is not None else ''}s{int(seed)}"
     runs = _check_settings(output_dir, run_key, settings)
     # the expert is deterministic per task: an unfinished episode is dropped and re-collected
@@ -247,7 +269,7 @@ def collect(
         from tqdm import tqdm
 
         bar = tqdm(total=len(todo), desc="collect", unit="task")
-    work = [(t, max_strokes, teacher, dagger, policy, q_th_shape) for t in todo]
+    work = [(t, max_strokes, teacher, dagger, policy, q_th_shape, float(coach)) for t in todo]
     if jobs > 1:
         import multiprocessing as mp
 
@@ -321,6 +343,7 @@ def run(args: argparse.Namespace) -> int:
             dagger=args.dagger,
             policy=args.policy,
             q_th_shape=args.q_th_shape,
+            coach=args.coach,
         )
         log.info("collected", extra={"data": totals})
     print(

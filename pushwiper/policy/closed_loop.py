@@ -155,7 +155,8 @@ def run_episode(
     ``labeler``: a second planner (the look-ahead teacher) asked at every state the
     ``planner`` visits; its push is what ``res.actions`` records, the ``planner``'s is
     what is executed (DAgger: Ross, Gordon and Bagnell, AISTATS 2011).  When the labeler
-    finds nothing to clean, the episode stops there.
+    finds nothing to clean, the episode stops there.  A look-ahead teacher with
+    ``coach_slack > 0`` is given the planner's push as its ``reference`` (coaching).
     """
     import time
 
@@ -172,6 +173,7 @@ def run_episode(
         p_cap=env.T_base_cap.copy(),
         frame=env.frame,
     )
+    coached = isinstance(labeler, LookaheadTeacher) and labeler.config.coach_slack > 0
     q_th = env.config.q_th_px
     stop = "max_strokes"
     pixels = res.initial_pixels
@@ -183,12 +185,19 @@ def run_episode(
         obs = env.observation()
         t0 = time.perf_counter()
         try:
-            label = stroke = planner.plan(obs) if labeler is None else labeler.plan(obs)
+            if labeler is None:
+                label = stroke = planner.plan(obs)
+            elif coached:  # the learner's push first: the teacher coaches toward it
+                stroke = planner.plan(obs)
+                t0 = time.perf_counter()
+                label = labeler.plan(obs, reference=stroke)
+            else:
+                label = labeler.plan(obs)
         except NothingToClean:
             stop = "nothing_to_clean"
             break
         res.plan_seconds.append(time.perf_counter() - t0)
-        if labeler is not None:
+        if labeler is not None and not coached:
             stroke = planner.plan(obs)
         res.masks.append(obs.mask.copy())
         res.actions.append(np.array(label.actions))
