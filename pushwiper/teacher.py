@@ -90,7 +90,9 @@ class TeacherConfig:
             ``reference``, that push is simulated as one more candidate and the teacher
             plays, among the first pushes whose line keeps at least ``1 - coach_slack``
             of the best line's gain (gain = 1 - score), the one nearest the reference
-            (mean distance of the sponge-centre paths).  0: the best line, always.
+            (mean distance of the sponge-centre paths).  A first push the beam did not
+            keep is valued by its one-push state, so the choice is conservative.  0:
+            the best line, always.
     """
 
     width: int = 3
