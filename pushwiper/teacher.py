@@ -201,7 +201,8 @@ class LookaheadTeacher:
         cfg = self.config
         beam = [_Node(root, None, 1.0)]
         best: _Node | None = None
-        lines: dict[int, tuple[Stroke, float]] = {}  # first push -> its line's best score
+        coaching = reference is not None and cfg.coach_slack > 0
+        lines: dict[int, tuple[Stroke, float]] = {}  # coaching: first push -> line's best score
         for level in range(cfg.depth):
             children: list[_Node] = []
             for node in beam:
@@ -216,7 +217,7 @@ class LookaheadTeacher:
                     child.first = node.first or stroke
                     children.append(child)
                     key = id(child.first)
-                    if key not in lines or child.score < lines[key][1]:
+                    if coaching and (key not in lines or child.score < lines[key][1]):
                         lines[key] = (child.first, child.score)
             if not children:
                 break
@@ -235,11 +236,10 @@ class LookaheadTeacher:
                 f"(best score {best.score if best else float('nan'):.3f} of 1)"
             )
         out, score = best.first, best.score
-        if reference is not None and cfg.coach_slack > 0:
+        if coaching:
             out, score = coached_choice(
                 list(lines.values()), best.score, reference, cfg.coach_slack
             )
-            self.stats["coached"] = self.stats.get("coached", 0) + (out is not best.first)
         log.debug("teacher step %d: score %.3f", self.stats["steps"], score)
         return Stroke(
             out.actions,
