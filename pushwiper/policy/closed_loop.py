@@ -185,20 +185,14 @@ def run_episode(
         obs = env.observation()
         t0 = time.perf_counter()
         try:
-            if labeler is None:
-                label = stroke = planner.plan(obs)
-            elif coached:  # the learner's push first: the teacher coaches toward it
-                stroke = planner.plan(obs)
-                t0 = time.perf_counter()
-                label = labeler.plan(obs, reference=stroke)
-            else:
-                label = labeler.plan(obs)
+            label = stroke = planner.plan(obs)
+            if labeler is not None:  # DAgger: the planner's push is executed, the label kept
+                t0 = time.perf_counter()  # plan_seconds counts the labeler alone
+                label = labeler.plan(obs, reference=stroke) if coached else labeler.plan(obs)
         except NothingToClean:
             stop = "nothing_to_clean"
             break
         res.plan_seconds.append(time.perf_counter() - t0)
-        if labeler is not None and not coached:
-            stroke = planner.plan(obs)
         res.masks.append(obs.mask.copy())
         res.actions.append(np.array(label.actions))
         if on_stroke is not None:
