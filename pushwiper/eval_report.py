@@ -18,8 +18,11 @@ from pushwiper.stop_rule import SOLID_CLOSE_PX, describe
 
 
 def _fmt(s: dict | None) -> str:
+    """``mean ± std`` of a cell; one trial has no spread, so it prints ``mean (n=1)``."""
     if not s or s.get("mean") is None:
         return "-"
+    if s.get("n") == 1:
+        return f"{s['mean']:.2f} (n=1)"
     return f"{s['mean']:.2f} ± {s['std']:.2f}"
 
 

@@ -26,6 +26,11 @@ STROKE_FORMAT = 1
 #: Lever arm [m] the recorders pass to :func:`resample_polyline` to count a rotation in
 #: place as path length: half the sponge length (the end of its long side per radian).
 ROTATION_ARM_M = SPONGE_LENGTH_M / 2.0
+#: A broadside yaw step within this of a half turn [rad] is taken as none by
+#: :func:`resample_polyline`: the travel reversed between two actions, and the sponge's
+#: face is the same after a half turn.  Wider than ASPI's refusal band (1e-6 rad), so a
+#: folded stroke always passes it.
+HALF_TURN_FOLD_RAD = 1e-3
 
 
 @dataclass(frozen=True)
@@ -226,7 +231,11 @@ def resample_polyline(
         yaws: (M,) sponge yaw [rad] at each point; unwrapped before interpolation so a
             turn through +-pi is interpolated the short way.  None: each action's yaw is
             set broadside to the local direction of travel (push along the sponge's short
-            axis), ``yaw = atan2(dy, dx) - pi/2``.
+            axis), ``yaw = atan2(dy, dx) - pi/2``; where the travel reverses between two
+            actions (a yaw step within :data:`HALF_TURN_FOLD_RAD` of pi, e.g. a sweep that
+            goes out and back along one line) the later actions keep the earlier face
+            instead (yaw - pi: the same footprint), since a half turn has no shortest
+            direction and ASPI refuses it.
         n: number of actions (default 16).
         bounds_m: ``(x_min, x_max, y_min, y_max)`` [m] every action must lie in, or None.
         rotation_arm_m: lever arm [m] that counts a yaw change as path length (needs
@@ -254,6 +263,10 @@ def resample_polyline(
     if yaws is None:
         d = np.gradient(out, axis=0)
         yaw = np.arctan2(d[:, 1], d[:, 0]) - np.pi / 2.0
+        for i in range(1, yaw.size):  # a reversal of travel is no turn of the face
+            step = (yaw[i] - yaw[i - 1] + np.pi) % (2.0 * np.pi) - np.pi
+            if np.pi - abs(step) < HALF_TURN_FOLD_RAD:
+                yaw[i:] -= np.copysign(np.pi, step)
     else:
         y = as_array(yaws, "yaws", shape=(keep.size,))[keep]
         yaw = np.interp(targets, s, np.unwrap(y))

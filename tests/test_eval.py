@@ -286,6 +286,7 @@ def test_summary_statistics_and_markdown_labels_paper_numbers():
     assert s["fc/overall/avg"]["cs"]["n"] == 3
     md = markdown_tables({"main": s}, EvalConfig())
     assert "85.00 ± 7.07" in md
+    assert "70.00 (n=1)" in md and "70.00 ± 0.00" not in md  # one trial: no spread shown
     mean, std = TABLE_I_MAIN[("push_wiper", "ketchup", "simple")]
     assert "(*paper, real robot*)" in md and f"{mean:.2f} ± {std:.2f}" in md
     assert PAPER["main"] is TABLE_I_MAIN

@@ -373,3 +373,38 @@ def test_synth_command_writes_plan_png(tmp_path, capsys):
     img = cv2.imread(str(out))
     assert img.shape == (480, 640, 3)
     assert main(["synth", str(tmp_path / "missing.png"), "--output", str(out)]) == 2
+
+
+# -- reversals: a half turn of the broadside yaw is no turn of the face --------------------
+def test_a_reversal_of_travel_keeps_the_face_and_passes_aspi():
+    """Out along a line and back: the travel direction turns by pi between two actions.
+    The sponge's face is the same after a half turn, so the actions keep one yaw (before
+    the fold the step was exactly pi, which has no shortest direction: ASPI refused it)."""
+    from pushwiper.aspi import interpolate
+    from pushwiper.frames import default_capture_pose
+    from pushwiper.stroke import resample_polyline
+
+    stroke = resample_polyline(np.array([[-0.1, 0.02], [0.1, 0.02], [-0.05, 0.02]]), n=16)
+    np.testing.assert_allclose(stroke.yaws, -math.pi / 2, atol=1e-12)
+    interpolate(stroke.actions, default_capture_pose())  # raises on a half-turn step
+
+
+@given(_blob_masks())
+def test_no_sweep_turns_the_sponge_by_a_half_turn_between_actions(mask):
+    stroke = synthesise_sweep(mask, FRAME)
+    step = np.diff(stroke.yaws)
+    step = (step + math.pi) % (2 * math.pi) - math.pi
+    assert np.all(math.pi - np.abs(step) >= 1e-3)
+
+
+def test_po_synth_drives_a_proxy_episode_whose_masks_made_a_half_turn(tmp_path, capsys):
+    """The masks of this episode (ketchup, complex, seed 3) once gave a sweep that went out
+    and back along the margin, and `pushwiper demo --planner po_synth` stopped on ASPI's
+    half-turn refusal at the second stroke."""
+    from pushwiper.cli import main
+
+    argv = ["demo", "--planner", "po_synth", "--material", "ketchup", "--layout", "complex"]
+    argv += ["--seed", "3", "--max_strokes", "3", "--no_post", "--video", "none"]
+    assert main([*argv, "--output_dir", str(tmp_path)]) == 0
+    (run,) = tmp_path.glob("run_*")
+    assert len(list((run / "strokes").glob("*.json"))) == 3
