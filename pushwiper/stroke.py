@@ -26,9 +26,9 @@ STROKE_FORMAT = 1
 #: Lever arm [m] the recorders pass to :func:`resample_polyline` to count a rotation in
 #: place as path length: half the sponge length (the end of its long side per radian).
 ROTATION_ARM_M = SPONGE_LENGTH_M / 2.0
-#: A broadside yaw step within this of a half turn [rad] is taken as none by
-#: :func:`resample_polyline`: the travel reversed between two actions, and the sponge's
-#: face is the same after a half turn.  Wider than ASPI's refusal band (1e-6 rad), so a
+#: A yaw step within this of a half turn [rad] is taken as none by
+#: :func:`fold_half_turns` (:func:`resample_polyline`'s broadside yaws, the Gymnasium
+#: env's actions): the sponge's face is the same after a half turn.  Wider than ASPI's refusal band (1e-6 rad), so a
 #: folded stroke always passes it.
 HALF_TURN_FOLD_RAD = 1e-3
 
@@ -207,6 +207,25 @@ class Stroke:
         return cls.from_dict(d)
 
 
+def fold_half_turns(yaws: np.ndarray) -> np.ndarray:
+    """Yaws [rad] of consecutive actions with every step of a half turn taken as none.
+
+    A step within :data:`HALF_TURN_FOLD_RAD` of +-pi (after wrapping to [-pi, pi)) has no
+    shortest direction, and ASPI refuses it; the sponge's face is the same after a half
+    turn, so the later yaws are shifted by an odd multiple of pi instead, leaving the
+    step's rest from a half turn (the same footprints, no turn).
+    Every other step is kept.  Returns a new (n,) float array.
+    """
+    yaw = np.array(as_array(yaws, "yaws", shape=(None,)), dtype=float)
+    for i in range(1, yaw.size):
+        raw = yaw[i] - yaw[i - 1]
+        step = (raw + np.pi) % (2.0 * np.pi) - np.pi
+        if np.pi - abs(step) < HALF_TURN_FOLD_RAD:
+            # the step becomes the near-zero rest: an odd multiple of pi is added
+            yaw[i:] += step - np.copysign(np.pi, step) - raw
+    return yaw
+
+
 def resample_polyline(
     points_m: np.ndarray,
     yaws: np.ndarray | None = None,
@@ -234,8 +253,8 @@ def resample_polyline(
             axis), ``yaw = atan2(dy, dx) - pi/2``; where the travel reverses between two
             actions (a yaw step within :data:`HALF_TURN_FOLD_RAD` of pi, e.g. a sweep that
             goes out and back along one line) the later actions keep the earlier face
-            instead (yaw - pi: the same footprint), since a half turn has no shortest
-            direction and ASPI refuses it.
+            instead (:func:`fold_half_turns`: the same footprint), since a half turn has
+            no shortest direction and ASPI refuses it.
         n: number of actions (default 16).
         bounds_m: ``(x_min, x_max, y_min, y_max)`` [m] every action must lie in, or None.
         rotation_arm_m: lever arm [m] that counts a yaw change as path length (needs
@@ -262,11 +281,7 @@ def resample_polyline(
     out = np.column_stack((np.interp(targets, s, pts[:, 0]), np.interp(targets, s, pts[:, 1])))
     if yaws is None:
         d = np.gradient(out, axis=0)
-        yaw = np.arctan2(d[:, 1], d[:, 0]) - np.pi / 2.0
-        for i in range(1, yaw.size):  # a reversal of travel is no turn of the face
-            step = (yaw[i] - yaw[i - 1] + np.pi) % (2.0 * np.pi) - np.pi
-            if np.pi - abs(step) < HALF_TURN_FOLD_RAD:
-                yaw[i:] -= np.copysign(np.pi, step)
+        yaw = fold_half_turns(np.arctan2(d[:, 1], d[:, 0]) - np.pi / 2.0)
     else:
         y = as_array(yaws, "yaws", shape=(keep.size,))[keep]
         yaw = np.interp(targets, s, np.unwrap(y))

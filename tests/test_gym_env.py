@@ -93,6 +93,39 @@ def test_metric_units_and_a_refused_stroke():
     np.testing.assert_allclose(round_trip, a, atol=1e-6)
 
 
+def test_a_half_turn_between_actions_of_the_box_is_a_push_without_a_turn():
+    """dtheta 0 then pi (u 0 then 1, a saturated policy's output) is inside the Box but
+    has no shortest direction; the env takes the step as none (same footprint) and
+    pushes, where ASPI alone refuses the stroke."""
+    from pushwiper.aspi import interpolate
+
+    env = StainGymEnv()
+    env.reset(seed=3)
+    u = np.zeros((16, 3), np.float32)
+    u[:, 0] = np.linspace(-0.6, 0.6, 16)
+    u[8:, 2] = 1.0
+    with pytest.raises(InvalidInputError, match="half turn"):
+        interpolate(env.to_metric(u), env.sim.T_base_cap)
+    _obs, _reward, _terminated, _truncated, info = env.step(u)
+    assert "refused" not in info and info["execution"]["steps"] > 0
+    end = info["execution"]["end_pose"]
+    assert math.isclose(math.cos(end[2]), 1.0, abs_tol=1e-9)  # yaw 0 (pi - pi), no turn
+    env.close()
+
+
+def test_fold_half_turns_keeps_other_steps_and_footprints():
+    from pushwiper.stroke import fold_half_turns
+
+    yaw = np.array([0.0, math.pi, math.pi + 0.5, -0.3, -0.3 + math.pi - 2e-3, 2.0])
+    out = fold_half_turns(yaw)
+    np.testing.assert_allclose(np.cos(2 * (out - yaw)), 1.0, atol=1e-12)  # mod pi equal
+    step = np.diff(out)
+    np.testing.assert_allclose(
+        step, [0.0, 0.5, -0.8 - math.pi, math.pi - 2e-3, 2.3 - math.pi + 2e-3]
+    )
+    assert fold_half_turns(yaw[:1]).tolist() == [0.0]
+
+
 def test_bad_arguments_name_themselves():
     with pytest.raises(InvalidInputError, match="render_mode"):
         StainGymEnv(render_mode="human")

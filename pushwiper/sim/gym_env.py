@@ -15,7 +15,11 @@ unchanged): one Gymnasium step = one whole segmented push.
 **Action** ``Box(-1, 1, (16, 3), float32)``: the stroke's 16 actions
 ``(x, y, dtheta)`` in the capture frame, normalised: ``x = x_min + (u + 1) / 2 *
 (x_max - x_min)`` over the work area ``SimConfig.frame.bounds_m`` [m] (likewise y) and
-``dtheta = pi * u`` [rad]; values outside [-1, 1] are clipped.  With
+``dtheta = pi * u`` [rad]; values outside [-1, 1] are clipped.  A yaw step of a
+half turn between consecutive actions (within 1e-3 rad of pi, e.g. ``u`` 0 then 1)
+has no shortest direction; it is taken as none (the sponge's face is the same after a
+half turn, :func:`pushwiper.stroke.fold_half_turns`), so every action of the Box is a
+push.  With
 ``action_units="metric"`` the Box is ``[x_min, x_max] x [y_min, y_max] x [-pi, pi]``
 in metres and radians directly.  The sponge centre is pressed along the ASPI
 interpolation of the 16 actions (see :meth:`pushwiper.planar.PlanarPath.from_stroke`).
@@ -50,7 +54,7 @@ from gymnasium import spaces
 from pushwiper.errors import InvalidInputError, TrajectoryRefused
 from pushwiper.sim.config import SimConfig
 from pushwiper.sim.env import StainEnv
-from pushwiper.stroke import N_ACTIONS, Stroke
+from pushwiper.stroke import N_ACTIONS, Stroke, fold_half_turns
 
 #: Registered ids -> reset defaults (``pushwiper/StainEnv-v0`` and per-material/layout variants).
 ENV_IDS: dict[str, dict[str, str]] = {"pushwiper/StainEnv-v0": {}}
@@ -214,6 +218,9 @@ class StainGymEnv(gym.Env):
         if self.sim.world is None:
             raise InvalidInputError("call reset() before step()")
         actions_m = self.to_metric(action)
+        # every action of the Box is a push: a half-turn yaw step (e.g. dtheta 0 then pi,
+        # a saturated policy's output) has no shortest direction; the face is the same
+        actions_m[:, 2] = fold_half_turns(actions_m[:, 2])
         try:
             stroke = Stroke(actions_m, self.sim.frame.bounds_m, {"planner": "gymnasium"})
             obs, reward, terminated, truncated, info = self.sim.step(stroke)
