@@ -17,6 +17,7 @@ and its face reaches the border of the work area (``inset_m`` inside it) everywh
 
 from __future__ import annotations
 
+import inspect
 import itertools
 import math
 
@@ -163,9 +164,24 @@ class FullCoverPlanner:
 
     name = "full_cover"
 
-    def __init__(self, sweep: str = "boustrophedon", **kwargs: float) -> None:
+    def __init__(
+        self, sweep: str = "boustrophedon", seed: int | None = None, **kwargs: float
+    ) -> None:
+        """``sweep``: one of :data:`SWEEPS`; ``kwargs``: that function's keyword
+        arguments (e.g. ``overlap_m``), checked here (names, and values on the default
+        frame), before any plan.  Deterministic:
+        ``seed`` is accepted for the planner-registry signature
+        (``make_planner(name, seed=...)``) and unused."""
         if sweep not in SWEEPS:
             raise InvalidInputError(f"sweep must be one of {SWEEPS}, got {sweep!r}")
+        fn = boustrophedon if sweep == "boustrophedon" else arched
+        allowed = [k for k in inspect.signature(fn).parameters if k != "frame"]
+        unknown = sorted(set(kwargs) - set(allowed))
+        if unknown:
+            raise InvalidInputError(
+                f"FullCoverPlanner({sweep!r}) takes {', '.join(allowed)}; got {', '.join(unknown)}"
+            )
+        fn(None, **kwargs)  # the values too: a bad one is refused now, by name
         self.sweep = sweep
         self.kwargs = kwargs
         self._cache: dict[tuple, Stroke] = {}

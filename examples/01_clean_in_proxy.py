@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import time
-from pathlib import Path
 
 
 def main() -> None:
@@ -34,15 +33,22 @@ def main() -> None:
 
     from pushwiper.planning import make_planner
     from pushwiper.registry import make_executor
-    from pushwiper.run_report import layout_label, load_run, summary_text, write_pictures
+    from pushwiper.run_report import (
+        layout_label,
+        load_run,
+        new_run_dir,
+        summary_text,
+        write_pictures,
+    )
     from pushwiper.runner import clean
     from pushwiper.sim import get_material
     from pushwiper.stop_rule import clean_kwargs
 
     # a mask PNG names the run by its stem (never folders nested inside the name)
     label = layout_label(args.layout)
-    run_dir = (
-        Path(args.output_dir) / f"{args.material}_{label}_{args.seed}_{time.strftime('%H%M%S')}"
+    run_dir = new_run_dir(
+        args.output_dir,
+        f"{args.planner}_{args.material}_{label}_{args.seed}_{time.strftime('%H%M%S')}",
     )
     executor = make_executor("sim", seed=args.seed, layout=args.layout, material=args.material)
     rigid = get_material(args.material).rigid

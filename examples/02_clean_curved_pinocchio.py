@@ -113,7 +113,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--surface", default="convex", choices=("convex", "concave"))
     ap.add_argument("--radius_m", type=float, default=0.5)
-    ap.add_argument("--planner", default="policy", help="policy | expert | po | fc")
+    ap.add_argument(
+        "--planner",
+        default="policy",
+        help="a registered planner (pushwiper planners): policy | policy_guard | "
+        "policy_proxy | expert | po | po_synth | fc",
+    )
     ap.add_argument("--layout", default="complex")
     ap.add_argument("--material", default="ketchup")
     ap.add_argument("--seed", type=int, default=0)
@@ -125,11 +130,12 @@ def main() -> None:
     from pushwiper.frames import CaptureFrame
     from pushwiper.planning import make_planner
     from pushwiper.registry import load_executor
+    from pushwiper.run_report import new_run_dir
     from pushwiper.runner import clean
 
-    out = (
-        Path(args.output_dir)
-        / f"{args.surface}_{args.material}_{args.seed}_{time.strftime('%H%M%S')}"
+    stamp = time.strftime("%H%M%S")
+    out = new_run_dir(
+        args.output_dir, f"{args.surface}_{args.planner}_{args.material}_{args.seed}_{stamp}"
     )
     factory = load_executor("pinocchio")
     T_cap = factory.default_capture_pose()  # the simulated cell's camera pose
@@ -143,7 +149,10 @@ def main() -> None:
         T_base_cap=T_cap,
     )
     initial_chart_mask = executor.env.mask().copy()
-    planner = make_planner(args.planner, seed=args.seed)
+    kwargs = {"seed": args.seed}
+    if args.planner in ("policy_guard", "policy_proxy"):  # they rebuild a proxy of the stain
+        kwargs["material"] = args.material
+    planner = make_planner(args.planner, **kwargs)
     t0 = time.perf_counter()
     result = clean(
         executor, planner, max_strokes=args.max_strokes, post_process=False, run_dir=out / "run"
@@ -154,6 +163,8 @@ def main() -> None:
         f"surface      {args.surface} cylinder, R = {args.radius_m} m; {args.material}, {args.layout} layout"
     )
     print(f"strokes      {result.n_strokes} ({result.stop_reason})")
+    for reason in result.refusals:  # refused before anything moved, then replanned
+        print(f"refused      {reason}")
     print(f"stain px     {result.stain_pixels[0]} -> {result.stain_pixels[-1]} (camera view)")
     print(f"CS           {result.cs_before_post:.2f}")
     print(f"|F - 20 N|   {stats['force_rms_n']:.3f} N rms after contact settles")
@@ -161,11 +172,14 @@ def main() -> None:
         f"alignment    {stats['alignment_mean_deg']:.4f} deg mean, {stats['alignment_max_deg']:.4f} deg max (tool z vs -n)"
     )
     print(f"time         {result.sim_time_s:.1f} s simulated in {wall:.1f} s wall")
-    plot_force(result.reports, executor.controller_config.force_setpoint_n, out / "force.png")
-    plot_tool_path(executor, result, initial_chart_mask, out / "tool_path.png")
-    print(
-        f"wrote        {out / 'force.png'}\nwrote        {out / 'tool_path.png'}\nrun folder   {out / 'run'}"
-    )
+    if result.reports:
+        setpoint = executor.controller_config.force_setpoint_n
+        plot_force(result.reports, setpoint, out / "force.png")
+        plot_tool_path(executor, result, initial_chart_mask, out / "tool_path.png")
+        print(f"wrote        {out / 'force.png'}\nwrote        {out / 'tool_path.png'}")
+    else:
+        print("plots        none: no stroke was executed")
+    print(f"run folder   {out / 'run'}")
 
 
 if __name__ == "__main__":

@@ -57,6 +57,18 @@ def layout_label(layout: str | Path) -> str:
     return safe or "layout"
 
 
+def new_run_dir(parent: str | Path, name: str) -> Path:
+    """``parent / name``, or ``name-2``, ``name-3`` ... when a folder of that name
+    exists already (two runs started in the same second share a time stamp): earlier
+    runs are never overwritten and a new one never refused for its name."""
+    parent = Path(parent)
+    path, k = parent / name, 1
+    while path.exists():
+        k += 1
+        path = parent / f"{name}-{k}"
+    return path
+
+
 def step_name(index: int) -> str:
     """File stem of step ``index``: ``step_000`` is the initial observation."""
     return f"step_{index:03d}"
@@ -328,6 +340,7 @@ __all__ = [
     "cs_series",
     "load_run",
     "mask_strip",
+    "new_run_dir",
     "step_name",
     "summary_text",
     "write_pictures",

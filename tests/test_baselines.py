@@ -115,3 +115,22 @@ def test_po_checkpoint_plans_global_sweeps():
     po_len, pw_len, synth_len = map(np.mean, (po_len, pw_len, synth_len))
     assert po_len > 1.5 * pw_len, (po_len, pw_len)
     assert 0.5 * synth_len < po_len < 1.5 * synth_len, (po_len, synth_len)
+
+
+def test_every_registered_planner_takes_the_registry_seed():
+    """``make_planner(name, seed=...)`` (the examples' and eval's call) builds every
+    built-in planner; FC once took ``seed`` as a sweep argument and failed at the first
+    plan.  FC checks its sweep arguments when it is built."""
+    from pushwiper.baselines.full_cover import FullCoverPlanner
+    from pushwiper.errors import InvalidInputError
+    from pushwiper.planning import make_planner, planner_names
+
+    for name in planner_names():
+        kwargs = {"material": "ketchup"} if name in ("policy_guard", "policy_proxy") else {}
+        assert make_planner(name, seed=3, **kwargs) is not None, name
+    fc = make_planner("fc", seed=3)
+    assert fc.plan(_obs(np.ones((480, 640), bool))).actions.shape[1] == 3
+    with pytest.raises(InvalidInputError, match="takes sponge, overlap_m"):
+        FullCoverPlanner(overlap=0.01)
+    with pytest.raises(InvalidInputError, match="spacing_m"):
+        FullCoverPlanner(spacing_m=-1.0)

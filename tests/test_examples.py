@@ -222,4 +222,27 @@ def test_example_01_names_the_run_after_a_layout_png_stem(tmp_path: Path) -> Non
     args = ["--layout", str(png), "--planner", "expert", "--max_strokes", "1", "--no_post"]
     run_example("01_clean_in_proxy.py", *args, "--output_dir", "runs", cwd=tmp_path)
     (run,) = (tmp_path / "runs").iterdir()
-    assert run.name.startswith("ketchup_my_mask_0_") and (run / "run.json").is_file()
+    assert run.name.startswith("expert_ketchup_my_mask_0_") and (run / "run.json").is_file()
+
+
+def test_examples_take_the_fc_planner_they_offer(tmp_path: Path) -> None:
+    """``--planner fc`` (offered by both examples' --help) once raised a TypeError: the
+    registry passed ``seed`` on to the sweep function at the first plan."""
+    need("pymunk", "torch", "pinocchio", "matplotlib")
+    args = ["--planner", "fc", "--max_strokes", "1", "--output_dir", "runs"]
+    out = run_example("01_clean_in_proxy.py", *args, "--no_post", cwd=tmp_path)
+    assert re.search(r"^strokes\s+1\b", out, re.M), out
+    out = run_example("02_clean_curved_pinocchio.py", *args, cwd=tmp_path)
+    assert re.search(r"^strokes\s+1 ", out, re.M), out
+
+
+def test_example_02_reports_a_refused_planner_instead_of_crashing(tmp_path: Path) -> None:
+    """PO's synthesised sweeps turn the wrist past its joint range on the cylinder: every
+    stroke is refused before anything moves; the example says why and plots nothing
+    (it used to fail in the tool-path plot on an empty list of reports)."""
+    need("pymunk", "pinocchio", "matplotlib")
+    args = ["--planner", "po_synth", "--seed", "1", "--max_strokes", "1"]
+    out = run_example("02_clean_curved_pinocchio.py", *args, "--output_dir", "runs", cwd=tmp_path)
+    assert re.search(r"^strokes\s+0 \(refused\)", out, re.M), out
+    assert re.search(r"^refused\s+trajectory refused \(joint_", out, re.M), out
+    assert "plots        none: no stroke was executed" in out

@@ -79,7 +79,13 @@ def run(args: argparse.Namespace) -> int:
     from pushwiper.errors import InvalidInputError
     from pushwiper.eval_cases import CHECKPOINT_PLANNERS
     from pushwiper.registry import make_executor
-    from pushwiper.run_report import layout_label, load_run, summary_text, write_pictures
+    from pushwiper.run_report import (
+        layout_label,
+        load_run,
+        new_run_dir,
+        summary_text,
+        write_pictures,
+    )
     from pushwiper.runner import clean
     from pushwiper.sim.render import annotate, recording_sink
     from pushwiper.sim.video import VideoWriter
@@ -96,7 +102,8 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.output_dir)
     # a layout PNG path names the run by its stem: no folders nested inside the name
     label = layout_label(args.layout)
-    run_dir = out / f"run_{args.material}_{label}_{args.seed}_{time.strftime('%Y%m%d-%H%M%S')}"
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    run_dir = new_run_dir(out, f"run_{args.material}_{label}_{args.seed}_{stamp}")
     executor = make_executor("sim", seed=args.seed, layout=args.layout, material=args.material)
     planner = make_sim_planner(args.planner, executor.env, args.seed, **kwargs)
 
