@@ -375,6 +375,23 @@ def test_synth_command_writes_plan_png(tmp_path, capsys):
     assert main(["synth", str(tmp_path / "missing.png"), "--output", str(out)]) == 2
 
 
+def test_synth_interactive_refuses_where_no_window_can_open(tmp_path, capsys, monkeypatch):
+    """Headless, the window is invisible and the loop waits for ever: refused, by name."""
+    from pushwiper.cli import main
+    from pushwiper.commands.synth import headless_reason
+
+    src = tmp_path / "mask.png"
+    cv2.imwrite(str(src), _rect(_mask(), 200, 150, 450, 330).astype(np.uint8) * 255)
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    assert main(["synth", str(src), "--interactive", "--strokes", str(tmp_path / "s.json")]) == 2
+    assert "SDL_VIDEODRIVER=dummy shows no window" in capsys.readouterr().err
+    assert not (tmp_path / "s.json").exists()
+    assert headless_reason({}, "linux") == "no DISPLAY or WAYLAND_DISPLAY is set"
+    assert headless_reason({"DISPLAY": ":0"}, "linux") is None
+    assert headless_reason({"SDL_VIDEODRIVER": "x11"}, "linux") is None
+    assert headless_reason({}, "darwin") is None
+
+
 # -- reversals: a half turn of the broadside yaw is no turn of the face --------------------
 def test_a_reversal_of_travel_keeps_the_face_and_passes_aspi():
     """Out along a line and back: the travel direction turns by pi between two actions.

@@ -41,6 +41,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def headless_reason(environ=None, platform: str | None = None) -> str | None:
+    """Why no window can be shown here, or None: ``SDL_VIDEODRIVER`` names a driver
+    without a window (``dummy``, ``offscreen``), or Linux has no ``DISPLAY`` /
+    ``WAYLAND_DISPLAY`` and no driver is named."""
+    import os
+    import sys
+
+    environ = os.environ if environ is None else environ
+    platform = sys.platform if platform is None else platform
+    driver = environ.get("SDL_VIDEODRIVER", "")
+    if driver in ("dummy", "offscreen"):
+        return f"SDL_VIDEODRIVER={driver} shows no window"
+    if (
+        platform.startswith("linux")
+        and not driver
+        and not (environ.get("DISPLAY") or environ.get("WAYLAND_DISPLAY"))
+    ):
+        return "no DISPLAY or WAYLAND_DISPLAY is set"
+    return None
+
+
 def run(args: argparse.Namespace) -> int:
     import json
     from pathlib import Path
@@ -64,6 +85,12 @@ def run(args: argparse.Namespace) -> int:
     mask = img > 127
     frame = CaptureFrame.orthographic(mask.shape, tuple(args.work_area))
     if args.interactive:
+        reason = headless_reason()
+        if reason is not None:  # the window would be invisible and wait for ever
+            raise InvalidInputError(
+                f"--interactive opens a window to label strokes with the mouse, but {reason}; "
+                "run it on a desktop session (or drop --interactive for the PO sweep)"
+            )
         strokes = label_interactively(mask, frame, scale=args.scale)
         atomic_write_json(
             args.strokes, {"frame": frame.to_dict(), "strokes": [s.to_dict() for s in strokes]}
