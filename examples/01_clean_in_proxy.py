@@ -21,7 +21,8 @@ def main() -> None:
     ap.add_argument(
         "--planner",
         default="policy",
-        help="policy | policy_guard | policy_proxy | expert | po | fc",
+        help="a registered planner (pushwiper planners): policy | policy_guard | "
+        "policy_proxy | teacher | expert | po | po_synth | fc",
     )
     ap.add_argument("--layout", default="simple", help="simple | complex | solid | a mask PNG")
     ap.add_argument("--material", default="ketchup")
