@@ -599,11 +599,13 @@ class HybridController:
         if not np.all(np.isfinite(T)):
             return self._fault("nan_input", "NaN or inf in the measured pose")
         R = T[:3, :3]
-        err = float(np.abs(R.T @ R - np.eye(3)).max())
+        with np.errstate(over="ignore", invalid="ignore"):  # a huge R reports inf, quietly
+            err = float(np.abs(R.T @ R - np.eye(3)).max())
+            det = float(np.linalg.det(R))
         return self._fault(
             "bad_input",
             f"T_base_tcp is not a rigid transform (|R^T R - I| = {err:.3g}, "
-            f"det R = {float(np.linalg.det(R)):.3g}, last row {T[3].tolist()})",
+            f"det R = {det:.3g}, last row {T[3].tolist()})",
         )
 
     # -- internals ------------------------------------------------------------------------
