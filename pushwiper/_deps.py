@@ -40,6 +40,34 @@ def is_available(module: str) -> bool:
         return False
 
 
+def install_hint(module: str, extra: str | None = None) -> str:
+    """The pip command that installs the optional ``module`` (its pushwiper extra)."""
+    dist, default_extra = OPTIONAL.get(module, (module, None))
+    extra = extra or default_extra
+    return (
+        f"pip install 'pushwiper[{extra}]' -c constraints.txt" if extra else f"pip install {dist}"
+    )
+
+
+def missing_optional(exc: BaseException) -> str | None:
+    """For an error whose cause is that one of :data:`OPTIONAL` is not installed (a
+    ``ModuleNotFoundError`` for it, raised by a plain ``import`` or chained by
+    :func:`require`), the one-line message naming the install command; None for any
+    other error (a module that is missing but not optional, or installed and broken,
+    is not a missing extra)."""
+    seen = 0
+    while exc is not None and seen < 8:  # the ImportError and the causes it chains
+        if isinstance(exc, ModuleNotFoundError) and exc.name:  # absent, not broken
+            top = exc.name.split(".")[0]
+            if top in OPTIONAL:
+                return (
+                    f"{top!r} is needed for this feature but is not installed; "
+                    f"install it with: {install_hint(top)}"
+                )
+        exc, seen = exc.__cause__, seen + 1
+    return None
+
+
 def require(module: str, extra: str | None = None) -> ModuleType:
     """Import ``module`` or raise ``ImportError`` naming the install command.
 
@@ -50,13 +78,8 @@ def require(module: str, extra: str | None = None) -> ModuleType:
     try:
         return importlib.import_module(module)
     except ImportError as exc:
-        dist, default_extra = OPTIONAL.get(module, (module, None))
-        extra = extra or default_extra
-        hint = (
-            f"pip install 'pushwiper[{extra}]' -c constraints.txt"
-            if extra
-            else f"pip install {dist}"
-        )
         raise ImportError(
-            f"{module!r} is needed for this feature but is not installed; install it with: {hint}"
+            f"{module!r} is needed for this feature but is not installed; "
+            f"install it with: {install_hint(module, extra)}",
+            name=module,
         ) from exc

@@ -130,7 +130,8 @@ def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit status.
 
     0 success; 2 a usage error or an expected failure (bad input, unreadable or
-    unwritable files, corrupt data: one line on stderr); 130 Ctrl-C; 1 an unexpected
+    unwritable files, corrupt data, an optional extra not installed: one line on stderr,
+    naming the install command for the extra); 130 Ctrl-C; 1 an unexpected
     error (one line naming ``--debug``, which re-raises it with its traceback).
     """
     parser = build_parser()
@@ -152,6 +153,12 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as exc:
         if args.debug:
             raise
+        from pushwiper._deps import missing_optional
+
+        missing = missing_optional(exc)  # an extra not installed: the user's to fix
+        if missing is not None:
+            print(f"{prog}: error: {missing}", file=sys.stderr)
+            return 2
         if expected_error(exc):
             print(f"{prog}: error: {_describe(exc)}", file=sys.stderr)
             return 2

@@ -171,6 +171,63 @@ def test_require_names_the_extra(monkeypatch) -> None:
         _deps.require("pushwiper_unlisted_dep")
 
 
+def test_missing_optional_names_the_extra_only_for_an_absent_optional_module(monkeypatch):
+    monkeypatch.setitem(_deps.OPTIONAL, "pushwiper_fake_dep", ("fake-dist", "sim"))
+    absent = ModuleNotFoundError("No module named 'pushwiper_fake_dep.sub'")
+    absent.name = "pushwiper_fake_dep.sub"
+    msg = _deps.missing_optional(absent)
+    assert msg is not None and "'pushwiper_fake_dep' is needed" in msg and "pushwiper[sim]" in msg
+    with pytest.raises(ImportError) as exc:  # require's error chains the absent module
+        _deps.require("pushwiper_fake_dep")
+    assert _deps.missing_optional(exc.value) == _deps.missing_optional(exc.value.__cause__)
+    other = ModuleNotFoundError("No module named 'pushwiper_typo'")
+    other.name = "pushwiper_typo"
+    assert _deps.missing_optional(other) is None  # not an extra: a bug
+    broken = ImportError("DLL load failed", name="pushwiper_fake_dep")
+    assert _deps.missing_optional(broken) is None  # installed and broken, not absent
+    assert _deps.missing_optional(ValueError("x")) is None
+
+
+@pytest.mark.parametrize(
+    ("module", "code", "extra"),
+    [
+        ("pymunk", "from pushwiper.cli import main; raise SystemExit(main(['demo']))", "sim"),
+        (
+            "torch",
+            "from pushwiper.cli import main; raise SystemExit(main(['eval', '--quick']))",
+            "policy",
+        ),
+        (
+            "torch",
+            "import numpy as np; from pushwiper import plan_stroke; plan_stroke(np.ones((9, 9), bool))",
+            "policy",
+        ),
+    ],
+)
+def test_a_missing_extra_is_named_with_its_install_command(module, code, extra, tmp_path):
+    """On a core install (``pip install .``) a command or ``plan_stroke`` that needs an
+    extra says which one and how to install it; the CLI exits 2 with one line (it said
+    "internal error ... please report it")."""
+    import subprocess
+    import sys
+
+    blocked = f"import sys; sys.modules[{module!r}] = None; " + code  # import fails: absent
+    proc = subprocess.run(
+        [sys.executable, "-c", blocked],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
+        env={"SDL_VIDEODRIVER": "dummy", "SDL_AUDIODRIVER": "dummy", "PATH": "/usr/bin:/bin"},
+    )
+    want = f"install it with: pip install 'pushwiper[{extra}]' -c constraints.txt"
+    assert want in proc.stderr, proc.stderr
+    if "main(" in code:
+        last = proc.stderr.strip().splitlines()[-1]  # after a progress bar, if one began
+        assert proc.returncode == 2 and last.startswith("pushwiper ") and want in last
+        assert "internal error" not in proc.stderr and "Traceback" not in proc.stderr
+
+
 def test_every_listed_optional_dependency_has_an_extra() -> None:
     for module, (dist, extra) in _deps.OPTIONAL.items():
         assert module and dist and extra

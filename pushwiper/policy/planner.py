@@ -106,8 +106,9 @@ class Planner:
         if not isinstance(jit, bool):
             raise InvalidInputError(f"jit must be a bool, got {jit!r}")
         seed_value(seed)
-        import torch
+        from pushwiper._deps import require
 
+        torch = require("torch", extra="policy")  # an ImportError naming the extra
         from pushwiper.policy.checkpoint import load_checkpoint
         from pushwiper.policy.ddim import DDIM
 

@@ -159,7 +159,9 @@ def train(
     A fresh run (``resume=False``) into an ``output_dir`` that already holds one raises
     :class:`InvalidInputError` unless ``overwrite=True``.
     """
-    import torch
+    from pushwiper._deps import require
+
+    torch = require("torch", extra="policy")  # an ImportError naming the extra
 
     bar = None  # the progress bar, once it runs
 
