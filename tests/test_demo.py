@@ -91,3 +91,22 @@ def test_demo_refuses_policy_path_for_planners_without_a_checkpoint(tmp_path, ca
     assert rc == 2, err
     assert "--policy.path" in err and repr(planner) in err and "policy_proxy" in err, err
     assert not (tmp_path / "out").exists()
+
+
+def test_demo_without_matplotlib_keeps_the_run_and_skips_only_the_pictures(
+    tmp_path, capsys, caplog, monkeypatch
+):
+    """With the sim extra but not plot, the cleaning and its run folder are the job: the
+    report pictures are skipped with a warning naming the extra (it used to end with
+    exit 2 after the whole run)."""
+    import pushwiper._deps
+
+    real = pushwiper._deps.is_available
+    monkeypatch.setattr(pushwiper._deps, "is_available", lambda m: m != "matplotlib" and real(m))
+    argv = ["demo", "--planner", "expert", "--max_strokes", "1", "--no_post", "--video", "none"]
+    with caplog.at_level("WARNING"):
+        assert main([*argv, "--output_dir", str(tmp_path)]) == 0
+    assert "pushwiper[plot]" in caplog.text and "report pictures skipped" in caplog.text
+    (run,) = [p for p in tmp_path.iterdir() if p.is_dir()]
+    assert json.loads((run / "run.json").read_text())["status"] == "done"
+    assert not (run / "report").exists() and "wrote" not in capsys.readouterr().out

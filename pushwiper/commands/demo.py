@@ -150,8 +150,18 @@ def run(args: argparse.Namespace) -> int:
     wall = time.perf_counter() - t0
     record = load_run(run_dir)
     print(summary_text(record))
-    for p in write_pictures(record):
-        print(f"wrote        {p}")
+    from pushwiper._deps import install_hint, is_available
+
+    if is_available("matplotlib"):
+        for p in write_pictures(record):
+            print(f"wrote        {p}")
+    else:  # the run and its video are written; only the report pictures need the extra
+        log.warning(
+            "report pictures skipped: matplotlib is not installed (%s); "
+            "`pushwiper report %s` draws them later",
+            install_hint("matplotlib"),
+            run_dir,
+        )
     if writer is not None:
         print(f"wrote        {video}")
     print(f"wall time    {wall:.1f} s for {result.sim_time_s:.0f} s of simulated cleaning")
