@@ -125,6 +125,11 @@ def main() -> None:
     ap.add_argument("--max_strokes", type=int, default=12)
     ap.add_argument("--output_dir", default="runs/clean_curved_pinocchio")
     args = ap.parse_args()
+    if args.planner == "teacher":  # as `pushwiper eval --table curved` says
+        ap.error(
+            "the look-ahead teacher plans in copies of a flat proxy episode; on the curved "
+            "surface run a planner that sees only the camera's mask"
+        )
 
     from pushwiper.curved_eval import curved_surface, trial_statistics
     from pushwiper.frames import CaptureFrame
