@@ -246,3 +246,17 @@ def test_example_02_reports_a_refused_planner_instead_of_crashing(tmp_path: Path
     assert re.search(r"^strokes\s+0 \(refused\)", out, re.M), out
     assert re.search(r"^refused\s+trajectory refused \(joint_", out, re.M), out
     assert "plots        none: no stroke was executed" in out
+
+
+def test_example_02_refuses_the_teacher_up_front(tmp_path: Path) -> None:
+    """The look-ahead teacher simulates a flat proxy episode: on the cylinder it is
+    refused before anything is built (exit 2, the curved table's reason)."""
+    proc = subprocess.run(
+        [sys.executable, str(EXAMPLES / "02_clean_curved_pinocchio.py"), "--planner", "teacher"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=TIMEOUT_S,
+    )
+    assert proc.returncode == 2 and "flat proxy episode" in proc.stderr, proc.stderr
+    assert not (tmp_path / "runs").exists()
