@@ -37,7 +37,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--budget_s",
         type=_args.float_in(0.0, 1e5, open_lo=True),
         default=130.0,
-        help="simulated time budget [s]",
+        help="simulated time budget [s]: no push starts once it is spent (the push that "
+        "crosses it is finished, as a Gymnasium episode is truncated)",
     )
     parser.add_argument(
         "--planner",
