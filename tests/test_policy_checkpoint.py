@@ -208,3 +208,19 @@ def test_read_meta_on_random_json_is_a_checkpoint_error_or_a_valid_meta(tmp_path
         assert np.all(np.isfinite(meta.action_normalizer.min))
 
     check()
+
+
+def test_planner_refuses_a_device_torch_cannot_use_by_name():
+    """torch's own errors ("Torch not compiled with CUDA enabled", a list of device
+    types) name no argument: the planner checks ``device`` before loading weights."""
+    import torch
+
+    from pushwiper.errors import InvalidInputError
+
+    for bad in ("tpu", 3, "cuda:x", None):
+        with pytest.raises(InvalidInputError, match="device must be 'cpu', 'cuda' or 'cuda:N'"):
+            Planner(device=bad)
+    n = torch.cuda.device_count() if torch.cuda.is_available() else 0
+    with pytest.raises(InvalidInputError, match=f"torch sees {n} CUDA device"):
+        Planner(device=f"cuda:{n}")
+    assert Planner(device="cpu").device == "cpu"

@@ -65,13 +65,31 @@ def _resolve(checkpoint_dir: str | os.PathLike | None) -> Path:
     return p  # load_checkpoint raises a CheckpointError naming it
 
 
+def _check_device(device: object, torch) -> None:
+    """``device`` must be ``"cpu"``, ``"cuda"`` or ``"cuda:N"`` that torch can use, as
+    :class:`~pushwiper.policy.config.TrainConfig` takes them (checked before any
+    weight is loaded: torch's own errors name no argument)."""
+    if not isinstance(device, str) or not (
+        device in ("cpu", "cuda") or (device.startswith("cuda:") and device[5:].isdigit())
+    ):
+        raise InvalidInputError(f"device must be 'cpu', 'cuda' or 'cuda:N', got {device!r}")
+    if device.startswith("cuda"):
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        index = int(device[5:]) if ":" in device else 0
+        if index >= count:
+            raise InvalidInputError(
+                f"device {device!r} was asked for but torch sees {count} CUDA device(s)"
+            )
+
+
 class Planner:
     """Diffusion-policy stroke planner.
 
     Args:
         checkpoint_dir: checkpoint folder (``config.json`` + ``model.safetensors``), a
             ``pushwiper train`` output folder, or None for the shipped default.
-        device: torch device ("cpu" or "cuda").
+        device: torch device, ``"cpu"``, ``"cuda"`` or ``"cuda:N"`` (refused by name
+            when torch cannot use it).
         seed: seeds the planner's RNG (per-call ``seed`` overrides it for that call).
         num_threads: torch intra-op threads used while sampling, restored after each
             call (torch's inter-op pool is untouched).  None = automatic: 1 for K <= 8
@@ -109,6 +127,7 @@ class Planner:
         from pushwiper._deps import require
 
         torch = require("torch", extra="policy")  # an ImportError naming the extra
+        _check_device(device, torch)
         from pushwiper.policy.checkpoint import load_checkpoint
         from pushwiper.policy.ddim import DDIM
 
