@@ -169,9 +169,8 @@ class FullCoverPlanner:
     ) -> None:
         """``sweep``: one of :data:`SWEEPS`; ``kwargs``: that function's keyword
         arguments (e.g. ``overlap_m``), checked here (names, and values on the default
-        frame), before any plan.  Deterministic:
-        ``seed`` is accepted for the planner-registry signature
-        (``make_planner(name, seed=...)``) and unused."""
+        frame), before any plan.  Deterministic: ``seed`` is accepted for the
+        planner-registry signature (``make_planner(name, seed=...)``) and unused."""
         if sweep not in SWEEPS:
             raise InvalidInputError(f"sweep must be one of {SWEEPS}, got {sweep!r}")
         fn = boustrophedon if sweep == "boustrophedon" else arched
@@ -183,6 +182,7 @@ class FullCoverPlanner:
             )
         fn(None, **kwargs)  # the values too: a bad one is refused now, by name
         self.sweep = sweep
+        self._sweep_fn = fn
         self.kwargs = kwargs
         self._cache: dict[tuple, Stroke] = {}
 
@@ -193,6 +193,5 @@ class FullCoverPlanner:
         frame = obs.frame
         key = (*tuple(frame.to_dict()["image_shape"]), frame.sx, frame.sy, frame.cx, frame.cy)
         if key not in self._cache:
-            fn = boustrophedon if self.sweep == "boustrophedon" else arched
-            self._cache[key] = fn(frame, **self.kwargs)
+            self._cache[key] = self._sweep_fn(frame, **self.kwargs)
         return self._cache[key]

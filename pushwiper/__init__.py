@@ -58,14 +58,5 @@ def __getattr__(name: str) -> Any:
     if name in _LAZY:
         import importlib
 
-        try:
-            module = importlib.import_module(_LAZY[name])
-        except ImportError as exc:  # the policy extra (torch ...) is not installed
-            from pushwiper._deps import missing_optional
-
-            message = missing_optional(exc)
-            if message is None:
-                raise
-            raise ImportError(message, name=exc.name) from exc
-        return getattr(module, name)
+        return getattr(importlib.import_module(_LAZY[name]), name)
     raise AttributeError(f"module 'pushwiper' has no attribute {name!r}")

@@ -28,8 +28,8 @@ STROKE_FORMAT = 1
 ROTATION_ARM_M = SPONGE_LENGTH_M / 2.0
 #: A yaw step within this of a half turn [rad] is taken as none by
 #: :func:`fold_half_turns` (:func:`resample_polyline`'s broadside yaws, the Gymnasium
-#: env's actions): the sponge's face is the same after a half turn.  Wider than ASPI's refusal band (1e-6 rad), so a
-#: folded stroke always passes it.
+#: env's actions): the sponge's face is the same after a half turn.  Wider than ASPI's
+#: refusal band (``aspi.YAW_STEP_TOL``), so a folded stroke always passes it.
 HALF_TURN_FOLD_RAD = 1e-3
 
 

@@ -75,6 +75,7 @@ def run(args: argparse.Namespace) -> int:
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
 
+    from pushwiper._deps import install_hint, is_available
     from pushwiper.commands.sim import make_sim_planner
     from pushwiper.errors import InvalidInputError
     from pushwiper.eval_cases import CHECKPOINT_PLANNERS
@@ -150,8 +151,6 @@ def run(args: argparse.Namespace) -> int:
     wall = time.perf_counter() - t0
     record = load_run(run_dir)
     print(summary_text(record))
-    from pushwiper._deps import install_hint, is_available
-
     if is_available("matplotlib"):
         for p in write_pictures(record):
             print(f"wrote        {p}")
