@@ -1,6 +1,6 @@
 """The diffusion policy with a one-push guard against ending the gathering early.
 
-Where the plain policy loses its peanut-butter points (docs/policy.md, "Where the plain
+Where the plain policy loses its peanut-butter points (docs/policy_experiments.md, "Where the plain
 policy's peanut-butter points go"): a third of its first pushes bring the stain below
 the stop rule's threshold in one push while a quarter of it is still on the table, and
 the gathering ends there with a large pile.  :class:`GuardedPolicy` draws policy
