@@ -50,6 +50,8 @@ def median_time(fn, *, repeat: int = 7, number: int = 20) -> float:
 
 
 LAST_WALL = [0.0]
+#: Seconds to wait for OpenBLAS's worker threads to stop spinning after a BLAS call.
+BLAS_PARK_S = 0.5
 
 
 def stroke_16() -> Stroke:
@@ -123,6 +125,11 @@ def bench_controller(rounds: int) -> None:
         for _ in range(200):
             one()
         assert ctrl.phase is Phase.TRACK, ctrl.phase
+        # Building the controller ran scipy's expm, which wakes OpenBLAS's worker threads;
+        # they busy-wait about 0.1 s on the other core, and process CPU time would charge
+        # that to the first steps timed.  Let them park first (the step itself is
+        # pure Python and calls no BLAS).
+        time.sleep(BLAS_PARK_S)
         dst, src = np.empty((4, 4)), np.eye(4)
         fns = {"step": one, "noop": lambda dst=dst, src=src: np.copyto(dst, src)}
         for clock, cpu in (("CPU", True), ("wall", False)):

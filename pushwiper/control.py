@@ -55,6 +55,7 @@ the hand-inlined step must be read together to check the allocation-free cycle.
 from __future__ import annotations
 
 import enum
+import functools
 import math
 import struct
 from dataclasses import dataclass
@@ -215,13 +216,7 @@ class ControllerConfig:
 
     def discrete_admittance(self) -> tuple[np.ndarray, np.ndarray]:
         """Exact ZOH of ``m x'' + b x' + k x = u``: ``(A_d (2, 2), B_d (2,))`` per cycle."""
-        from scipy.linalg import expm
-
-        m, b, k = self.mass_kg, self.damping_nspm, self.stiffness_npm
-        M = np.zeros((3, 3))
-        M[0, 1] = 1.0
-        M[1, 0], M[1, 1], M[1, 2] = -k / m, -b / m, 1.0 / m
-        E = expm(M * self.dt_s)
+        E = _zoh_matrix(self.mass_kg, self.damping_nspm, self.stiffness_npm, self.dt_s)
         return E[:2, :2].copy(), E[:2, 2].copy()
 
     def filter_alpha(self) -> float:
@@ -229,6 +224,24 @@ class ControllerConfig:
         if self.force_filter_hz is None:
             return 1.0
         return 1.0 - math.exp(-2.0 * math.pi * self.force_filter_hz * self.dt_s)
+
+
+@functools.lru_cache(maxsize=64)
+def _zoh_matrix(m: float, b: float, k: float, dt: float) -> np.ndarray:
+    """``expm`` of the admittance's augmented 3 x 3 system over one cycle (read-only).
+
+    Cached per (m, b, k, dt): scipy's ``expm`` wakes OpenBLAS's worker threads even for a
+    3 x 3, and they then busy-wait about 0.1 s on another core; once per setting a
+    process keeps that off every controller an executor builds per stroke.
+    """
+    from scipy.linalg import expm
+
+    M = np.zeros((3, 3))
+    M[0, 1] = 1.0
+    M[1, 0], M[1, 1], M[1, 2] = -k / m, -b / m, 1.0 / m
+    E = expm(M * dt)
+    E.flags.writeable = False
+    return E
 
 
 class HybridController:

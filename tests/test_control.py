@@ -234,6 +234,26 @@ def test_zoh_discretisation_matches_scipy():
     assert np.all(np.abs(np.linalg.eigvals(Ad)) < 1.0)
 
 
+def test_zoh_discretisation_is_computed_once_per_setting_and_returned_as_copies(monkeypatch):
+    """scipy's expm wakes OpenBLAS's spinning worker threads, so a controller built per
+    stroke must not call it again for the same setting; the cached matrix must not leak."""
+    import scipy.linalg
+
+    calls = []
+    real = scipy.linalg.expm
+    monkeypatch.setattr(scipy.linalg, "expm", lambda M: calls.append(1) or real(M))
+    cfg = ControllerConfig(rate_hz=250.0, stiffness_npm=123.0)  # a setting no other test uses
+    Ad, Bd = cfg.discrete_admittance()
+    HybridController(cfg)
+    HybridController(ControllerConfig(rate_hz=250.0, stiffness_npm=123.0))
+    assert len(calls) == 1
+    Ad[:] = 0.0  # the caller's copy: the next controller still gets the true matrix
+    Bd[:] = 0.0
+    Ad2, Bd2 = cfg.discrete_admittance()
+    assert np.all(np.abs(np.linalg.eigvals(Ad2)) < 1.0) and np.any(Bd2 != 0.0)
+    assert len(calls) == 1
+
+
 def test_stiffness_gives_the_predicted_steady_state():
     cfg = ControllerConfig(stiffness_npm=1e4, force_filter_hz=None, contact_timeout_s=5.0)
     ctrl = HybridController(cfg)
