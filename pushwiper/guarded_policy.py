@@ -1,10 +1,10 @@
 """The diffusion policy with a one-push guard against ending the gathering early.
 
-Where the plain policy loses its peanut-butter points (docs/policy_experiments.md, "Where the plain
-policy's peanut-butter points go"): a third of its first pushes bring the stain below
-the stop rule's threshold in one push while a quarter of it is still on the table, and
-the gathering ends there with a large pile.  :class:`GuardedPolicy` draws policy
-samples one at a time (at most ``num_samples``), pushes each (push + scrape) in a
+Where the plain policy loses its peanut-butter points (docs/policy_experiments.md,
+"Where the plain policy's peanut-butter points go"): a third of its first pushes bring
+the stain below the stop rule's threshold in one push while a quarter of it is still on
+the table, and the gathering ends there with a large pile.  :class:`GuardedPolicy` draws
+policy samples one at a time (at most ``num_samples``), pushes each (push + scrape) in a
 proxy rebuilt from the binary mask, as :class:`~pushwiper.proxy_scored.ProxyScoredPolicy`
 does, and plays the first one that does not end the gathering with more than
 ``max_left`` of the current stain pixels left; if every draw would, the one that leaves

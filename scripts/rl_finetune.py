@@ -27,9 +27,9 @@ checkpoint the planner, ``pushwiper eval --checkpoint`` and the benches load).
     python scripts/rl_finetune.py --output_dir DIR [--checkpoint CKPT] [--iters 16]
         [--tasks 32] [--group 4] [--lr 3e-5] [--clip 0.1] [--epochs 2] [--jobs 2]
 
-Measured (docs/policy_experiments.md, "Fine-tuning on the closed-loop score"): after 2,048 and 4,096
-episodes the held-out CS of the plain policy moves within noise on ketchup and down by
-about 2 points on peanut butter.
+Measured (docs/policy_experiments.md, "Fine-tuning on the closed-loop score"): after
+2,048 and 4,096 episodes the held-out CS of the plain policy moves within noise on
+ketchup and down by about 2 points on peanut butter.
 """
 
 from __future__ import annotations
