@@ -99,6 +99,9 @@ def bench_aspi(rounds: int) -> None:
         ("plane, ruckig profile", lambda: aspi.interpolate(
             stroke, T, None, aspi.ASPIConfig(profile="ruckig")
         )),
+        ("plane, turn rate <= 0.9 rad/s (the UR7e's)", lambda: aspi.interpolate(
+            stroke, T, None, aspi.ASPIConfig(max_turn_rate_radps=0.9)
+        )),
     ]  # fmt: skip
     for name, fn in cases:
         cpu = median_time(fn) * 1e3

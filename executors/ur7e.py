@@ -86,6 +86,24 @@ class UR7eExecutor(PreMotionChecks, ServoLoop):
     name = "ur7e"
     #: the stain lies on the plane facing the camera (ASPI's default surface)
     surface = None
+    #: the runner's ASPI turn-rate limit, as a fraction of ``max_tcp_angular_speed_radps``
+    TURN_RATE_MARGIN = 0.9
+
+    @property
+    def aspi_config(self):
+        """The ASPI settings the runner times strokes with on this arm.
+
+        ASPI's default times a stroke's yaw by its arc length, so a yaw step between
+        close waypoints turns faster than ``max_tcp_angular_speed_radps`` and the
+        pre-motion check refuses it (12 % of the shipped policy's strokes at the default
+        1 rad/s; docs/execution.md).  Limiting the turn rate to
+        ``TURN_RATE_MARGIN`` x that speed slows only those strokes.
+        """
+        from pushwiper.aspi import ASPIConfig
+
+        return ASPIConfig(
+            max_turn_rate_radps=self.TURN_RATE_MARGIN * self.config.max_tcp_angular_speed_radps
+        )
 
     def __init__(
         self,

@@ -124,6 +124,15 @@ class ASPIConfig:
         dense_per_span: minimum samples per spline span of the arc-length table.
         dense_spacing_m: on curved surfaces, the table is refined until neighbouring
             samples of the longest span are at most this far apart [m].
+        max_turn_rate_radps: limit on how fast the tool turns between waypoints [rad/s];
+            None (default, the paper's ASPI): the turn is timed by the path's arc length
+            alone, so a yaw step between close waypoints turns fast.  Set, the profile
+            runs over a length that weighs each span's turn with its arc length,
+            ``hypot(ds, rho dtheta)`` with ``rho = v_max_mps / max_turn_rate_radps``,
+            so no span turns faster than the limit (on a curved surface the tilt that
+            keeps tool z = -n between waypoints comes on top); a stroke of constant yaw
+            keeps its timing.  Applied by :func:`interpolate` (not by the planar fast
+            path, which it then skips, nor by :func:`interpolate_planar`).
     """
 
     v_max_mps: float = 0.06
@@ -136,6 +145,7 @@ class ASPIConfig:
     include_approach: bool = False
     dense_per_span: int = 24
     dense_spacing_m: float = 0.001
+    max_turn_rate_radps: float | None = None
 
     def __post_init__(self) -> None:
         positive(self.v_max_mps, "v_max_mps")
@@ -164,6 +174,12 @@ class ASPIConfig:
             raise InvalidInputError(
                 f"dense_spacing_m must be >= 1e-6 m, got {self.dense_spacing_m}"
             )
+        if self.max_turn_rate_radps is not None:
+            positive(self.max_turn_rate_radps, "max_turn_rate_radps")
+            if self.max_turn_rate_radps > 1000.0:
+                raise InvalidInputError(
+                    f"max_turn_rate_radps must be <= 1000, got {self.max_turn_rate_radps}"
+                )
 
 
 # ---------------------------------------------------------------------------------------
@@ -685,6 +701,12 @@ def _general(a: np.ndarray, T: np.ndarray, surf: Surface, cfg: ASPIConfig):
         turn = 2.0 * math.acos(min(float(cos_half[k]), 1.0))
         raise _yaw_step_error(int(idx[k]), int(idx[k + 1]), turn)
 
+    # the turn between consecutive waypoint orientations [rad], where it is limited
+    turn = None
+    if cfg.max_turn_rate_radps is not None:
+        turn = 2.0 * np.arccos(np.minimum(cos_half, 1.0))
+        rho = cfg.v_max_mps / cfg.max_turn_rate_radps  # [m per rad]
+
     # -- B-spline and arc-length table -----------------------------------------------
     spl, u_knots = make_splprep(P.T, s=0, k=min(3, m - 1))
     dspl = spl.derivative(1)
@@ -714,12 +736,20 @@ def _general(a: np.ndarray, T: np.ndarray, surf: Surface, cfg: ASPIConfig):
             # (robust to height fields whose interpolated normals differ slightly from
             # the bilinear facets)
             du_ds = 1.0 / speed_d if planar else np.gradient(ud, sd)
+            if turn is not None:
+                lam_d, c_d = _turn_weighted_length(sd, knot_idx, turn, rho)
 
         # -- speed profile, sampled -----------------------------------------------------
-        prof = _profile(L, retry.v_lim, cfg.a_max_mps2, cfg)
+        if turn is None:
+            prof = _profile(L, retry.v_lim, cfg.a_max_mps2, cfg)
+        else:  # the profile runs over the turn-weighted length lambda
+            prof = _profile(float(lam_d[-1]), retry.v_lim, cfg.a_max_mps2, cfg)
         check_sample_count(prof.duration, cfg.rate_hz, "v_max_mps")
         t = sample_times(prof.duration, cfg.rate_hz)
         s, sdot = prof(t)
+        if turn is not None:  # lambda(t) -> s(t); ds/dlambda = 1 / c(s) <= 1
+            s = _hermite(s, lam_d, sd, 1.0 / c_d)
+            sdot = sdot / np.interp(s, sd, c_d)
         u = _hermite(s, sd, ud, du_ds)
         pos, tan, nrm = _curve(spl, dspl, u, T, surf, planar, with_normals=True)
         if retry.done(_speed_ratio(pos, t, cfg.v_max_mps)):
@@ -728,10 +758,35 @@ def _general(a: np.ndarray, T: np.ndarray, surf: Surface, cfg: ASPIConfig):
     vel = tan * sdot[:, None]
 
     # -- orientations: Slerp on the same time base --------------------------------------
-    t_key = prof.time_at(sd[knot_idx])
+    t_key = prof.time_at(sd[knot_idx] if turn is None else lam_d[knot_idx])
     t_key[0], t_key[-1] = 0.0, prof.duration
     quat = align_z(slerp(t_key, q_key, t), -nrm)
     return t, pos, quat, vel, nrm
+
+
+def _turn_weighted_length(
+    sd: np.ndarray, knot_idx: np.ndarray, turn: np.ndarray, rho: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The length lambda the profile runs over when turns are limited, at the table nodes.
+
+    ``d lambda = c(s) ds`` with ``c >= 1`` linear in s within each span, its value at a
+    waypoint the larger of its two spans' ``hypot(ds_k, rho turn_k) / ds_k``, so that
+    every span is at least ``rho turn_k`` long in lambda (the profile's speed <= v_max
+    then turns it at <= v_max / rho) and the speed along the path, ``lambda' / c``, stays
+    continuous.  Returns ``(lambda (Nd,), c (Nd,))``; the trapezoid rule is exact for a
+    linear ``c``.
+    """
+    s_knot = sd[knot_idx]
+    ds_span = np.diff(s_knot)
+    c_span = np.hypot(ds_span, rho * turn) / ds_span
+    c_knot = np.empty(s_knot.size)
+    c_knot[0], c_knot[-1] = c_span[0], c_span[-1]
+    np.maximum(c_span[:-1], c_span[1:], out=c_knot[1:-1])
+    c_d = np.interp(sd, s_knot, c_knot)
+    lam = np.empty(sd.size)
+    lam[0] = 0.0
+    np.cumsum(0.5 * (c_d[1:] + c_d[:-1]) * np.diff(sd), out=lam[1:])
+    return lam, c_d
 
 
 def _yaw_step_error(i: int, j: int, turn_rad: float) -> InvalidInputError:
@@ -1012,13 +1067,14 @@ def interpolate_planar(
     Returns:
         ``(times (N,) [s] from 0, xy (N, 2) [m], yaw (N,) [rad], continuous)``, or None
         where only the 6-D route applies: fewer than 4 distinct waypoints (a degree 1 or
-        2 spline), a singular spline system, or ``config.include_approach``.
+        2 spline), a singular spline system, ``config.include_approach`` or
+        ``config.max_turn_rate_radps``.
     """
     cfg = _DEFAULT_CONFIG if config is None else config
     if not isinstance(cfg, ASPIConfig):
         raise InvalidTypeError(f"config must be an ASPIConfig, got {type(cfg).__name__}")
     a = _actions_of(stroke)
-    if cfg.include_approach or not _FAST[0]:
+    if cfg.include_approach or cfg.max_turn_rate_radps is not None or not _FAST[0]:
         return None
     g = np.exp(1j * a[:, 2])  # tool x axis cos + i sin in the capture plane
     core = _planar_core(a[:, 0] + 1j * a[:, 1], np.angle(g), cfg)
@@ -1088,7 +1144,7 @@ def interpolate(
     T, T_key = _capture_pose(T_base_cap)
     surf = _default_plane(T, T_key) if surface is None else surface
     actions = _actions_of(stroke)
-    fast = type(surf) is Plane and _FAST[0]
+    fast = type(surf) is Plane and _FAST[0] and cfg.max_turn_rate_radps is None
     out = _planar_fast(actions, T, surf, cfg, T_key) if fast else None
     if out is None:
         t, pos, quat, vel, nrm = _general(actions, T, surf, cfg)

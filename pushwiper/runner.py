@@ -420,7 +420,10 @@ def clean(
             the final wipe; a round that lowers the stain area by less than 5 % ends the
             dabbing.
         run_dir: folder to log every step into (must not hold a run yet); None = no log.
-        aspi_config: :class:`pushwiper.aspi.ASPIConfig` for the stroke trajectories.
+        aspi_config: :class:`pushwiper.aspi.ASPIConfig` for the stroke trajectories;
+            None = the executor's ``aspi_config`` attribute if it has one (the UR7e
+            executor limits the tool's turn rate below its own angular-speed check),
+            else ASPI's defaults.
         surface: the surface ASPI maps strokes onto; None = the executor's ``surface``
             attribute if it has one, else the plane facing the camera.
         scrape_after_stroke: scrape the sponge after every stroke (paper protocol).
@@ -494,6 +497,8 @@ def clean(
 
     min_region_px = DetectorConfig.min_area_px  # regions the detector would keep
     surf = surface if surface is not None else executor.surface
+    if aspi_config is None:
+        aspi_config = getattr(executor, "aspi_config", None)
     wall0 = time.perf_counter()
 
     obs = executor.observe()

@@ -413,3 +413,77 @@ def test_property_large_yaw_steps_below_pi_agree_on_both_paths(step):
         aspi._FAST[0] = True
     d = (Rotation.from_quat(tf.quaternions).inv() * Rotation.from_quat(tg.quaternions)).magnitude()
     assert d.max() < 1e-6
+
+
+# -- the turn-rate limit (ASPIConfig.max_turn_rate_radps) ----------------------------------
+def _turn_rates(traj) -> np.ndarray:
+    """Rotation angle between consecutive samples over their time step [rad/s]."""
+    R = traj.rotation_matrices()
+    rel = np.einsum("nji,njk->nik", R[:-1], R[1:])
+    cos = np.clip((np.trace(rel, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
+    return np.arccos(cos) / np.diff(traj.times)
+
+
+def _jittery(seed: int, n: int = 16) -> np.ndarray:
+    """A push with uneven waypoint spacing and a wandering yaw, as the policy samples."""
+    rng = np.random.default_rng(seed)
+    steps = rng.uniform(0.0015, 0.014, n - 1)
+    heading = rng.uniform(-math.pi, math.pi)
+    xy = np.vstack(
+        (
+            [0.0, 0.0],
+            np.cumsum(np.column_stack((steps * np.cos(heading), steps * np.sin(heading))), axis=0),
+        )
+    )
+    xy += rng.normal(0.0, 0.002, xy.shape)
+    yaw = heading - math.pi / 2 + np.cumsum(rng.normal(0.0, 0.05, n))
+    return np.column_stack((xy - xy.mean(axis=0), yaw))  # fmt: skip
+
+
+@given(st.integers(0, 10_000), st.floats(0.2, 3.0))
+def test_turn_rate_limit_bounds_every_sample_and_keeps_the_speed_limit(seed, w_max):
+    acts = _jittery(seed)
+    cfg = ASPIConfig(max_turn_rate_radps=w_max)
+    traj = interpolate(acts, default_capture_pose(), config=cfg)
+    assert _turn_rates(traj).max() <= w_max * (1.0 + 1e-6)
+    speed = np.linalg.norm(np.diff(traj.positions, axis=0), axis=1) / np.diff(traj.times)
+    assert speed.max() <= cfg.v_max_mps * (1.0 + 1e-9)
+    # the same path and end poses as without the limit; only the timing changes
+    free = interpolate(acts, default_capture_pose())
+    np.testing.assert_allclose(traj.positions[[0, -1]], free.positions[[0, -1]], atol=1e-12)
+    np.testing.assert_allclose(
+        np.abs(np.einsum("ij,ij->i", traj.quaternions[[0, -1]], free.quaternions[[0, -1]])),
+        1.0,
+        atol=1e-12,
+    )
+    assert traj.duration >= free.duration * (1.0 - 1e-9)
+
+
+def test_turn_rate_limit_slows_a_turning_stroke_that_exceeds_it():
+    acts = _jittery(8)
+    free = interpolate(acts, default_capture_pose())
+    assert _turn_rates(free).max() > 3.0  # the stroke this limit is for
+    cfg = ASPIConfig(max_turn_rate_radps=0.5)
+    traj = interpolate(acts, default_capture_pose(), config=cfg)
+    assert _turn_rates(traj).max() <= 0.5 * (1.0 + 1e-6)
+    assert traj.duration > free.duration
+
+
+def test_turn_rate_limit_keeps_the_timing_of_a_stroke_of_constant_yaw():
+    acts = np.column_stack((np.linspace(-0.1, 0.1, 16), 0.02 * np.sin(np.linspace(0, 3, 16)),
+                            np.full(16, 0.3)))  # fmt: skip
+    free = interpolate(acts, default_capture_pose())
+    limited = interpolate(acts, default_capture_pose(), config=ASPIConfig(max_turn_rate_radps=0.1))
+    np.testing.assert_allclose(limited.times, free.times, atol=1e-12)
+    np.testing.assert_allclose(limited.positions, free.positions, atol=1e-9)
+
+
+def test_turn_rate_limit_validation_and_planar_stage():
+    assert ASPIConfig().max_turn_rate_radps is None
+    for bad in (0.0, -1.0, float("nan"), float("inf"), 1e4):
+        with pytest.raises(InvalidInputError, match="max_turn_rate_radps"):
+            ASPIConfig(max_turn_rate_radps=bad)
+    # the proxy's planar stage does not apply it: it defers to the 6-D route
+    cfg = ASPIConfig(max_turn_rate_radps=1.0)
+    assert aspi.interpolate_planar(_jittery(1), cfg) is None
+    assert aspi.interpolate_planar(_jittery(1)) is not None

@@ -610,3 +610,34 @@ def test_a_post_processing_exception_keeps_the_post_record_and_the_gathering_tim
     assert r["sim_time_s"] == pytest.approx(r["gathering_time_s"] + len(ran))  # 1 s each
     assert not (tmp_path / "r" / "masks" / "post.png").exists()
     load_run(tmp_path / "r")  # still a readable run folder
+
+
+def test_strokes_are_timed_with_the_executors_aspi_config_unless_one_is_given(monkeypatch):
+    """An executor may say how its strokes must be timed (the UR7e limits the turn rate
+    below its angular-speed check); an explicit aspi_config wins."""
+    from pushwiper import aspi
+
+    seen = []
+    real = aspi.interpolate
+
+    def spy(stroke, T, surface=None, config=None):
+        seen.append(config)
+        return real(stroke, T, surface, config)
+
+    monkeypatch.setattr(aspi, "interpolate", spy)
+    own = aspi.ASPIConfig(max_turn_rate_radps=0.7)
+    ex = WipeFake(_square_mask())
+    ex.aspi_config = own
+    clean(ex, ColumnPlanner(), max_strokes=1, post_process=False, scrape_after_stroke=False)
+    assert seen and all(c is own for c in seen)
+    seen.clear()
+    given = aspi.ASPIConfig(v_max_mps=0.05)
+    ex = WipeFake(_square_mask())
+    ex.aspi_config = own
+    clean(ex, ColumnPlanner(), max_strokes=1, post_process=False, scrape_after_stroke=False,
+          aspi_config=given)  # fmt: skip
+    assert seen and all(c is given for c in seen)
+    seen.clear()
+    clean(WipeFake(_square_mask()), ColumnPlanner(), max_strokes=1, post_process=False,
+          scrape_after_stroke=False)  # fmt: skip
+    assert seen == [None]

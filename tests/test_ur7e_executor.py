@@ -579,3 +579,32 @@ def test_primitive_pieces_are_checked_in_the_ik_branch_the_arm_follows():
     assert all(p.ik_checked for p in plans)
     q6 = [float(p.end_q_rad[5]) for p in plans]
     assert q6[1] - q6[0] == pytest.approx(-3.0, abs=1e-6)  # continuous wrist, no 2 pi jump
+
+
+def test_the_runner_times_strokes_below_the_executors_angular_speed_check():
+    """A push whose yaw wanders between close waypoints (as policy samples do) turns
+    faster than max_tcp_angular_speed_radps under ASPI's default timing and is refused;
+    timed with the executor's aspi_config (what the runner uses) it passes, on the same
+    path."""
+    from pushwiper import aspi
+    from pushwiper.frames import default_capture_pose
+
+    rng = np.random.default_rng(8)
+    steps = rng.uniform(0.0015, 0.014, 15)
+    xy = np.vstack(([0.0, 0.0], np.cumsum(np.column_stack((steps, 0.0 * steps)), axis=0)))
+    acts = np.column_stack(
+        (xy - xy.mean(axis=0), -math.pi / 2 + np.cumsum(rng.normal(0, 0.08, 16)))
+    )
+    from pushwiper.executors.ur7e_fake import FakeUR7e as SimulatedCell
+
+    cfg = UR7eConfig(host="fake")
+    ex = UR7eExecutor.fake(cfg, cell=SimulatedCell((0.40, 0.0, 0.05, math.pi, 0.0, 0.0)))
+    assert ex.aspi_config.max_turn_rate_radps < cfg.max_tcp_angular_speed_radps
+    T = default_capture_pose()
+    with pytest.raises(TrajectoryRefused, match="max_tcp_angular_speed_radps"):
+        check_trajectory_limits(aspi.interpolate(acts, T), cfg)
+    timed = aspi.interpolate(acts, T, config=ex.aspi_config)
+    check_trajectory_limits(timed, cfg)  # does not raise
+    np.testing.assert_allclose(
+        timed.positions[[0, -1]], aspi.interpolate(acts, T).positions[[0, -1]]
+    )
