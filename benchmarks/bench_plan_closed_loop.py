@@ -169,7 +169,9 @@ def main() -> None:
     if args.jobs > 1:
         import multiprocessing as mp
 
-        with mp.get_context("spawn").Pool(args.jobs) as pool:
+        from pushwiper._workers import worker_init
+
+        with mp.get_context("spawn").Pool(args.jobs, initializer=worker_init) as pool:
             results = pool.map(_one, jobs, chunksize=1)
     else:
         results = [_one(j) for j in jobs]

@@ -334,14 +334,6 @@ def run_case(case: Case, executor_factory: Callable[[Case], object] | None = Non
     return out
 
 
-def _worker_init() -> None:
-    import os
-
-    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-    os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-
-
 def run_cases(
     cases: Sequence[Case],
     *,
@@ -396,9 +388,11 @@ def run_cases(
             import multiprocessing as mp
             from concurrent.futures import ProcessPoolExecutor, as_completed
 
+            from pushwiper._workers import worker_init
+
             ctx = mp.get_context("spawn")
             with ProcessPoolExecutor(
-                max_workers=jobs, mp_context=ctx, initializer=_worker_init
+                max_workers=jobs, mp_context=ctx, initializer=worker_init
             ) as pool:
                 futures = {pool.submit(run_case, c): i for i, c in enumerate(cases)}
                 for fut in as_completed(futures):

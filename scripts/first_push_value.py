@@ -133,7 +133,9 @@ def main() -> None:
     else:
         import multiprocessing as mp
 
-        with mp.get_context("spawn").Pool(args.jobs) as pool:
+        from pushwiper._workers import worker_init
+
+        with mp.get_context("spawn").Pool(args.jobs, initializer=worker_init) as pool:
             rows = pool.map(_one, jobs)
     for line in _table(rows, args.samples):
         print(line)

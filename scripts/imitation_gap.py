@@ -366,7 +366,9 @@ def _map(fn, jobs: list, args) -> list:
         return [fn(j) for j in jobs]
     import multiprocessing as mp
 
-    with mp.get_context("spawn").Pool(args.jobs) as pool:
+    from pushwiper._workers import worker_init
+
+    with mp.get_context("spawn").Pool(args.jobs, initializer=worker_init) as pool:
         return pool.map(fn, jobs, chunksize=1)
 
 

@@ -158,7 +158,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.jobs > 1:
             import multiprocessing as mp
 
-            with mp.get_context("spawn").Pool(args.jobs) as pool:
+            from pushwiper._workers import worker_init
+
+            with mp.get_context("spawn").Pool(args.jobs, initializer=worker_init) as pool:
                 results = pool.map(case_outcomes, jobs, chunksize=1)
         else:
             results = [case_outcomes(j) for j in jobs]

@@ -273,7 +273,9 @@ def collect(
     if jobs > 1:
         import multiprocessing as mp
 
-        pool = mp.get_context("spawn").Pool(jobs)
+        from pushwiper._workers import worker_init
+
+        pool = mp.get_context("spawn").Pool(jobs, initializer=worker_init)
         results = pool.imap(_episode, work)
     else:
         pool = None
