@@ -99,8 +99,11 @@ def bench_aspi(rounds: int) -> None:
         ("plane, ruckig profile", lambda: aspi.interpolate(
             stroke, T, None, aspi.ASPIConfig(profile="ruckig")
         )),
-        ("plane, turn rate <= 0.9 rad/s (the UR7e's)", lambda: aspi.interpolate(
+        ("plane, turn rate <= 0.9 rad/s", lambda: aspi.interpolate(
             stroke, T, None, aspi.ASPIConfig(max_turn_rate_radps=0.9)
+        )),
+        ("plane, + across-path accel <= 0.25 (the UR7e's)", lambda: aspi.interpolate(
+            stroke, T, None, aspi.ASPIConfig(max_turn_rate_radps=0.9, max_centripetal_mps2=0.25)
         )),
     ]  # fmt: skip
     for name, fn in cases:

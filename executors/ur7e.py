@@ -93,16 +93,19 @@ class UR7eExecutor(PreMotionChecks, ServoLoop):
     def aspi_config(self):
         """The ASPI settings the runner times strokes with on this arm.
 
-        ASPI's default times a stroke's yaw by its arc length, so a yaw step between
-        close waypoints turns faster than ``max_tcp_angular_speed_radps`` and the
-        pre-motion check refuses it (12 % of the shipped policy's strokes at the default
-        1 rad/s; docs/execution.md).  Limiting the turn rate to
-        ``TURN_RATE_MARGIN`` x that speed slows only those strokes.
+        ASPI's default times a stroke by its arc length alone: a yaw step between close
+        waypoints turns faster than ``max_tcp_angular_speed_radps``, and the pre-motion
+        check refuses it (12 % of the shipped policy's strokes at the default 1 rad/s),
+        and a sharp bend between them is taken at cruise speed (up to 6 m/s^2 across
+        the path against the 0.25 m/s^2 along it; docs/execution.md).  Here the turn
+        rate is held to ``TURN_RATE_MARGIN`` x that speed and the acceleration across
+        the path to ASPI's ``a_max_mps2``; only strokes that ask for more are slowed.
         """
         from pushwiper.aspi import ASPIConfig
 
         return ASPIConfig(
-            max_turn_rate_radps=self.TURN_RATE_MARGIN * self.config.max_tcp_angular_speed_radps
+            max_turn_rate_radps=self.TURN_RATE_MARGIN * self.config.max_tcp_angular_speed_radps,
+            max_centripetal_mps2=ASPIConfig().a_max_mps2,
         )
 
     def __init__(

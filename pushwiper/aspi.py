@@ -127,12 +127,20 @@ class ASPIConfig:
         max_turn_rate_radps: limit on how fast the tool turns between waypoints [rad/s];
             None (default, the paper's ASPI): the turn is timed by the path's arc length
             alone, so a yaw step between close waypoints turns fast.  Set, the profile
-            runs over a length that weighs each span's turn with its arc length,
-            ``hypot(ds, rho dtheta)`` with ``rho = v_max_mps / max_turn_rate_radps``,
-            so no span turns faster than the limit (on a curved surface the tilt that
-            keeps tool z = -n between waypoints comes on top); a stroke of constant yaw
-            keeps its timing.  Applied by :func:`interpolate` (not by the planar fast
+            runs over a length that makes each span at least ``rho dtheta`` long,
+            ``max(ds, rho dtheta)`` with ``rho = v_max_mps / max_turn_rate_radps``, so no
+            span turns faster than the limit (on a curved surface the tilt that keeps
+            tool z = -n between waypoints comes on top); a stroke that never turns
+            faster than ``rho dtheta <= ds`` allows keeps its timing.  Applied by :func:`interpolate` (not by the planar fast
             path, which it then skips, nor by :func:`interpolate_planar`).
+        max_centripetal_mps2: limit on the acceleration across the path that its
+            curvature kappa asks at speed v, ``v^2 kappa`` [m/s^2]; None (default): not
+            limited, so a stroke that bends sharply between close waypoints is taken at
+            cruise speed.  Set, the speed is held to ``sqrt(limit / kappa)`` at the
+            arc-length table's nodes (kappa of the fitted spline), with ``a_max_mps2``
+            to slow down and speed up (:class:`LimitCurveProfile`); a stroke that never
+            asks more keeps its timing.  Needs ``profile="trapezoid"``; applied by
+            :func:`interpolate` as ``max_turn_rate_radps`` is.
     """
 
     v_max_mps: float = 0.06
@@ -146,6 +154,7 @@ class ASPIConfig:
     dense_per_span: int = 24
     dense_spacing_m: float = 0.001
     max_turn_rate_radps: float | None = None
+    max_centripetal_mps2: float | None = None
 
     def __post_init__(self) -> None:
         positive(self.v_max_mps, "v_max_mps")
@@ -179,6 +188,16 @@ class ASPIConfig:
             if self.max_turn_rate_radps > 1000.0:
                 raise InvalidInputError(
                     f"max_turn_rate_radps must be <= 1000, got {self.max_turn_rate_radps}"
+                )
+        if self.max_centripetal_mps2 is not None:
+            positive(self.max_centripetal_mps2, "max_centripetal_mps2")
+            if self.max_centripetal_mps2 > 1000.0:
+                raise InvalidInputError(
+                    f"max_centripetal_mps2 must be <= 1000, got {self.max_centripetal_mps2}"
+                )
+            if self.profile != "trapezoid":
+                raise InvalidInputError(
+                    f"max_centripetal_mps2 needs profile='trapezoid', got profile={self.profile!r}"
                 )
 
 
@@ -315,6 +334,54 @@ class _RuckigProfile:
             else:
                 out.flat[i] = self._traj.get_first_time_at_position(0, float(si))
         return out
+
+
+class LimitCurveProfile:
+    """Time-optimal rest-to-rest profile under a speed limit that varies along the path.
+
+    Over nodes ``s_k`` (increasing, from 0) with speed limits ``v_k`` [m/s] and one
+    acceleration limit ``a_max`` [m/s^2]: the speed is the largest that obeys the limits
+    and can still brake and start within ``a_max`` (a forward and a backward pass), with
+    constant acceleration between nodes, so the timing is exact for that piecewise law.
+    With a constant limit it is the trapezoid up to the node at which cruising starts.
+    """
+
+    def __init__(self, s: np.ndarray, v_limit: np.ndarray, a_max: float) -> None:
+        s = np.asarray(s, dtype=float)
+        v = np.minimum(np.asarray(v_limit, dtype=float), math.inf)
+        v[0] = v[-1] = 0.0
+        ds = np.diff(s)
+        for k in range(1, v.size):  # accelerating from rest
+            v[k] = min(v[k], math.sqrt(v[k - 1] ** 2 + 2.0 * a_max * ds[k - 1]))
+        for k in range(v.size - 2, -1, -1):  # braking to rest
+            v[k] = min(v[k], math.sqrt(v[k + 1] ** 2 + 2.0 * a_max * ds[k]))
+        dt = 2.0 * ds / (v[:-1] + v[1:])
+        self._s, self._v = s, v
+        self._acc = (v[1:] ** 2 - v[:-1] ** 2) / (2.0 * ds)
+        self._t = np.concatenate(([0.0], np.cumsum(dt)))
+        self.length_m = float(s[-1])
+        self.duration = float(self._t[-1])
+        self.a_max = a_max
+
+    def __call__(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Arc length s(t) [m] and speed ds/dt [m/s] at times ``t`` (clamped to [0, T])."""
+        t = _clip(np.asarray(t, dtype=float), 0.0, self.duration)
+        k = np.minimum(self._t.searchsorted(t, side="right") - 1, self._s.size - 2)
+        tau = t - self._t[k]
+        v0, acc = self._v[k], self._acc[k]
+        s = self._s[k] + v0 * tau + 0.5 * acc * tau * tau
+        return np.minimum(s, self.length_m), np.maximum(v0 + acc * tau, 0.0)
+
+    def time_at(self, s: np.ndarray) -> np.ndarray:
+        """Inverse of s(t): the time [s] at which arc length ``s`` is reached."""
+        s = _clip(np.asarray(s, dtype=float), 0.0, self.length_m)
+        k = np.minimum(self._s.searchsorted(s, side="right") - 1, self._s.size - 2)
+        d = s - self._s[k]
+        v0, acc = self._v[k], self._acc[k]
+        # the root of v0 tau + acc tau^2 / 2 = d, in the form that holds for acc = 0 too
+        den = v0 + np.sqrt(np.maximum(v0 * v0 + 2.0 * acc * d, 0.0))
+        tau = np.divide(2.0 * d, den, out=np.zeros_like(d), where=den > 0.0)
+        return self._t[k] + tau
 
 
 def _profile(length_m: float, v_max: float, a_max: float, cfg: ASPIConfig):
@@ -710,6 +777,7 @@ def _general(a: np.ndarray, T: np.ndarray, surf: Surface, cfg: ASPIConfig):
     # -- B-spline and arc-length table -----------------------------------------------
     spl, u_knots = make_splprep(P.T, s=0, k=min(3, m - 1))
     dspl = spl.derivative(1)
+    a_c = cfg.max_centripetal_mps2 if m > 2 else None  # a straight segment has no bend
     planar = bool(getattr(surf, "is_planar", False))
     per_span = cfg.dense_per_span
     if not planar:
@@ -738,12 +806,21 @@ def _general(a: np.ndarray, T: np.ndarray, surf: Surface, cfg: ASPIConfig):
             du_ds = 1.0 / speed_d if planar else np.gradient(ud, sd)
             if turn is not None:
                 lam_d, c_d = _turn_weighted_length(sd, knot_idx, turn, rho)
+            if a_c is not None:  # the speed the curvature allows, at the table's nodes
+                d1, d2 = dspl(ud).T, spl.derivative(2)(ud).T  # of the fitted spline
+                kappa = _rownorm(np.cross(d1, d2)) / _rownorm(d1) ** 3
+                with np.errstate(divide="ignore"):
+                    v_bend = np.sqrt(a_c / kappa)  # inf where straight
+                if turn is not None:  # the profile runs over lambda: ds/dt = lambda' / c
+                    v_bend *= c_d
 
         # -- speed profile, sampled -----------------------------------------------------
-        if turn is None:
-            prof = _profile(L, retry.v_lim, cfg.a_max_mps2, cfg)
-        else:  # the profile runs over the turn-weighted length lambda
-            prof = _profile(float(lam_d[-1]), retry.v_lim, cfg.a_max_mps2, cfg)
+        length = L if turn is None else float(lam_d[-1])  # turns limited: over lambda
+        if a_c is not None and float(v_bend.min()) < retry.v_lim:
+            nodes = sd if turn is None else lam_d
+            prof = LimitCurveProfile(nodes, np.minimum(v_bend, retry.v_lim), cfg.a_max_mps2)
+        else:
+            prof = _profile(length, retry.v_lim, cfg.a_max_mps2, cfg)
         check_sample_count(prof.duration, cfg.rate_hz, "v_max_mps")
         t = sample_times(prof.duration, cfg.rate_hz)
         s, sdot = prof(t)
@@ -770,15 +847,15 @@ def _turn_weighted_length(
     """The length lambda the profile runs over when turns are limited, at the table nodes.
 
     ``d lambda = c(s) ds`` with ``c >= 1`` linear in s within each span, its value at a
-    waypoint the larger of its two spans' ``hypot(ds_k, rho turn_k) / ds_k``, so that
-    every span is at least ``rho turn_k`` long in lambda (the profile's speed <= v_max
-    then turns it at <= v_max / rho) and the speed along the path, ``lambda' / c``, stays
-    continuous.  Returns ``(lambda (Nd,), c (Nd,))``; the trapezoid rule is exact for a
+    waypoint the larger of its two spans' ``max(1, rho turn_k / ds_k)``, so that every
+    span is at least ``rho turn_k`` long in lambda (the profile's speed <= v_max then
+    turns it at <= v_max / rho), a span that turns slowly enough between two such ones
+    keeps ``c = 1``, and the speed along the path, ``lambda' / c``, stays continuous.  Returns ``(lambda (Nd,), c (Nd,))``; the trapezoid rule is exact for a
     linear ``c``.
     """
     s_knot = sd[knot_idx]
     ds_span = np.diff(s_knot)
-    c_span = np.hypot(ds_span, rho * turn) / ds_span
+    c_span = np.maximum(1.0, rho * turn / ds_span)
     c_knot = np.empty(s_knot.size)
     c_knot[0], c_knot[-1] = c_span[0], c_span[-1]
     np.maximum(c_span[:-1], c_span[1:], out=c_knot[1:-1])
@@ -1067,14 +1144,15 @@ def interpolate_planar(
     Returns:
         ``(times (N,) [s] from 0, xy (N, 2) [m], yaw (N,) [rad], continuous)``, or None
         where only the 6-D route applies: fewer than 4 distinct waypoints (a degree 1 or
-        2 spline), a singular spline system, ``config.include_approach`` or
-        ``config.max_turn_rate_radps``.
+        2 spline), a singular spline system, ``config.include_approach``,
+        ``config.max_turn_rate_radps`` or ``config.max_centripetal_mps2``.
     """
     cfg = _DEFAULT_CONFIG if config is None else config
     if not isinstance(cfg, ASPIConfig):
         raise InvalidTypeError(f"config must be an ASPIConfig, got {type(cfg).__name__}")
     a = _actions_of(stroke)
-    if cfg.include_approach or cfg.max_turn_rate_radps is not None or not _FAST[0]:
+    limited = cfg.max_turn_rate_radps is not None or cfg.max_centripetal_mps2 is not None
+    if cfg.include_approach or limited or not _FAST[0]:
         return None
     g = np.exp(1j * a[:, 2])  # tool x axis cos + i sin in the capture plane
     core = _planar_core(a[:, 0] + 1j * a[:, 1], np.angle(g), cfg)
@@ -1144,7 +1222,12 @@ def interpolate(
     T, T_key = _capture_pose(T_base_cap)
     surf = _default_plane(T, T_key) if surface is None else surface
     actions = _actions_of(stroke)
-    fast = type(surf) is Plane and _FAST[0] and cfg.max_turn_rate_radps is None
+    fast = (
+        type(surf) is Plane
+        and _FAST[0]
+        and cfg.max_turn_rate_radps is None
+        and cfg.max_centripetal_mps2 is None
+    )
     out = _planar_fast(actions, T, surf, cfg, T_key) if fast else None
     if out is None:
         t, pos, quat, vel, nrm = _general(actions, T, surf, cfg)
@@ -1167,6 +1250,7 @@ def interpolate(
 
 __all__ = [
     "ASPIConfig",
+    "LimitCurveProfile",
     "TrapezoidProfile",
     "align_z",
     "concatenate",

@@ -487,3 +487,65 @@ def test_turn_rate_limit_validation_and_planar_stage():
     cfg = ASPIConfig(max_turn_rate_radps=1.0)
     assert aspi.interpolate_planar(_jittery(1), cfg) is None
     assert aspi.interpolate_planar(_jittery(1)) is not None
+
+
+# -- the curvature limit (ASPIConfig.max_centripetal_mps2) ---------------------------------
+def test_limit_curve_profile_against_the_trapezoid_and_its_inverse():
+    s = np.linspace(0.0, 0.3, 3001)
+    prof = aspi.LimitCurveProfile(s, np.full(s.size, 0.06), 0.25)
+    exact = TrapezoidProfile(0.3, 0.06, 0.25)
+    assert prof.duration == pytest.approx(exact.duration, rel=1e-4)
+    t = np.linspace(0.0, prof.duration, 500)
+    ss, v = prof(t)
+    se, _ = exact(t)
+    np.testing.assert_allclose(ss, se, atol=2e-5)
+    assert np.all(np.diff(ss) >= 0.0) and v.max() <= 0.06 + 1e-12
+    np.testing.assert_allclose(prof.time_at(ss), t, atol=1e-9)
+    # a slow stretch in the middle: the speed there is the limit, reached within a_max
+    lim = np.where((s > 0.12) & (s < 0.18), 0.02, 0.06)
+    slow = aspi.LimitCurveProfile(s, lim, 0.25)
+    ss, v = slow(np.linspace(0.0, slow.duration, 4000))
+    assert v[(ss > 0.125) & (ss < 0.175)].max() <= 0.02 + 1e-12
+    acc = np.diff(v) / np.diff(np.linspace(0.0, slow.duration, 4000))
+    assert np.abs(acc).max() <= 0.25 * (1.0 + 1e-6)
+    assert slow.duration > prof.duration
+
+
+def test_centripetal_limit_holds_an_arc_to_the_speed_its_radius_allows():
+    """On a circular arc of radius R the speed is sqrt(a_c R) (analytic), not v_max."""
+    R, a_c = 0.05, 0.02  # sqrt(a_c R) = 0.0316 m/s < v_max 0.06
+    th = np.linspace(0.0, math.pi, 16)
+    acts = np.column_stack((R * np.cos(th), R * np.sin(th), th))
+    cfg = ASPIConfig(max_centripetal_mps2=a_c)
+    traj = interpolate(acts, default_capture_pose(), config=cfg)
+    speed = np.linalg.norm(np.diff(traj.positions, axis=0), axis=1) / np.diff(traj.times)
+    mid = speed[len(speed) // 3 : 2 * len(speed) // 3]
+    assert mid.max() == pytest.approx(math.sqrt(a_c * R), rel=0.03)
+    free = interpolate(acts, default_capture_pose())
+    assert free.duration < traj.duration
+    np.testing.assert_allclose(traj.positions[[0, -1]], free.positions[[0, -1]], atol=1e-12)
+
+
+def test_centripetal_limit_keeps_the_timing_of_a_straight_stroke_and_is_validated():
+    acts = np.column_stack((np.linspace(-0.1, 0.1, 16), np.zeros(16), np.zeros(16)))
+    free = interpolate(acts, default_capture_pose())
+    cfg = ASPIConfig(max_centripetal_mps2=0.1, max_turn_rate_radps=1.0)
+    limited = interpolate(acts, default_capture_pose(), config=cfg)
+    np.testing.assert_allclose(limited.times, free.times, atol=1e-12)
+    for bad in (0.0, -1.0, float("nan"), 1e4):
+        with pytest.raises(InvalidInputError, match="max_centripetal_mps2"):
+            ASPIConfig(max_centripetal_mps2=bad)
+    with pytest.raises(InvalidInputError, match="trapezoid"):
+        ASPIConfig(max_centripetal_mps2=0.5, profile="ruckig")
+    assert aspi.interpolate_planar(acts, ASPIConfig(max_centripetal_mps2=0.5)) is None
+
+
+@given(st.integers(0, 10_000))
+def test_both_limits_keep_speed_and_turn_rate_on_jittery_strokes(seed):
+    acts = _jittery(seed)
+    cfg = ASPIConfig(max_turn_rate_radps=0.9, max_centripetal_mps2=0.25)
+    traj = interpolate(acts, default_capture_pose(), config=cfg)
+    assert _turn_rates(traj).max() <= 0.9 * (1.0 + 1e-6)
+    speed = np.linalg.norm(np.diff(traj.positions, axis=0), axis=1) / np.diff(traj.times)
+    assert speed.max() <= cfg.v_max_mps * (1.0 + 1e-9)
+    assert traj.duration >= interpolate(acts, default_capture_pose()).duration * (1.0 - 1e-9)
