@@ -221,6 +221,15 @@ class PinocchioExecutor:
     #: the default station layout (:class:`~pushwiper.postprocess.StationConfig`)
     stations = None
 
+    @property
+    def aspi_config(self):
+        """The stroke timing of the real UR7e executor at its default 1 rad/s TCP
+        angular-speed check (:func:`~pushwiper.executors.ur7e_config.arm_stroke_timing`),
+        so this simulated arm runs strokes as the real one would."""
+        from pushwiper.executors.ur7e_config import arm_stroke_timing
+
+        return arm_stroke_timing()
+
     def __init__(
         self,
         env=None,

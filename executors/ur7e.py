@@ -56,6 +56,7 @@ from pushwiper.executors.ur7e_config import (
     FREQUENCIES_HZ,
     FT_SOURCES,
     UR7eConfig,
+    arm_stroke_timing,
     safety_mode_fault,
 )
 from pushwiper.executors.ur7e_loop import ServoLoop, _concat_reports
@@ -86,27 +87,13 @@ class UR7eExecutor(PreMotionChecks, ServoLoop):
     name = "ur7e"
     #: the stain lies on the plane facing the camera (ASPI's default surface)
     surface = None
-    #: the runner's ASPI turn-rate limit, as a fraction of ``max_tcp_angular_speed_radps``
-    TURN_RATE_MARGIN = 0.9
 
     @property
     def aspi_config(self):
-        """The ASPI settings the runner times strokes with on this arm.
-
-        ASPI's default times a stroke by its arc length alone: a yaw step between close
-        waypoints turns faster than ``max_tcp_angular_speed_radps``, and the pre-motion
-        check refuses it (12 % of the shipped policy's strokes at the default 1 rad/s),
-        and a sharp bend between them is taken at cruise speed (up to 6 m/s^2 across
-        the path against the 0.25 m/s^2 along it; docs/execution.md).  Here the turn
-        rate is held to ``TURN_RATE_MARGIN`` x that speed and the acceleration across
-        the path to ASPI's ``a_max_mps2``; only strokes that ask for more are slowed.
-        """
-        from pushwiper.aspi import ASPIConfig
-
-        return ASPIConfig(
-            max_turn_rate_radps=self.TURN_RATE_MARGIN * self.config.max_tcp_angular_speed_radps,
-            max_centripetal_mps2=ASPIConfig().a_max_mps2,
-        )
+        """The ASPI settings the runner times strokes with on this arm
+        (:func:`~pushwiper.executors.ur7e_config.arm_stroke_timing` of its
+        ``max_tcp_angular_speed_radps``): no stroke is refused for turning too fast."""
+        return arm_stroke_timing(self.config.max_tcp_angular_speed_radps)
 
     def __init__(
         self,

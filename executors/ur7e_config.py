@@ -36,6 +36,32 @@ EMERGENCY_STOP_MODES = (6, 7, 15, 20)
 PROTECTIVE_STOP_MODE = 3
 
 
+#: The turn rate strokes are timed for on an arm, as a fraction of its TCP angular-speed
+#: check (:func:`arm_stroke_timing`).
+TURN_RATE_MARGIN = 0.9
+
+
+def arm_stroke_timing(max_tcp_angular_speed_radps: float = 1.0):
+    """The :class:`~pushwiper.aspi.ASPIConfig` strokes are timed with on a UR7e.
+
+    ASPI's default times a stroke by its arc length alone: a yaw step between close
+    waypoints turns faster than the arm's angular-speed check allows (12 % of the shipped
+    policy's strokes at 1 rad/s, which the UR7e executor then refuses), and a sharp bend
+    between them is taken at cruise speed (up to 6 m/s^2 across the path, against the
+    0.25 m/s^2 along it; docs/execution.md).  Here the turn rate is held to
+    :data:`TURN_RATE_MARGIN` x ``max_tcp_angular_speed_radps`` [rad/s] and the
+    acceleration across the path to ASPI's ``a_max_mps2``; only strokes that ask for
+    more are slowed.
+    """
+    from pushwiper.aspi import ASPIConfig
+
+    positive(max_tcp_angular_speed_radps, "max_tcp_angular_speed_radps")
+    return ASPIConfig(
+        max_turn_rate_radps=TURN_RATE_MARGIN * max_tcp_angular_speed_radps,
+        max_centripetal_mps2=ASPIConfig().a_max_mps2,
+    )
+
+
 def safety_mode_fault(mode: int) -> str | None:
     """Fault reason for a UR safety mode (``getSafetyMode``), None if the arm may move."""
     if mode in SAFETY_MODES_OK:

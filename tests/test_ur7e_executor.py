@@ -608,3 +608,16 @@ def test_the_runner_times_strokes_below_the_executors_angular_speed_check():
     np.testing.assert_allclose(
         timed.positions[[0, -1]], aspi.interpolate(acts, T).positions[[0, -1]]
     )
+
+
+def test_arm_stroke_timing_follows_the_executors_angular_speed_check():
+    from pushwiper.executors.ur7e_config import TURN_RATE_MARGIN, arm_stroke_timing
+    from pushwiper.executors.ur7e_fake import FakeUR7e as SimulatedCell
+
+    cfg = UR7eConfig(host="fake", max_tcp_angular_speed_radps=0.5)
+    ex = UR7eExecutor.fake(cfg, cell=SimulatedCell((0.40, 0.0, 0.05, math.pi, 0.0, 0.0)))
+    assert ex.aspi_config.max_turn_rate_radps == pytest.approx(TURN_RATE_MARGIN * 0.5)
+    assert ex.aspi_config.max_centripetal_mps2 == ex.aspi_config.a_max_mps2
+    assert arm_stroke_timing().max_turn_rate_radps == pytest.approx(TURN_RATE_MARGIN)
+    with pytest.raises(InvalidInputError, match="max_tcp_angular_speed_radps"):
+        arm_stroke_timing(0.0)
