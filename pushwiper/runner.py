@@ -81,7 +81,8 @@ class CleaningResult:
         initial_mask, gathered_mask: masks before the first and after the last stroke.
         post_mask: mask after post-processing (None if it did not run).
         post_pixels: stain pixels of ``post_mask`` (None if it did not run).
-        refusals: trajectories the executor refused (they were replanned).
+        refusals: trajectories the executor refused before moving: strokes (each was
+            replanned) and, last, a refused primitive (which ended the run).
         run_dir: the run folder, if one was written.
         wall_time_s: wall-clock seconds the run took.
     """
@@ -310,6 +311,15 @@ def residue_sites(
     return sites
 
 
+class _RefusedPrimitive(Exception):
+    """The executor refused a post-processing primitive before it moved."""
+
+    def __init__(self, kind: str, refusal: TrajectoryRefused) -> None:
+        super().__init__(str(refusal))
+        self.kind = kind
+        self.refusal = refusal
+
+
 class _ReportedFault(Exception):
     """A primitive's report came back with ``fault`` set: the run stops there."""
 
@@ -343,6 +353,8 @@ def _post_process(executor, obs, surface, dab_rounds, log) -> Observation:
         except BaseException as exc:
             reason = getattr(exc, "reason", type(exc).__name__)
             done.append({"kind": prim.kind, "duration_s": None, "fault": reason})
+            if isinstance(exc, TrajectoryRefused):
+                raise _RefusedPrimitive(prim.kind, exc) from exc
             raise
         done.append({"kind": prim.kind, "duration_s": rep.duration_s, "fault": rep.fault})
         if rep.fault is not None:
@@ -584,6 +596,23 @@ def clean(
         logger.warning("run stopped on a fault: %s (%s)", fault, fault.reason)
         return result
 
+    def _stop_on_refusal(
+        exc: TrajectoryRefused, post_obs: Observation | None = None, **where: object
+    ):
+        """End the run on a primitive the executor refused before moving (a station it
+        cannot reach): nothing more moves; stop reason "refused", a "refused" event naming
+        ``where`` (phase, step, primitive), and the run folder closed as done."""
+        refusals.append(str(exc))
+        result = _result("refused", post_obs, t_gather)
+        if log is not None:
+            try:
+                log.event("refused", **where, message=str(exc), index=exc.index)
+                log.finish(result)
+            except Exception as log_exc:
+                logger.warning("could not close the run folder %s: %s", log.path, log_exc)
+        logger.warning("run stopped: %s refused before moving: %s", where.get("primitive"), exc)
+        return result
+
     def _result(
         stop_reason: str, post_obs: Observation | None = None, t_gather: float | None = None
     ):
@@ -659,7 +688,12 @@ def clean(
                 n = len(strokes)
                 return _stop_on_report(report, f"stroke {n} faulted", step=n)
             if scrape_after_stroke:
-                rep = executor.run_primitive(_scrape(obs, surf, executor.stations))
+                try:
+                    rep = executor.run_primitive(_scrape(obs, surf, executor.stations))
+                except TrajectoryRefused as exc:  # nothing moved; the sponge stays loaded
+                    t_gather = float(executor.elapsed_s)
+                    n = len(strokes)
+                    return _stop_on_refusal(exc, phase="gathering", step=n, primitive="scrape")
                 if rep.fault is not None:
                     t_gather = float(executor.elapsed_s)
                     n = len(strokes)
@@ -682,6 +716,8 @@ def clean(
                 post_obs = _post_process(executor, obs, surf, dab_rounds, log)
             except _ReportedFault as exc:  # a primitive reported a fault: stop there
                 return _stop_on_report(exc.report, str(exc), phase="post", primitive=exc.kind)
+            except _RefusedPrimitive as exc:  # refused before moving: stop there
+                return _stop_on_refusal(exc.refusal, phase="post", primitive=exc.kind)
     except BaseException as exc:  # observe(), planner, ASPI, executor, Ctrl-C ...
         _fail(exc, phase="gathering" if t_gather is None else "post")
         raise

@@ -641,3 +641,45 @@ def test_strokes_are_timed_with_the_executors_aspi_config_unless_one_is_given(mo
     clean(WipeFake(_square_mask()), ColumnPlanner(), max_strokes=1, post_process=False,
           scrape_after_stroke=False)  # fmt: skip
     assert seen == [None]
+
+
+class _RefusesPrimitive(WipeFake):
+    """Refuses one primitive kind before moving (a station it cannot reach)."""
+
+    def __init__(self, mask, kind, **kw):
+        super().__init__(mask, **kw)
+        self.refuse_kind = kind
+
+    def run_primitive(self, primitive):
+        if primitive.kind == self.refuse_kind:
+            self.primitives.append(primitive.kind)
+            raise TrajectoryRefused(
+                "joint wrist_3 out of its limits", index=0, reason="joint_limit"
+            )
+        return super().run_primitive(primitive)
+
+
+def test_a_refused_scrape_ends_the_run_without_moving_again(tmp_path):
+    """The scrape after a stroke refused before moving (e.g. its station needs a joint
+    past its limit): the run ends there, stop reason "refused", nothing more moves, no
+    post-processing, and the run folder says what was refused."""
+    ex = _RefusesPrimitive(_square_mask(), "scrape")
+    res = clean(ex, ColumnPlanner(), max_strokes=5, run_dir=tmp_path / "r")
+    assert res.stop_reason == "refused" and res.n_strokes == 1
+    assert ex.executed == 1 and ex.primitives == ["scrape"]  # the refused one, nothing after
+    assert res.cs_after_post is None and "wrist_3" in res.refusals[-1]
+    meta = load_run(tmp_path / "r").meta
+    assert meta["status"] == "done" and meta["result"]["stop_reason"] == "refused"
+    last = meta["events"][-1]
+    assert last["kind"] == "refused" and last["primitive"] == "scrape"
+    assert last["phase"] == "gathering" and last["step"] == 1
+
+
+def test_a_refused_post_processing_primitive_ends_the_post_phase(tmp_path):
+    ex = _RefusesPrimitive(_square_mask(), "rinse")
+    res = clean(ex, ColumnPlanner(), max_strokes=3, run_dir=tmp_path / "r")
+    assert res.stop_reason == "refused" and res.n_strokes >= 1 and res.cs_after_post is None
+    assert ex.primitives[-1] == "rinse" and "squeeze" not in ex.primitives
+    meta = load_run(tmp_path / "r").meta
+    assert meta["status"] == "done"
+    assert meta["events"][-1]["kind"] == "refused" and meta["events"][-1]["phase"] == "post"
