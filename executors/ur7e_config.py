@@ -58,7 +58,7 @@ def arm_stroke_timing(max_tcp_angular_speed_radps: float = 1.0):
     positive(max_tcp_angular_speed_radps, "max_tcp_angular_speed_radps")
     return ASPIConfig(
         max_turn_rate_radps=TURN_RATE_MARGIN * max_tcp_angular_speed_radps,
-        max_centripetal_mps2=ASPIConfig().a_max_mps2,
+        max_centripetal_mps2=ASPIConfig.a_max_mps2,  # the dataclass default, 0.25 m/s^2
     )
 
 

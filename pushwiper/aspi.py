@@ -103,6 +103,8 @@ CONFIG_MAX = {
     "max_jerk_mps3": 1e6,
     "approach_height_m": 10.0,
     "approach_speed_mps": 10.0,
+    "max_turn_rate_radps": 1000.0,
+    "max_centripetal_mps2": 1000.0,
 }
 
 
@@ -130,9 +132,10 @@ class ASPIConfig:
             runs over a length that makes each span at least ``rho dtheta`` long,
             ``max(ds, rho dtheta)`` with ``rho = v_max_mps / max_turn_rate_radps``, so no
             span turns faster than the limit (on a curved surface the tilt that keeps
-            tool z = -n between waypoints comes on top); a stroke that never turns
-            faster than ``rho dtheta <= ds`` allows keeps its timing.  Applied by :func:`interpolate` (not by the planar fast
-            path, which it then skips, nor by :func:`interpolate_planar`).
+            tool z = -n between waypoints comes on top); a stroke whose every span has
+            ``rho dtheta <= ds`` keeps its timing.  Applied by :func:`interpolate` (not
+            by the planar fast path, which it then skips, nor by
+            :func:`interpolate_planar`).
         max_centripetal_mps2: limit on the acceleration across the path that its
             curvature kappa asks at speed v, ``v^2 kappa`` [m/s^2]; None (default): not
             limited, so a stroke that bends sharply between close waypoints is taken at
@@ -176,29 +179,25 @@ class ASPIConfig:
             raise InvalidInputError(
                 f"dense_per_span must be in [2, 100000], got {self.dense_per_span}"
             )
+        for name in ("max_turn_rate_radps", "max_centripetal_mps2"):  # None: not limited
+            if getattr(self, name) is not None:
+                positive(getattr(self, name), name)
         for name, hi in CONFIG_MAX.items():
-            if getattr(self, name) > hi:
+            if getattr(self, name) is not None and getattr(self, name) > hi:
                 raise InvalidInputError(f"{name} must be <= {hi}, got {getattr(self, name)}")
         if self.dense_spacing_m < 1e-6:
             raise InvalidInputError(
                 f"dense_spacing_m must be >= 1e-6 m, got {self.dense_spacing_m}"
             )
-        if self.max_turn_rate_radps is not None:
-            positive(self.max_turn_rate_radps, "max_turn_rate_radps")
-            if self.max_turn_rate_radps > 1000.0:
-                raise InvalidInputError(
-                    f"max_turn_rate_radps must be <= 1000, got {self.max_turn_rate_radps}"
-                )
-        if self.max_centripetal_mps2 is not None:
-            positive(self.max_centripetal_mps2, "max_centripetal_mps2")
-            if self.max_centripetal_mps2 > 1000.0:
-                raise InvalidInputError(
-                    f"max_centripetal_mps2 must be <= 1000, got {self.max_centripetal_mps2}"
-                )
-            if self.profile != "trapezoid":
-                raise InvalidInputError(
-                    f"max_centripetal_mps2 needs profile='trapezoid', got profile={self.profile!r}"
-                )
+        if self.max_centripetal_mps2 is not None and self.profile != "trapezoid":
+            raise InvalidInputError(
+                f"max_centripetal_mps2 needs profile='trapezoid', got profile={self.profile!r}"
+            )
+
+
+def _timing_limited(cfg: ASPIConfig) -> bool:
+    """Whether ``cfg`` limits the turn rate or the bend (then only the general path times it)."""
+    return cfg.max_turn_rate_radps is not None or cfg.max_centripetal_mps2 is not None
 
 
 # ---------------------------------------------------------------------------------------
@@ -348,7 +347,7 @@ class LimitCurveProfile:
 
     def __init__(self, s: np.ndarray, v_limit: np.ndarray, a_max: float) -> None:
         s = np.asarray(s, dtype=float)
-        v = np.minimum(np.asarray(v_limit, dtype=float), math.inf)
+        v = np.array(v_limit, dtype=float)  # a copy: the passes below write into it
         v[0] = v[-1] = 0.0
         ds = np.diff(s)
         for k in range(1, v.size):  # accelerating from rest
@@ -850,8 +849,8 @@ def _turn_weighted_length(
     waypoint the larger of its two spans' ``max(1, rho turn_k / ds_k)``, so that every
     span is at least ``rho turn_k`` long in lambda (the profile's speed <= v_max then
     turns it at <= v_max / rho), a span that turns slowly enough between two such ones
-    keeps ``c = 1``, and the speed along the path, ``lambda' / c``, stays continuous.  Returns ``(lambda (Nd,), c (Nd,))``; the trapezoid rule is exact for a
-    linear ``c``.
+    keeps ``c = 1``, and the speed along the path, ``lambda' / c``, stays continuous.
+    Returns ``(lambda (Nd,), c (Nd,))``; the trapezoid rule is exact for a linear ``c``.
     """
     s_knot = sd[knot_idx]
     ds_span = np.diff(s_knot)
@@ -1151,8 +1150,7 @@ def interpolate_planar(
     if not isinstance(cfg, ASPIConfig):
         raise InvalidTypeError(f"config must be an ASPIConfig, got {type(cfg).__name__}")
     a = _actions_of(stroke)
-    limited = cfg.max_turn_rate_radps is not None or cfg.max_centripetal_mps2 is not None
-    if cfg.include_approach or limited or not _FAST[0]:
+    if cfg.include_approach or _timing_limited(cfg) or not _FAST[0]:
         return None
     g = np.exp(1j * a[:, 2])  # tool x axis cos + i sin in the capture plane
     core = _planar_core(a[:, 0] + 1j * a[:, 1], np.angle(g), cfg)
@@ -1222,12 +1220,7 @@ def interpolate(
     T, T_key = _capture_pose(T_base_cap)
     surf = _default_plane(T, T_key) if surface is None else surface
     actions = _actions_of(stroke)
-    fast = (
-        type(surf) is Plane
-        and _FAST[0]
-        and cfg.max_turn_rate_radps is None
-        and cfg.max_centripetal_mps2 is None
-    )
+    fast = type(surf) is Plane and _FAST[0] and not _timing_limited(cfg)
     out = _planar_fast(actions, T, surf, cfg, T_key) if fast else None
     if out is None:
         t, pos, quat, vel, nrm = _general(actions, T, surf, cfg)

@@ -596,14 +596,12 @@ def clean(
         logger.warning("run stopped on a fault: %s (%s)", fault, fault.reason)
         return result
 
-    def _stop_on_refusal(
-        exc: TrajectoryRefused, post_obs: Observation | None = None, **where: object
-    ):
+    def _stop_on_refusal(exc: TrajectoryRefused, **where: object):
         """End the run on a primitive the executor refused before moving (a station it
         cannot reach): nothing more moves; stop reason "refused", a "refused" event naming
         ``where`` (phase, step, primitive), and the run folder closed as done."""
         refusals.append(str(exc))
-        result = _result("refused", post_obs, t_gather)
+        result = _result("refused", t_gather=t_gather)
         if log is not None:
             try:
                 log.event("refused", **where, message=str(exc), index=exc.index)
