@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -40,7 +41,16 @@ def smooth_stroke() -> Stroke:
     return Stroke(np.column_stack((0.12 * np.cos(th), 0.08 * np.sin(th), 0.4 * th)))
 
 
-def check_speed_and_velocities(tr, v_max: float, a_max: float) -> None:
+def fine_arc_length(stroke: Stroke, T, surface=None, config=None) -> float:
+    """The path's length [m], as the chord sum of the same trajectory sampled 20x finer:
+    a 100 Hz chord cuts the corner of a cusp a loopy spline turns within one sample."""
+    cfg = config or aspi.ASPIConfig()
+    fine = aspi.interpolate(stroke, T, surface, replace(cfg, rate_hz=20 * cfg.rate_hz))
+    return float(np.linalg.norm(np.diff(fine.positions, axis=0), axis=1).sum())
+
+
+def check_speed_and_velocities(tr, v_max: float, a_max: float, arc_m: float) -> None:
+    """``arc_m``: the path's length [m] from :func:`fine_arc_length`."""
     dp = np.diff(tr.positions, axis=0)
     dt = np.diff(tr.times)
     chord = np.linalg.norm(dp, axis=1)
@@ -51,9 +61,12 @@ def check_speed_and_velocities(tr, v_max: float, a_max: float) -> None:
     # each step no longer than the reported speeds allow (arc >= chord; + a dt for the
     # interval where the profile changes phase)
     assert np.all(chord <= (np.maximum(vn[1:], vn[:-1]) + a_max * dt) * dt * (1 + 1e-9))
-    # the path travelled equals the integral of the reported speed
+    # the path travelled equals the integral of the reported speed: not less than the
+    # chords (up to the trapezoid rule's error where the profile changes phase within a
+    # sample), and the finely sampled path's length
     integral = float(np.sum(0.5 * (vn[1:] + vn[:-1]) * dt))
-    assert abs(chord.sum() - integral) <= 1e-3 * integral
+    assert chord.sum() <= integral * (1 + 1e-5)
+    assert abs(arc_m - integral) <= 1e-3 * integral
     # and finite differences agree with the reported velocities, up to the chord's
     # O((v dt / r)^2) deviation from the tangent: large only in the few intervals where a
     # loop turns by a large angle within one sample
@@ -66,7 +79,17 @@ def check_speed_and_velocities(tr, v_max: float, a_max: float) -> None:
 @given(seed=st.integers(0, 2**32 - 1), v_max=st.sampled_from([0.02, 0.06, 0.2]))
 def test_property_speed_limit_holds_on_loopy_strokes(seed, v_max):
     cfg = aspi.ASPIConfig(v_max_mps=v_max)
-    check_speed_and_velocities(aspi.interpolate(random_stroke(seed), T_CAP, None, cfg), v_max, 0.25)
+    s = random_stroke(seed)
+    tr = aspi.interpolate(s, T_CAP, None, cfg)
+    check_speed_and_velocities(tr, v_max, 0.25, fine_arc_length(s, T_CAP, None, cfg))
+
+
+def test_speed_integral_matches_a_cusp_the_samples_cut():
+    """A loop that turns within one 100 Hz sample (hypothesis found it): the chords run
+    0.1% short of the reported speed's integral, the 20x finer path does not."""
+    s, cfg = random_stroke(10000), aspi.ASPIConfig(v_max_mps=0.2)
+    tr = aspi.interpolate(s, T_CAP, None, cfg)
+    check_speed_and_velocities(tr, 0.2, 0.25, fine_arc_length(s, T_CAP, None, cfg))
 
 
 @pytest.mark.parametrize("seed", range(3))
@@ -75,7 +98,8 @@ def test_speed_limit_holds_on_curved_surfaces(seed):
 
     sphere = Sphere(np.array([0.0, 0.0, -0.5]), 0.6)
     s = Stroke(random_stroke(seed).actions * [0.5, 0.5, 1.0])
-    check_speed_and_velocities(aspi.interpolate(s, T_CAP, sphere), 0.06, 0.25)
+    tr = aspi.interpolate(s, T_CAP, sphere)
+    check_speed_and_velocities(tr, 0.06, 0.25, fine_arc_length(s, T_CAP, sphere))
 
 
 def test_smooth_stroke_velocities_match_finite_differences():
@@ -83,7 +107,7 @@ def test_smooth_stroke_velocities_match_finite_differences():
     fd = np.diff(tr.positions, axis=0) / np.diff(tr.times)[:, None]
     mean_v = 0.5 * (tr.velocities[1:] + tr.velocities[:-1])
     assert np.abs(fd - mean_v).max() < 2e-4  # m/s, against v_max 0.06
-    check_speed_and_velocities(tr, 0.06, 0.25)
+    check_speed_and_velocities(tr, 0.06, 0.25, fine_arc_length(smooth_stroke(), T_CAP))
 
 
 def _both(stroke, T, surface=None, config=None):
