@@ -95,6 +95,11 @@ MAX_SLOW = 4
 #: a half turn has no shortest direction (Slerp's and the fast path's choices would
 #: depend on rounding), see :func:`_yaw_step_error`.
 YAW_STEP_TOL = 1e-6
+#: Curvature samples per arc-length table interval for max_centripetal_mps2 (a loop tighter
+#: than the table's spacing bends hardest between its nodes; 4 already bounded the peak
+#: acceleration of 300 jittery and 300 loopy strokes to the limit; 8 for margin)
+BEND_SAMPLES = 8
+
 #: Upper bounds of the configuration (SI units); lower bounds are > 0.
 CONFIG_MAX = {
     "v_max_mps": 10.0,
@@ -128,14 +133,14 @@ class ASPIConfig:
             samples of the longest span are at most this far apart [m].
         max_turn_rate_radps: limit on how fast the tool turns between waypoints [rad/s];
             None (default, the paper's ASPI): the turn is timed by the path's arc length
-            alone, so a yaw step between close waypoints turns fast.  Set, the profile
-            runs over a length that makes each span at least ``rho dtheta`` long,
-            ``max(ds, rho dtheta)`` with ``rho = v_max_mps / max_turn_rate_radps``, so no
-            span turns faster than the limit (on a curved surface the tilt that keeps
-            tool z = -n between waypoints comes on top); a stroke whose every span has
-            ``rho dtheta <= ds`` keeps its timing.  Applied by :func:`interpolate` (not
-            by the planar fast path, which it then skips, nor by
-            :func:`interpolate_planar`).
+            alone, so a yaw step between close waypoints turns fast.  Set, a span ``ds``
+            long that turns by ``dtheta`` is held to the speed ``limit ds / dtheta``,
+            with ``a_max_mps2`` to slow down and speed up (:class:`LimitCurveProfile`),
+            so no span turns faster than the limit (on a curved surface the tilt that
+            keeps tool z = -n between waypoints comes on top); a stroke that never asks
+            more keeps its timing.  Needs ``profile="trapezoid"``; applied by
+            :func:`interpolate` (not by the planar fast path, which it then skips, nor
+            by :func:`interpolate_planar`).
         max_centripetal_mps2: limit on the acceleration across the path that its
             curvature kappa asks at speed v, ``v^2 kappa`` [m/s^2]; None (default): not
             limited, so a stroke that bends sharply between close waypoints is taken at
@@ -189,10 +194,12 @@ class ASPIConfig:
             raise InvalidInputError(
                 f"dense_spacing_m must be >= 1e-6 m, got {self.dense_spacing_m}"
             )
-        if self.max_centripetal_mps2 is not None and self.profile != "trapezoid":
-            raise InvalidInputError(
-                f"max_centripetal_mps2 needs profile='trapezoid', got profile={self.profile!r}"
-            )
+        for name in ("max_turn_rate_radps", "max_centripetal_mps2"):
+            if getattr(self, name) is not None and self.profile != "trapezoid":
+                raise InvalidInputError(
+                    f"{name} needs profile='trapezoid' (the speed limit along the path is "
+                    f"timed by LimitCurveProfile), got profile={self.profile!r}"
+                )
 
 
 def _timing_limited(cfg: ASPIConfig) -> bool:
@@ -347,13 +354,16 @@ class LimitCurveProfile:
 
     def __init__(self, s: np.ndarray, v_limit: np.ndarray, a_max: float) -> None:
         s = np.asarray(s, dtype=float)
-        v = np.array(v_limit, dtype=float)  # a copy: the passes below write into it
-        v[0] = v[-1] = 0.0
+        w = np.square(v_limit, dtype=float)  # the passes run on v^2, a new array
+        w[0] = w[-1] = 0.0
         ds = np.diff(s)
-        for k in range(1, v.size):  # accelerating from rest
-            v[k] = min(v[k], math.sqrt(v[k - 1] ** 2 + 2.0 * a_max * ds[k - 1]))
-        for k in range(v.size - 2, -1, -1):  # braking to rest
-            v[k] = min(v[k], math.sqrt(v[k + 1] ** 2 + 2.0 * a_max * ds[k]))
+        # accelerating from rest, w_k = min(w_lim_k, w_k-1 + 2 a ds): with S = 2 a s that
+        # is w_k - S_k = min(w_lim_k - S_k, w_k-1 - S_k-1), a running minimum; braking to
+        # rest the same from the end
+        S = 2.0 * a_max * (s - s[0])
+        w = np.minimum.accumulate(w - S) + S
+        w = np.minimum.accumulate((w + S)[::-1])[::-1] - S
+        v = np.sqrt(np.maximum(w, 0.0))
         dt = 2.0 * ds / (v[:-1] + v[1:])
         self._s, self._v = s, v
         self._acc = (v[1:] ** 2 - v[:-1] ** 2) / (2.0 * ds)
@@ -771,7 +781,6 @@ def _general(a: np.ndarray, T: np.ndarray, surf: Surface, cfg: ASPIConfig):
     turn = None
     if cfg.max_turn_rate_radps is not None:
         turn = 2.0 * np.arccos(np.minimum(cos_half, 1.0))
-        rho = cfg.v_max_mps / cfg.max_turn_rate_radps  # [m per rad]
 
     # -- B-spline and arc-length table -----------------------------------------------
     spl, u_knots = make_splprep(P.T, s=0, k=min(3, m - 1))
@@ -803,29 +812,23 @@ def _general(a: np.ndarray, T: np.ndarray, surf: Surface, cfg: ASPIConfig):
             # (robust to height fields whose interpolated normals differ slightly from
             # the bilinear facets)
             du_ds = 1.0 / speed_d if planar else np.gradient(ud, sd)
+            v_path = None  # the speed [m/s] the limits allow, at the table's nodes
             if turn is not None:
-                lam_d, c_d = _turn_weighted_length(sd, knot_idx, turn, rho)
-            if a_c is not None:  # the speed the curvature allows, at the table's nodes
-                d1, d2 = dspl(ud).T, spl.derivative(2)(ud).T  # of the fitted spline
-                kappa = _rownorm(np.cross(d1, d2)) / _rownorm(d1) ** 3
+                v_path = _turn_speed_limit(sd, knot_idx, turn, cfg.max_turn_rate_radps)
+            if a_c is not None:  # the speed the curvature allows
+                kappa = _peak_curvature_near_nodes(spl, dspl, ud)
                 with np.errstate(divide="ignore"):
                     v_bend = np.sqrt(a_c / kappa)  # inf where straight
-                if turn is not None:  # the profile runs over lambda: ds/dt = lambda' / c
-                    v_bend *= c_d
+                v_path = v_bend if v_path is None else np.minimum(v_path, v_bend)
 
         # -- speed profile, sampled -----------------------------------------------------
-        length = L if turn is None else float(lam_d[-1])  # turns limited: over lambda
-        if a_c is not None and float(v_bend.min()) < retry.v_lim:
-            nodes = sd if turn is None else lam_d
-            prof = LimitCurveProfile(nodes, np.minimum(v_bend, retry.v_lim), cfg.a_max_mps2)
+        if v_path is not None and float(v_path.min()) < retry.v_lim:
+            prof = LimitCurveProfile(sd, np.minimum(v_path, retry.v_lim), cfg.a_max_mps2)
         else:
-            prof = _profile(length, retry.v_lim, cfg.a_max_mps2, cfg)
+            prof = _profile(L, retry.v_lim, cfg.a_max_mps2, cfg)
         check_sample_count(prof.duration, cfg.rate_hz, "v_max_mps")
         t = sample_times(prof.duration, cfg.rate_hz)
         s, sdot = prof(t)
-        if turn is not None:  # lambda(t) -> s(t); ds/dlambda = 1 / c(s) <= 1
-            s = _hermite(s, lam_d, sd, 1.0 / c_d)
-            sdot = sdot / np.interp(s, sd, c_d)
         u = _hermite(s, sd, ud, du_ds)
         pos, tan, nrm = _curve(spl, dspl, u, T, surf, planar, with_normals=True)
         if retry.done(_speed_ratio(pos, t, cfg.v_max_mps)):
@@ -834,35 +837,51 @@ def _general(a: np.ndarray, T: np.ndarray, surf: Surface, cfg: ASPIConfig):
     vel = tan * sdot[:, None]
 
     # -- orientations: Slerp on the same time base --------------------------------------
-    t_key = prof.time_at(sd[knot_idx] if turn is None else lam_d[knot_idx])
+    t_key = prof.time_at(sd[knot_idx])
     t_key[0], t_key[-1] = 0.0, prof.duration
     quat = align_z(slerp(t_key, q_key, t), -nrm)
     return t, pos, quat, vel, nrm
 
 
-def _turn_weighted_length(
-    sd: np.ndarray, knot_idx: np.ndarray, turn: np.ndarray, rho: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """The length lambda the profile runs over when turns are limited, at the table nodes.
+def _peak_curvature_near_nodes(spl, dspl, ud: np.ndarray) -> np.ndarray:
+    """The fitted spline's curvature [1/m] for the bend limit, at the table's nodes ``ud``
+    (Nd,): at each node the largest over the intervals on either side, each sampled
+    ``BEND_SAMPLES`` times with both its ends.  A loop tighter than the table's spacing
+    bends hardest between two nodes; held to these values, the profile (whose speed
+    squared is linear in s between nodes) keeps ``v^2 kappa`` within the limit across
+    each whole interval, to the sampling of kappa."""
+    n = BEND_SAMPLES
+    frac = np.arange(n) / n
+    uf = np.append((ud[:-1, None] + np.diff(ud)[:, None] * frac).ravel(), ud[-1])
+    d1, d2 = dspl(uf).T, spl.derivative(2)(uf).T
+    kf = _rownorm(np.cross(d1, d2)) / _rownorm(d1) ** 3
+    interval = np.maximum(kf[:-1].reshape(-1, n).max(axis=1), kf[n::n])  # with right ends
+    kappa = np.empty(ud.size)
+    kappa[0], kappa[-1] = interval[0], interval[-1]
+    np.maximum(interval[:-1], interval[1:], out=kappa[1:-1])
+    return kappa
 
-    ``d lambda = c(s) ds`` with ``c >= 1`` linear in s within each span, its value at a
-    waypoint the larger of its two spans' ``max(1, rho turn_k / ds_k)``, so that every
-    span is at least ``rho turn_k`` long in lambda (the profile's speed <= v_max then
-    turns it at <= v_max / rho), a span that turns slowly enough between two such ones
-    keeps ``c = 1``, and the speed along the path, ``lambda' / c``, stays continuous.
-    Returns ``(lambda (Nd,), c (Nd,))``; the trapezoid rule is exact for a linear ``c``.
+
+def _turn_speed_limit(
+    sd: np.ndarray, knot_idx: np.ndarray, turn: np.ndarray, w_max: float
+) -> np.ndarray:
+    """The speed [m/s] at which no span turns the tool faster than ``w_max`` [rad/s],
+    at the arc-length table's nodes ``sd`` (Nd,).
+
+    Span k, ``ds_k`` long between waypoints that turn by ``turn[k]`` [rad], is held to
+    ``w_max ds_k / turn_k`` (inf where it does not turn); a waypoint's node takes the
+    lower of its two spans.  A profile under these limits is nowhere in a span faster
+    than its limit (the speed squared is linear in s between nodes), so the span lasts
+    at least ``turn_k / w_max``, and Slerp, uniform in time between the waypoints' key
+    times, turns it at most that fast.
     """
-    s_knot = sd[knot_idx]
-    ds_span = np.diff(s_knot)
-    c_span = np.maximum(1.0, rho * turn / ds_span)
-    c_knot = np.empty(s_knot.size)
-    c_knot[0], c_knot[-1] = c_span[0], c_span[-1]
-    np.maximum(c_span[:-1], c_span[1:], out=c_knot[1:-1])
-    c_d = np.interp(sd, s_knot, c_knot)
-    lam = np.empty(sd.size)
-    lam[0] = 0.0
-    np.cumsum(0.5 * (c_d[1:] + c_d[:-1]) * np.diff(sd), out=lam[1:])
-    return lam, c_d
+    ds_span = np.diff(sd[knot_idx])
+    with np.errstate(divide="ignore"):
+        v_span = w_max * ds_span / turn  # inf where the span does not turn
+    span = np.minimum(knot_idx.searchsorted(np.arange(sd.size), side="right") - 1, turn.size - 1)
+    v = v_span[span]
+    v[knot_idx[1:-1]] = np.minimum(v_span[:-1], v_span[1:])
+    return v
 
 
 def _yaw_step_error(i: int, j: int, turn_rad: float) -> InvalidInputError:

@@ -19,7 +19,16 @@ settings.register_profile(
     derandomize=True,
     suppress_health_check=[HealthCheck.too_slow],
 )
-settings.load_profile("ci")
+# A wider, randomised search for a bug hunt: HYPOTHESIS_PROFILE=thorough pytest ...
+settings.register_profile(
+    "thorough",
+    max_examples=500,
+    deadline=None,
+    derandomize=False,
+    database=None,
+    suppress_health_check=[HealthCheck.too_slow],
+)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 
 @pytest.fixture

@@ -483,6 +483,8 @@ def test_turn_rate_limit_validation_and_planar_stage():
     for bad in (0.0, -1.0, float("nan"), float("inf"), 1e4):
         with pytest.raises(InvalidInputError, match="max_turn_rate_radps"):
             ASPIConfig(max_turn_rate_radps=bad)
+    with pytest.raises(InvalidInputError, match="trapezoid"):
+        ASPIConfig(max_turn_rate_radps=0.5, profile="ruckig")
     # the proxy's planar stage does not apply it: it defers to the 6-D route
     cfg = ASPIConfig(max_turn_rate_radps=1.0)
     assert aspi.interpolate_planar(_jittery(1), cfg) is None
@@ -549,3 +551,78 @@ def test_both_limits_keep_speed_and_turn_rate_on_jittery_strokes(seed):
     speed = np.linalg.norm(np.diff(traj.positions, axis=0), axis=1) / np.diff(traj.times)
     assert speed.max() <= cfg.v_max_mps * (1.0 + 1e-9)
     assert traj.duration >= interpolate(acts, default_capture_pose()).duration * (1.0 - 1e-9)
+
+
+def _peak_acceleration(traj) -> float:
+    """Largest |d^2 p / dt^2| of the samples, by central differences [m/s^2]."""
+    t, p = traj.times, traj.positions
+    return float(np.linalg.norm(np.gradient(np.gradient(p, t, axis=0), t, axis=0), axis=1).max())
+
+
+def _time_optimal_on_a_line(ds: np.ndarray, v_span: np.ndarray, a_max: float) -> float:
+    """Independent truth: the least time [s] to run spans ``ds`` [m] of a straight line
+    from rest to rest with speed <= ``v_span`` [m/s] in each span and |accel| <= a_max,
+    by the forward-backward passes on a fine grid of the exact line."""
+    n = 20_000
+    s = np.linspace(0.0, ds.sum(), n * ds.size + 1)
+    edges = np.concatenate(([0.0], np.cumsum(ds)))
+    span = np.minimum(np.searchsorted(edges, s, side="right") - 1, ds.size - 1)
+    v = v_span[span].copy()
+    v[np.searchsorted(edges, edges[1:-1])] = np.minimum(v_span[:-1], v_span[1:])
+    v[0] = v[-1] = 0.0
+    h = s[1] - s[0]
+    for k in range(1, v.size):
+        v[k] = min(v[k], math.sqrt(v[k - 1] ** 2 + 2 * a_max * h))
+    for k in range(v.size - 2, -1, -1):
+        v[k] = min(v[k], math.sqrt(v[k + 1] ** 2 + 2 * a_max * h))
+    return float(np.sum(2 * h / (v[1:] + v[:-1])))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_turn_limit_on_a_straight_line_is_time_optimal_within_a_max(seed):
+    """A straight push whose yaw wanders: each span is held to w ds / dtheta and the
+    profile is the time-optimal one under those limits and a_max (a brute-force line
+    beside it; to 1%, the cost of ramping between the table's nodes, 0.4-0.6% here),
+    with every sample within a_max.  The earlier law, a profile over a
+    turn-weighted length, ran these 27-52% longer and accelerated up to 0.62 m/s^2."""
+    rng = np.random.default_rng(seed)
+    x = np.linspace(-0.1, 0.1, 16)  # equal spans: the spline is this very line
+    yaw = np.cumsum(rng.normal(0.0, 0.4, 16))
+    cfg = ASPIConfig(max_turn_rate_radps=0.5)
+    traj = interpolate(np.column_stack((x, np.zeros(16), yaw)), default_capture_pose(), config=cfg)
+    ds = np.diff(x)
+    v_span = np.minimum(cfg.v_max_mps, 0.5 * ds / np.abs(np.diff(yaw)))
+    assert traj.duration == pytest.approx(_time_optimal_on_a_line(ds, v_span, 0.25), rel=1e-2)
+    assert traj.duration >= np.sum(ds / v_span)  # no span faster than its limit
+    assert _peak_acceleration(traj) <= 0.25 * (1.0 + 1e-6)
+    assert _turn_rates(traj).max() <= 0.5 * (1.0 + 1e-6)
+
+
+# a push the shipped policy sampled (closed-loop bench, block 1): its spline makes a loop
+# of ~0.1 mm radius between two nodes of the arc-length table, near x = -0.112 m
+MICRO_LOOP = np.array([
+    [-0.13166, -0.02266, -1.5708], [-0.1252, -0.02481, -1.53626], [-0.12728, -0.0199, -1.5196],
+    [-0.11189, -0.0172, -1.47811], [-0.11875, -0.01572, -1.5196], [-0.10413, -0.01118, -1.48608],
+    [-0.10716, -0.01359, -1.50339], [-0.09888, -0.00968, -1.49192], [-0.09711, -0.01009, -1.50978],
+    [-0.09479, -0.00815, -1.51945], [-0.09204, -0.0091, -1.51308], [-0.08838, -0.00928, -1.5293],
+    [-0.08998, -0.01349, -1.52769], [-0.08325, -0.01555, -1.5], [-0.08108, -0.01673, -1.55693],
+    [-0.07938, -0.01274, -1.56745],
+])  # fmt: skip
+
+
+def test_bend_limit_holds_between_the_tables_nodes_on_a_micro_loop():
+    """With both limits (the UR7e's), every sample accelerates within
+    sqrt(a_max^2 + a_c^2): along the path by the profile, across it by the bend.  With the
+    curvature read at the table's nodes only, this push peaked at 0.89 m/s^2."""
+    cfg = ASPIConfig(max_turn_rate_radps=0.9, max_centripetal_mps2=0.25)
+    traj = interpolate(MICRO_LOOP, default_capture_pose(), config=cfg)
+    assert _peak_acceleration(traj) <= math.hypot(0.25, 0.25) * 1.01
+    free = interpolate(MICRO_LOOP, default_capture_pose())
+    assert _peak_acceleration(free) > 3.0  # what the paper's timing asks of the arm
+
+
+@given(st.integers(0, 10_000))
+def test_both_limits_bound_the_acceleration_of_jittery_strokes(seed):
+    cfg = ASPIConfig(max_turn_rate_radps=0.9, max_centripetal_mps2=0.25)
+    traj = interpolate(_jittery(seed), default_capture_pose(), config=cfg)
+    assert _peak_acceleration(traj) <= math.hypot(0.25, 0.25) * 1.01
