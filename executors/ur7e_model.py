@@ -57,6 +57,10 @@ def _tuple6(value: object, name: str) -> tuple[float, ...]:
     return tuple(float(v) for v in arr)
 
 
+#: Whole turns [rad] a revolute joint may be moved by without changing the pose.
+_TURNS = 2.0 * np.pi * np.arange(-3, 4)
+
+
 @dataclass(frozen=True)
 class DHParameters:
     """Standard DH parameters of a 6-joint arm: lengths [m], twists [rad].
@@ -353,12 +357,32 @@ class UR7eModel:
         q, ep, er, _, _ = self._solve(
             T[:3, :3], T[:3, 3], q0, max_iter or self.config.ik_max_iter_cold
         )
-        return q, bool(ep <= self.config.ik_tol_m and er <= self.config.ik_tol_rad)
+        return self._nearest_turn(q, q0), bool(
+            ep <= self.config.ik_tol_m and er <= self.config.ik_tol_rad
+        )
+
+    def _nearest_turn(self, q: np.ndarray, seed: np.ndarray) -> np.ndarray:
+        """``q`` with each joint moved by whole turns (2 pi: the same pose, the same
+        Jacobian) to the value inside its limits nearest ``seed``; a joint with no such
+        value keeps the turn nearest ``seed``.
+
+        A cold solve far from its seed (a free move to a station, a wrist half a turn
+        away) can converge a turn away from the arm's branch: the iterations follow the
+        rotation error, not the shortest joint move, and may leave a wrist past its limit
+        with its in-limit equivalent beside it."""
+        cand = q[:, None] + _TURNS[None, :]  # (6, 7)
+        dist = np.abs(cand - seed[:, None])
+        inside = (cand >= self.q_min[:, None]) & (cand <= self.q_max[:, None])
+        best = np.where(
+            inside.any(axis=1), np.where(inside, dist, np.inf).argmin(axis=1), dist.argmin(axis=1)
+        )
+        return cand[np.arange(q.size), best]
 
     def ik_trajectory(self, T_targets: np.ndarray, q_seed: np.ndarray | None = None) -> IKResult:
         """IK of (N, 4, 4) TCP poses, each warm-started along the trajectory.
 
-        The first sample is solved cold from ``q_seed`` (home if None).  Later samples
+        The first sample is solved cold from ``q_seed`` (home if None), each joint then
+        taken at its whole turn inside the limits nearest the seed.  Later samples
         start from a linear extrapolation of the two previous solutions (the joint path
         of a smooth trajectory is smooth, so this start is usually already within
         tolerance).  A warm solve that does not converge within ``ik_max_iter_warm`` is
@@ -382,7 +406,9 @@ class UR7eModel:
                 start = q[0]
             budget = cfg.ik_max_iter_cold if k == 0 else cfg.ik_max_iter_warm
             qk, ek, rk, it, J = self._solve(T[k, :3, :3], T[k, :3, 3], start, budget)
-            if k > 0 and not (ek <= tol_m and rk <= tol_rad):
+            if k == 0:  # the cold solve: the turn of each joint nearest the seed
+                qk = self._nearest_turn(qk, start)
+            elif not (ek <= tol_m and rk <= tol_rad):
                 qk, ek, rk, it2, J = self._solve(
                     T[k, :3, :3], T[k, :3, 3], qk, cfg.ik_max_iter_cold
                 )

@@ -224,3 +224,35 @@ def test_pinocchio_executor_passes_the_conformance_suite():
     assert (
         tuple(check_executor(PinocchioExecutor.on_surface(cyl, seed=3, T_base_cap=T_CAP))) == CHECKS
     )
+
+
+# a PO sweep (po_synth, the first stroke of example 02 on the convex cylinder): the tool
+# turns half a turn, back and half a turn again, so the wrist ends pi from where it began
+_HALF_TURN_SWEEP = np.array([
+    [-0.1267, -0.16, 0.0], [-0.1267, -0.0718, 0.0], [-0.1267, 0.0164, 0.0],
+    [-0.1267, 0.1046, -0.3096], [-0.0824, 0.155, -1.587], [-0.0512, 0.1034, -2.9221],
+    [-0.0512, 0.0152, -3.1416], [-0.0512, -0.073, -3.138], [-0.0506, -0.1589, -1.7832],
+    [-0.0061, -0.0827, -0.4472], [0.0243, -0.0028, -0.1794], [0.0243, 0.0854, -0.0063],
+    [0.0253, 0.1464, -2.8892], [0.0313, 0.0584, -3.0922], [0.034, -0.0297, -3.1265],
+    [0.034, -0.1179, -3.1416],
+])  # fmt: skip
+
+
+def test_the_scrape_after_a_half_turn_sweep_is_reachable():
+    """The station is a free move away: its joints are solved cold from the wound wrist
+    and taken at the turn inside the limits nearest it.  Before, the solve landed wrist_3
+    at -9.03 rad and the scrape was refused (joint_limit), ending the run."""
+    from pushwiper import postprocess
+    from pushwiper.curved_eval import curved_surface
+
+    T = PinocchioExecutor.default_capture_pose()
+    surface = curved_surface("convex", 0.5, T)
+    ex = PinocchioExecutor.on_surface(
+        surface, seed=0, camera_frame=CaptureFrame.orthographic(), T_base_cap=T
+    )
+    traj = aspi.interpolate(Stroke(_HALF_TURN_SWEEP), T, surface, ex.aspi_config)
+    assert ex.execute(traj).fault is None
+    rep = ex.run_primitive(postprocess.scrape(T, surface))
+    q = rep.extra["q"]
+    assert np.all((q >= ex.model.q_min) & (q <= ex.model.q_max))
+    assert rep.extra["removed_m3"] >= 0.0

@@ -233,3 +233,44 @@ def test_config_validation_names_the_field():
         UR7eConfig(ik_max_iter_warm=0)
     with pytest.raises(InvalidInputError, match="q"):
         UR7eModel().fk(np.zeros(5))
+
+
+def _nearest_inside_turn(model, q: np.ndarray, seed: np.ndarray) -> np.ndarray:
+    """Brute force: per joint, every whole turn of q inside the limits, nearest the seed."""
+    out = q.copy()
+    for j in range(6):
+        turns = [q[j] + 2.0 * math.pi * k for k in range(-4, 5)]
+        inside = [c for c in turns if model.q_min[j] <= c <= model.q_max[j]]
+        if inside:
+            out[j] = min(inside, key=lambda c: abs(c - seed[j]))
+    return out
+
+
+def test_cold_ik_takes_each_joints_turn_inside_the_limits_nearest_the_seed(model):
+    """A seed whose wrist is half a turn from the solution (a free move to a station): the
+    damped iterations follow the rotation error and, measured on 267 such solves, left a
+    joint past its limit in 94 although the same pose had an in-limit turn of it (example
+    02 with po_synth: wrist_3 at -9.03 rad for the scrape after a sweep)."""
+    rng = np.random.default_rng(0)
+    solved = 0
+    while solved < 40:
+        q_true = _well_conditioned_q(rng, model)
+        seed = q_true.copy()
+        seed[5] = np.clip(
+            seed[5]
+            + rng.choice([-1, 1]) * rng.uniform(2.5, 3.1)
+            + 2 * math.pi * rng.integers(-1, 2),
+            -6.2,
+            6.2,
+        )
+        seed[:5] += rng.normal(0.0, 0.1, 5)
+        T = model.fk(q_true)
+        q, ok = model.ik(T, q_seed=seed)
+        if not ok:
+            continue
+        solved += 1
+        assert np.all((q >= model.q_min) & (q <= model.q_max))
+        np.testing.assert_allclose(q, _nearest_inside_turn(model, q, seed), atol=1e-12)
+        np.testing.assert_allclose(model.fk(q), T, atol=1e-6)  # the same pose
+        first = model.ik_trajectory(T[None], seed).q[0]  # the trajectory's cold solve too
+        np.testing.assert_allclose(first, _nearest_inside_turn(model, first, seed), atol=1e-12)
