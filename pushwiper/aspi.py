@@ -86,6 +86,9 @@ MAX_SAMPLES = 1_000_000
 MAX_TABLE = 2_000_000
 #: Relative slack of the sample-to-sample speed check (rounding only).
 SPEED_RTOL = 1e-9
+#: Relative slack of the check that a sample step keeps to the profile's speed, under the
+#: turn or bend limit (a table that misjudges a loop is refined past it).
+PROFILE_RTOL = 0.1
 #: Table refinements (x4 each) tried when the speed check fails by more than REFINE_ABOVE.
 MAX_REFINE = 4
 REFINE_ABOVE = 1e-3
@@ -96,9 +99,14 @@ MAX_SLOW = 4
 #: depend on rounding), see :func:`_yaw_step_error`.
 YAW_STEP_TOL = 1e-6
 #: Curvature samples per arc-length table interval for max_centripetal_mps2 (a loop tighter
-#: than the table's spacing bends hardest between its nodes; 4 already bounded the peak
-#: acceleration of 300 jittery and 300 loopy strokes to the limit; 8 for margin)
+#: than the table's spacing bends hardest between its nodes; with the nodes alone a loop of
+#: 0.1 mm radius the policy sampled peaked at 0.89 m/s^2, with 4 samples none of 300
+#: jittery and 300 loopy strokes went over the bound; 8 for margin)
 BEND_SAMPLES = 8
+
+#: Curvature [1/m] the bend limit counts at most (a micron's radius): where the spline
+#: stops exactly on a sample it has none, and the profile needs a speed > 0 at every node.
+MAX_BEND_CURVATURE = 1e6
 
 #: Upper bounds of the configuration (SI units); lower bounds are > 0.
 CONFIG_MAX = {
@@ -144,11 +152,13 @@ class ASPIConfig:
         max_centripetal_mps2: limit on the acceleration across the path that its
             curvature kappa asks at speed v, ``v^2 kappa`` [m/s^2]; None (default): not
             limited, so a stroke that bends sharply between close waypoints is taken at
-            cruise speed.  Set, the speed is held to ``sqrt(limit / kappa)`` at the
-            arc-length table's nodes (kappa of the fitted spline), with ``a_max_mps2``
-            to slow down and speed up (:class:`LimitCurveProfile`); a stroke that never
-            asks more keeps its timing.  Needs ``profile="trapezoid"``; applied by
-            :func:`interpolate` as ``max_turn_rate_radps`` is.
+            cruise speed.  Set, the speed is held to ``sqrt(limit / kappa)``, kappa the
+            fitted spline's curvature sampled between the arc-length table's nodes (and
+            the tangent's turn over a sample's chord, which sees a cusp), with
+            ``a_max_mps2`` to slow down and speed up (:class:`LimitCurveProfile`); a
+            stroke that never asks more keeps its timing.  Needs
+            ``profile="trapezoid"``; applied by :func:`interpolate` as
+            ``max_turn_rate_radps`` is.
     """
 
     v_max_mps: float = 0.06
@@ -353,17 +363,36 @@ class LimitCurveProfile:
     """
 
     def __init__(self, s: np.ndarray, v_limit: np.ndarray, a_max: float) -> None:
-        s = np.asarray(s, dtype=float)
-        w = np.square(v_limit, dtype=float)  # the passes run on v^2, a new array
+        s = as_array(s, "s", shape=(None,))
+        if s.size < 3 or s[0] != 0.0 or not np.all(np.diff(s) > 0.0):
+            raise InvalidInputError(
+                f"s must hold >= 3 strictly increasing arc lengths [m] from 0, got {s.size} "
+                f"nodes from {s[0] if s.size else None}"
+            )
+        lim = as_array(v_limit, "v_limit", shape=(s.size,), finite=False)
+        if np.isnan(lim).any() or not np.all(lim[1:-1] > 0.0):
+            raise InvalidInputError(
+                "v_limit must be > 0 [m/s] at every interior node (inf: not limited), no NaN"
+            )
+        positive(a_max, "a_max")
+        w = np.square(lim)  # the passes run on v^2, a new array
         w[0] = w[-1] = 0.0
         ds = np.diff(s)
-        # accelerating from rest, w_k = min(w_lim_k, w_k-1 + 2 a ds): with S = 2 a s that
-        # is w_k - S_k = min(w_lim_k - S_k, w_k-1 - S_k-1), a running minimum; braking to
-        # rest the same from the end
-        S = 2.0 * a_max * (s - s[0])
-        w = np.minimum.accumulate(w - S) + S
-        w = np.minimum.accumulate((w + S)[::-1])[::-1] - S
-        v = np.sqrt(np.maximum(w, 0.0))
+        a2 = 2.0 * a_max
+        # accelerating from rest, w_k = min(w_lim_k, w_k-1 + 2 a ds), is
+        # w_k = min over j <= k of w_lim_j + 2 a (s_k - s_j): the running minimum of
+        # w_lim - 2 a s picks j, and w_k is then formed from the short s_k - s_j (formed
+        # from 2 a s_k it would lose a small v^2 to rounding); braking to rest the same
+        # from the end
+        idx = np.arange(s.size)
+        x = w - a2 * s
+        j = np.maximum.accumulate(np.where(x <= np.minimum.accumulate(x), idx, 0))
+        w = w[j] + a2 * (s - s[j])
+        x = (w + a2 * s)[::-1]
+        j = s.size - 1 - np.maximum.accumulate(np.where(x <= np.minimum.accumulate(x), idx, 0))
+        j = j[::-1]  # for node k, the j >= k that limits its braking
+        w = w[j] + a2 * (s[j] - s)
+        v = np.sqrt(w)
         dt = 2.0 * ds / (v[:-1] + v[1:])
         self._s, self._v = s, v
         self._acc = (v[1:] ** 2 - v[:-1] ** 2) / (2.0 * ds)
@@ -721,14 +750,31 @@ class _Retry:
     def done(self, ratio: float) -> bool:
         if ratio <= 1.0 + SPEED_RTOL or self.slows >= MAX_SLOW:
             return True
-        if ratio > 1.0 + self.refine_above and self.refines < MAX_REFINE:
-            self.per_span *= 4
-            self.refines += 1
-            self.rebuild = True
-        else:
+        if not (ratio > 1.0 + self.refine_above and self.refine()):
             self.v_lim /= ratio * (1.0 + 1e-9)
             self.slows += 1
         return False
+
+    def refine(self) -> bool:
+        """Ask for a table x4 denser; False once ``MAX_REFINE`` refinements are spent."""
+        if self.refines >= MAX_REFINE:
+            return False
+        self.per_span *= 4
+        self.refines += 1
+        self.rebuild = True
+        return True
+
+
+def _outruns_profile(pos: np.ndarray, t: np.ndarray, sdot: np.ndarray) -> bool:
+    """Whether a sample step of (N, 3) positions is longer than the profile's progress
+    over it, ``(sdot_k + sdot_k+1) dt / 2``, by more than ``PROFILE_RTOL`` of it (and a
+    micron).  A step is never longer than the arc it spans, so it means the arc-length
+    table misjudged a loop tighter than its spacing: the samples lagged and catch up.
+    (A step shorter than the progress is the chord of a turn within one sample.)"""
+    dt = np.diff(t)
+    d = np.diff(pos, axis=0)
+    reach = 0.5 * (sdot[1:] + sdot[:-1]) * dt * (1.0 + PROFILE_RTOL) + 1e-6
+    return bool(np.any(np.einsum("ij,ij->i", d, d) > reach * reach))
 
 
 def _table_size(m: int, per_span: int) -> int:
@@ -818,19 +864,27 @@ def _general(a: np.ndarray, T: np.ndarray, surf: Surface, cfg: ASPIConfig):
             if a_c is not None:  # the speed the curvature allows
                 kappa = _peak_curvature_near_nodes(spl, dspl, ud)
                 with np.errstate(divide="ignore"):
-                    v_bend = np.sqrt(a_c / kappa)  # inf where straight
+                    v_bend = np.sqrt(a_c / kappa)  # inf where straight, > 0 (kappa capped)
                 v_path = v_bend if v_path is None else np.minimum(v_path, v_bend)
 
         # -- speed profile, sampled -----------------------------------------------------
-        if v_path is not None and float(v_path.min()) < retry.v_lim:
+        trapezoid_w = np.minimum(retry.v_lim**2, 2.0 * cfg.a_max_mps2 * np.minimum(sd, L - sd))
+        slowed = v_path is not None and bool(np.any(v_path * v_path < trapezoid_w))
+        if slowed:  # the limits ask for less than the trapezoid's speed at some node
             prof = LimitCurveProfile(sd, np.minimum(v_path, retry.v_lim), cfg.a_max_mps2)
-        else:
+            # a slow span does not trip the speed check that refines the table where u(s)
+            # is steep: monotone slopes keep the samples from going back along the path
+            slopes = _monotone_slopes(sd, ud, du_ds)
+        else:  # the paper's timing (or the limits ask for nothing it does not give)
             prof = _profile(L, retry.v_lim, cfg.a_max_mps2, cfg)
+            slopes = du_ds
         check_sample_count(prof.duration, cfg.rate_hz, "v_max_mps")
         t = sample_times(prof.duration, cfg.rate_hz)
         s, sdot = prof(t)
-        u = _hermite(s, sd, ud, du_ds)
+        u = _hermite(s, sd, ud, slopes)
         pos, tan, nrm = _curve(spl, dspl, u, T, surf, planar, with_normals=True)
+        if slowed and _outruns_profile(pos, t, sdot) and retry.refine():
+            continue  # below v_max the speed check alone does not see it
         if retry.done(_speed_ratio(pos, t, cfg.v_max_mps)):
             break
     tan /= _rownorm(tan)[:, None]
@@ -843,19 +897,54 @@ def _general(a: np.ndarray, T: np.ndarray, surf: Surface, cfg: ASPIConfig):
     return t, pos, quat, vel, nrm
 
 
+def _monotone_slopes(x: np.ndarray, y: np.ndarray, dy: np.ndarray) -> np.ndarray:
+    """Slopes ``dy`` (> 0) of an increasing y(x) at nodes ``x``, scaled where needed
+    (Fritsch-Carlson) so that the cubic Hermite through them is monotone in every
+    interval.
+
+    With its exact slopes 1 / |C'(u)| the Hermite map u(s) overshoots where a node sits on
+    a near-cusp of the spline (a slope 40x its neighbours'), and the samples go back along
+    the path for a few steps.  At cruise speed that trips the speed check, which refines
+    the table; a span slowed by the turn or bend limit does not, so the limited timing
+    takes these slopes: within a circle of radius 3 of the secant, each node at the
+    smaller scale of its two intervals.
+    """
+    secant = np.diff(y) / np.diff(x)
+    r = np.hypot(dy[:-1] / secant, dy[1:] / secant)
+    tau = np.minimum(1.0, 3.0 / r)
+    scale = np.ones(x.size)
+    scale[:-1] = tau
+    np.minimum(scale[1:], tau, out=scale[1:])
+    return dy * scale
+
+
 def _peak_curvature_near_nodes(spl, dspl, ud: np.ndarray) -> np.ndarray:
     """The fitted spline's curvature [1/m] for the bend limit, at the table's nodes ``ud``
-    (Nd,): at each node the largest over the intervals on either side, each sampled
-    ``BEND_SAMPLES`` times with both its ends.  A loop tighter than the table's spacing
-    bends hardest between two nodes; held to these values, the profile (whose speed
-    squared is linear in s between nodes) keeps ``v^2 kappa`` within the limit across
-    each whole interval, to the sampling of kappa."""
+    (Nd,): at each node the largest over the table intervals on either side.
+
+    Each interval is sampled ``BEND_SAMPLES`` times with both its ends (a loop tighter
+    than the table's spacing bends hardest between two nodes), and each sample interval
+    counts the larger of the curvature at its ends and the tangent's turn over its chord.
+    The turn is what sees a cusp, where the spline stops and goes back on itself: on a
+    straight out-and-back the curvature is 0 (NaN at the stop), the turn pi.  A cusp is
+    then taken slowly, at ``sqrt(a_c chord / pi)``, not stopped at."""
     n = BEND_SAMPLES
     frac = np.arange(n) / n
     uf = np.append((ud[:-1, None] + np.diff(ud)[:, None] * frac).ravel(), ud[-1])
     d1, d2 = dspl(uf).T, spl.derivative(2)(uf).T
-    kf = _rownorm(np.cross(d1, d2)) / _rownorm(d1) ** 3
-    interval = np.maximum(kf[:-1].reshape(-1, n).max(axis=1), kf[n::n])  # with right ends
+    speed = _rownorm(d1)
+    chord = _rownorm(np.diff(spl(uf).T, axis=0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        kf = _rownorm(np.cross(d1, d2)) / speed**3  # NaN where the spline stops
+        tangent = d1 / speed[:, None]
+        cos_turn = np.einsum("ij,ij->i", tangent[:-1], tangent[1:])
+        turn = np.arccos(np.clip(np.nan_to_num(cos_turn, nan=-1.0), -1.0, 1.0))
+        k_turn = turn / chord  # inf for a turn within a zero chord
+    kf = np.nan_to_num(kf, nan=np.inf, posinf=np.inf)
+    k_turn = np.nan_to_num(k_turn, nan=0.0, posinf=np.inf)  # 0 / 0: no turn, no length
+    fine = np.maximum(np.maximum(kf[:-1], kf[1:]), k_turn)  # per sample interval
+    interval = fine.reshape(-1, n).max(axis=1)
+    np.minimum(interval, MAX_BEND_CURVATURE, out=interval)
     kappa = np.empty(ud.size)
     kappa[0], kappa[-1] = interval[0], interval[-1]
     np.maximum(interval[:-1], interval[1:], out=kappa[1:-1])

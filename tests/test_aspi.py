@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
@@ -424,20 +424,20 @@ def _turn_rates(traj) -> np.ndarray:
     return np.arccos(cos) / np.diff(traj.times)
 
 
-def _jittery(seed: int, n: int = 16) -> np.ndarray:
-    """A push with uneven waypoint spacing and a wandering yaw, as the policy samples."""
-    rng = np.random.default_rng(seed)
-    steps = rng.uniform(0.0015, 0.014, n - 1)
-    heading = rng.uniform(-math.pi, math.pi)
-    xy = np.vstack(
-        (
-            [0.0, 0.0],
-            np.cumsum(np.column_stack((steps * np.cos(heading), steps * np.sin(heading))), axis=0),
-        )
-    )
-    xy += rng.normal(0.0, 0.002, xy.shape)
-    yaw = heading - math.pi / 2 + np.cumsum(rng.normal(0.0, 0.05, n))
-    return np.column_stack((xy - xy.mean(axis=0), yaw))  # fmt: skip
+def _load_sweep():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "scripts" / "aspi_limit_sweep.py"
+    spec = importlib.util.spec_from_file_location("aspi_limit_sweep", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+# a push with uneven waypoint spacing and a wandering yaw, as the policy samples (the
+# stroke family of scripts/aspi_limit_sweep.py)
+_jittery = _load_sweep().jittery
 
 
 @given(st.integers(0, 10_000), st.floats(0.2, 3.0))
@@ -622,7 +622,104 @@ def test_bend_limit_holds_between_the_tables_nodes_on_a_micro_loop():
 
 
 @given(st.integers(0, 10_000))
+@example(1134)  # a node on a near-cusp: u(s) by the exact slopes ran back along the path
+@example(2993)  # the same, 1.1 m/s^2
 def test_both_limits_bound_the_acceleration_of_jittery_strokes(seed):
     cfg = ASPIConfig(max_turn_rate_radps=0.9, max_centripetal_mps2=0.25)
     traj = interpolate(_jittery(seed), default_capture_pose(), config=cfg)
     assert _peak_acceleration(traj) <= math.hypot(0.25, 0.25) * 1.01
+
+
+@pytest.mark.parametrize("name", sorted(CURVED))
+@pytest.mark.parametrize("seed", [92, 197])
+def test_both_limits_bound_the_acceleration_on_curved_surfaces(name, seed):
+    """Strokes whose chord table misjudges a tight loop (seeds found by a sweep of 400):
+    the samples lagged the profile and caught up, 1.2-1.6 m/s^2; the table is refined
+    until no sample step outruns the profile's progress."""
+    cfg = ASPIConfig(max_turn_rate_radps=0.9, max_centripetal_mps2=0.25)
+    traj = interpolate(_jittery(seed), default_capture_pose(), CURVED[name], cfg)
+    assert _peak_acceleration(traj) <= math.hypot(0.25, 0.25) * 1.01
+    speed = np.linalg.norm(np.diff(traj.positions, axis=0), axis=1) / np.diff(traj.times)
+    assert speed.max() <= cfg.v_max_mps * (1.0 + 1e-3)
+
+
+@pytest.mark.parametrize("tip_y", [0.0, 1e-9, 1e-4])
+def test_bend_limit_slows_a_stroke_that_goes_back_on_itself(tip_y):
+    """An out-and-back along a line: the curvature is 0 (the cross product of collinear
+    derivatives), the tangent's turn at the cusp is pi.  It was taken at cruise speed,
+    5 m/s^2 at the reversal."""
+    acts = np.array([[0, 0, 0], [0.05, 0, 0], [0.1, tip_y, 0], [0.06, 0, 0], [0.02, 0, 0]])
+    cfg = ASPIConfig(max_turn_rate_radps=0.9, max_centripetal_mps2=0.25)
+    traj = interpolate(acts, default_capture_pose(), config=cfg)
+    assert _peak_acceleration(traj) <= math.hypot(0.25, 0.25) * 1.01
+    assert _peak_acceleration(interpolate(acts, default_capture_pose())) > 3.0
+
+
+def test_a_limit_the_stroke_never_reaches_keeps_the_papers_timing_exactly():
+    """A first span that turns slowly enough (0.40 rad/s at the paper's timing, limit
+    0.9), where the trapezoid is still speeding up: the timing is the trapezoid's."""
+    x = np.concatenate(([0.0], np.linspace(0.005, 0.3, 15)))
+    acts = np.column_stack((x, np.zeros(16), np.r_[0.0, np.full(15, 0.08)]))
+    free = interpolate(acts, default_capture_pose())
+    limited = interpolate(acts, default_capture_pose(), config=ASPIConfig(max_turn_rate_radps=0.9))
+    np.testing.assert_allclose(limited.times, free.times, atol=1e-12)
+    np.testing.assert_allclose(limited.positions, free.positions, atol=1e-9)
+
+
+def _sequential_passes(s, v_limit, a_max):
+    """Independent truth: the forward and backward passes as plain loops on v."""
+    v = np.array(v_limit, dtype=float)
+    v[0] = v[-1] = 0.0
+    for k in range(1, v.size):
+        v[k] = min(v[k], math.sqrt(v[k - 1] ** 2 + 2 * a_max * (s[k] - s[k - 1])))
+    for k in range(v.size - 2, -1, -1):
+        v[k] = min(v[k], math.sqrt(v[k + 1] ** 2 + 2 * a_max * (s[k + 1] - s[k])))
+    return v
+
+
+@given(
+    st.lists(st.floats(1e-7, 1e-2), min_size=2, max_size=60),
+    st.lists(st.floats(1e-4, 0.2) | st.just(math.inf), min_size=61, max_size=61),
+    st.floats(1e-2, 1e3),
+)
+def test_limit_curve_profile_passes_match_plain_loops(steps, limits, a_max):
+    s = np.concatenate(([0.0], np.cumsum(steps)))
+    lim = np.array(limits[: s.size])
+    prof = aspi.LimitCurveProfile(s, lim, a_max)
+    exact = _sequential_passes(s, lim, a_max)
+    np.testing.assert_allclose(prof._v, exact, rtol=1e-12, atol=0.0)
+    assert np.isfinite(prof.duration)
+
+
+def test_limit_curve_profile_keeps_a_slow_node_beside_a_long_path():
+    """v^2 of a slow node far down a path with a large a_max: formed from 2 a s it
+    rounded to 0 and gave an infinite duration; from the short s_k - s_j it does not."""
+    s = np.concatenate((np.linspace(0.0, 1.0, 200), [1.0 + 1.5e-6, 1.0 + 3e-6]))
+    lim = np.full(s.size, 0.06)
+    lim[-2] = 1e-6  # [m/s]
+    prof = aspi.LimitCurveProfile(s, lim, 1000.0)
+    np.testing.assert_allclose(prof._v, _sequential_passes(s, lim, 1000.0), rtol=1e-12)
+    assert np.isfinite(prof.duration)
+
+
+def test_limit_curve_profile_validates_its_input():
+    s = np.linspace(0.0, 0.1, 5)
+    for bad_s in (s[:2], s + 0.01, s[::-1], np.r_[0.0, 0.05, 0.05, 0.1]):
+        with pytest.raises(InvalidInputError, match="s must"):
+            aspi.LimitCurveProfile(bad_s, np.full(bad_s.size, 0.06), 0.25)
+    for bad_v in (np.r_[0.06, 0.0, 0.06, 0.06, 0.06], np.r_[0.06, np.nan, 0.06, 0.06, 0.06]):
+        with pytest.raises(InvalidInputError, match="v_limit"):
+            aspi.LimitCurveProfile(s, bad_v, 0.25)
+    with pytest.raises(InvalidInputError, match="v_limit"):
+        aspi.LimitCurveProfile(s, np.full(4, 0.06), 0.25)
+    with pytest.raises(InvalidInputError, match="a_max"):
+        aspi.LimitCurveProfile(s, np.full(5, 0.06), 0.0)
+
+
+def test_limit_sweep_script_reports_its_rows():
+    sweep = _load_sweep()
+    cfg = ASPIConfig(max_turn_rate_radps=0.9, max_centripetal_mps2=0.25)
+    r = sweep.sweep("jittery", "plane", 4, cfg)
+    assert r["n"] == 4 and r["refused"] == 0 and r["over"] == 0
+    assert r["turn"] <= 0.9 * (1 + 1e-6) and r["speed"] <= 0.06 * (1 + 1e-6)
+    assert 0.2 < r["acc"] <= math.hypot(0.25, 0.25) * 1.01
