@@ -503,7 +503,8 @@ class UR7eModel:
         Args:
             T_targets: (N, 4, 4) TCP poses (tcp -> world).
             times: (N,) sample times [s], strictly increasing.
-            q_seed: (6,) configuration the arm starts from (home if None).
+            q_seed: (6,) configuration the arm starts from (home if None); outside the
+                joint limits it is refused before any IK.
 
         Returns:
             The :class:`IKResult` when every sample is reachable, inside the joint limits,
@@ -516,6 +517,18 @@ class UR7eModel:
         """
         T = as_array(T_targets, "T_targets", shape=(None, 4, 4))
         times = as_array(times, "times", shape=(T.shape[0],))
+        if q_seed is not None:  # the arm's joints now: a path cannot start legally from
+            # outside the limits (and the cold solve's nearest in-limit turn would hide it)
+            q0 = self._check_q(q_seed)
+            out = (q0 < self.q_min) | (q0 > self.q_max)
+            if out.any():
+                j = int(np.argmax(out))
+                _refuse(
+                    "joint_limit",
+                    0,
+                    f"the arm starts with joint {self.config.joint_names[j]} = {q0[j]:.4f} rad, "
+                    f"outside its limits [{self.q_min[j]:.4f}, {self.q_max[j]:.4f}] rad",
+                )
         res = self.ik_trajectory(T, q_seed)
         bad = np.nonzero(~res.converged)[0]
         first_unreach = int(bad[0]) if bad.size else T.shape[0]

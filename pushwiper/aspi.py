@@ -392,6 +392,8 @@ class LimitCurveProfile:
         j = s.size - 1 - np.maximum.accumulate(np.where(x <= np.minimum.accumulate(x), idx, 0))
         j = j[::-1]  # for node k, the j >= k that limits its braking
         w = w[j] + a2 * (s[j] - s)
+        np.minimum(w, lim * lim, out=w)  # a near-tied winner may round above its limit
+        w[0] = w[-1] = 0.0
         v = np.sqrt(w)
         dt = 2.0 * ds / (v[:-1] + v[1:])
         self._s, self._v = s, v
@@ -765,15 +767,14 @@ class _Retry:
         return True
 
 
-def _outruns_profile(pos: np.ndarray, t: np.ndarray, sdot: np.ndarray) -> bool:
+def _outruns_profile(pos: np.ndarray, s: np.ndarray) -> bool:
     """Whether a sample step of (N, 3) positions is longer than the profile's progress
-    over it, ``(sdot_k + sdot_k+1) dt / 2``, by more than ``PROFILE_RTOL`` of it (and a
-    micron).  A step is never longer than the arc it spans, so it means the arc-length
-    table misjudged a loop tighter than its spacing: the samples lagged and catch up.
-    (A step shorter than the progress is the chord of a turn within one sample.)"""
-    dt = np.diff(t)
+    over it, ``diff(s)`` [m], by more than ``PROFILE_RTOL`` of it (and a micron).  A step
+    is never longer than the arc it spans, so it means the arc-length table misjudged a
+    loop tighter than its spacing: the samples lagged and catch up.  (A step shorter
+    than the progress is the chord of a turn within one sample.)"""
     d = np.diff(pos, axis=0)
-    reach = 0.5 * (sdot[1:] + sdot[:-1]) * dt * (1.0 + PROFILE_RTOL) + 1e-6
+    reach = np.diff(s) * (1.0 + PROFILE_RTOL) + 1e-6
     return bool(np.any(np.einsum("ij,ij->i", d, d) > reach * reach))
 
 
@@ -862,7 +863,7 @@ def _general(a: np.ndarray, T: np.ndarray, surf: Surface, cfg: ASPIConfig):
             if turn is not None:
                 v_path = _turn_speed_limit(sd, knot_idx, turn, cfg.max_turn_rate_radps)
             if a_c is not None:  # the speed the curvature allows
-                kappa = _peak_curvature_near_nodes(spl, dspl, ud)
+                kappa = _peak_curvature_near_nodes(spl, dspl, ud, T, surf, planar)
                 with np.errstate(divide="ignore"):
                     v_bend = np.sqrt(a_c / kappa)  # inf where straight, > 0 (kappa capped)
                 v_path = v_bend if v_path is None else np.minimum(v_path, v_bend)
@@ -883,7 +884,7 @@ def _general(a: np.ndarray, T: np.ndarray, surf: Surface, cfg: ASPIConfig):
         s, sdot = prof(t)
         u = _hermite(s, sd, ud, slopes)
         pos, tan, nrm = _curve(spl, dspl, u, T, surf, planar, with_normals=True)
-        if slowed and _outruns_profile(pos, t, sdot) and retry.refine():
+        if slowed and _outruns_profile(pos, s) and retry.refine():
             continue  # below v_max the speed check alone does not see it
         if retry.done(_speed_ratio(pos, t, cfg.v_max_mps)):
             break
@@ -918,31 +919,35 @@ def _monotone_slopes(x: np.ndarray, y: np.ndarray, dy: np.ndarray) -> np.ndarray
     return dy * scale
 
 
-def _peak_curvature_near_nodes(spl, dspl, ud: np.ndarray) -> np.ndarray:
-    """The fitted spline's curvature [1/m] for the bend limit, at the table's nodes ``ud``
-    (Nd,): at each node the largest over the table intervals on either side.
+def _peak_curvature_near_nodes(
+    spl, dspl, ud: np.ndarray, T: np.ndarray, surf: Surface, planar: bool
+) -> np.ndarray:
+    """The path's curvature [1/m] for the bend limit, at the table's nodes ``ud`` (Nd,):
+    at each node the largest over the table intervals on either side.
 
     Each interval is sampled ``BEND_SAMPLES`` times with both its ends (a loop tighter
     than the table's spacing bends hardest between two nodes), and each sample interval
-    counts the larger of the curvature at its ends and the tangent's turn over its chord.
-    The turn is what sees a cusp, where the spline stops and goes back on itself: on a
+    counts the tangent's turn over its chord, on the path the tool follows: the spline
+    on a plane, its re-projection on a curved surface (which can squash a wide turn of
+    the spline into a near-cusp).  On a plane it also counts the spline's curvature at
+    the samples.  The turn is what sees a cusp, where the path goes back on itself: on a
     straight out-and-back the curvature is 0 (NaN at the stop), the turn pi.  A cusp is
     then taken slowly, at ``sqrt(a_c chord / pi)``, not stopped at."""
     n = BEND_SAMPLES
     frac = np.arange(n) / n
     uf = np.append((ud[:-1, None] + np.diff(ud)[:, None] * frac).ravel(), ud[-1])
-    d1, d2 = dspl(uf).T, spl.derivative(2)(uf).T
-    speed = _rownorm(d1)
-    chord = _rownorm(np.diff(spl(uf).T, axis=0))
+    Q, dQ = _curve(spl, dspl, uf, T, surf, planar)
+    speed = _rownorm(dQ)
+    chord = _rownorm(np.diff(Q, axis=0))
     with np.errstate(divide="ignore", invalid="ignore"):
-        kf = _rownorm(np.cross(d1, d2)) / speed**3  # NaN where the spline stops
-        tangent = d1 / speed[:, None]
+        tangent = dQ / speed[:, None]
         cos_turn = np.einsum("ij,ij->i", tangent[:-1], tangent[1:])
         turn = np.arccos(np.clip(np.nan_to_num(cos_turn, nan=-1.0), -1.0, 1.0))
-        k_turn = turn / chord  # inf for a turn within a zero chord
-    kf = np.nan_to_num(kf, nan=np.inf, posinf=np.inf)
-    k_turn = np.nan_to_num(k_turn, nan=0.0, posinf=np.inf)  # 0 / 0: no turn, no length
-    fine = np.maximum(np.maximum(kf[:-1], kf[1:]), k_turn)  # per sample interval
+        fine = np.nan_to_num(turn / chord, nan=0.0, posinf=np.inf)  # 0/0: no turn, no length
+        if planar:  # the spline is the path: its curvature too (NaN where it stops)
+            kf = _rownorm(np.cross(dQ, spl.derivative(2)(uf).T)) / speed**3
+            kf = np.nan_to_num(kf, nan=np.inf, posinf=np.inf)
+            np.maximum(fine, np.maximum(kf[:-1], kf[1:]), out=fine)
     interval = fine.reshape(-1, n).max(axis=1)
     np.minimum(interval, MAX_BEND_CURVATURE, out=interval)
     kappa = np.empty(ud.size)

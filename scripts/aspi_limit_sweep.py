@@ -13,11 +13,12 @@ rate and speed.  Families (seeded, 16 waypoints ``(x, y, dtheta)`` in the captur
 * ``zigzag``: back and forth along a line (2-20 mm steps), 0.1 mm across it;
 * ``uniform``: waypoints uniform in the 0.4 x 0.3 m work area, yaw in [-3, 3] rad.
 
-Surfaces: ``plane`` (the capture plane), ``cylinder`` (convex, R 0.3 m), ``sphere``
-(concave, R 0.4 m), ``heightfield`` (a 3 cm sine bump field), as in tests/test_aspi.py.
+Surfaces, as in tests/test_aspi.py: ``plane`` (the capture plane), ``cylinder`` (convex,
+R 0.3 m), ``cylinder_concave`` (R 0.3 m), ``sphere`` (convex, R 0.35 m),
+``sphere_concave`` (R 0.4 m), ``heightfield`` (a 3 cm sine bump field).
 
     python scripts/aspi_limit_sweep.py [--n 300] [--families jittery,zigzag,uniform]
-        [--surfaces plane,cylinder,sphere,heightfield]
+        [--surfaces plane,cylinder,cylinder_concave,sphere,sphere_concave,heightfield]
 
 (``uniform`` runs on the plane only: its strokes leave the curved test surfaces.)
 """
@@ -72,7 +73,11 @@ def surfaces() -> dict:
     return {
         "plane": None,
         "cylinder": Cylinder(np.array([0.45, 0.0, -0.25]), np.array([1.0, 0.3, 0.0]), 0.3),
-        "sphere": Sphere(np.array([0.45, 0.0, 0.35]), 0.4, convex=False),
+        "cylinder_concave": Cylinder(
+            np.array([0.45, 0.0, 0.3]), np.array([0.0, 1.0, 0.0]), 0.3, convex=False
+        ),
+        "sphere": Sphere(np.array([0.45, 0.0, -0.3]), 0.35),
+        "sphere_concave": Sphere(np.array([0.45, 0.0, 0.35]), 0.4, convex=False),
         "heightfield": HeightField.from_function(
             lambda x, y: 0.03 * np.sin(8 * x) * np.cos(5 * y), (0.1, 0.8), (-0.3, 0.3), (81, 81)
         ),
@@ -123,7 +128,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=300, help="strokes per family and surface")
     ap.add_argument("--families", default="jittery,zigzag,uniform")
-    ap.add_argument("--surfaces", default="plane,cylinder,sphere,heightfield")
+    ap.add_argument(
+        "--surfaces", default="plane,cylinder,cylinder_concave,sphere,sphere_concave,heightfield"
+    )
     args = ap.parse_args()
     from pushwiper import aspi
 

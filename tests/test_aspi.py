@@ -723,3 +723,72 @@ def test_limit_sweep_script_reports_its_rows():
     assert r["n"] == 4 and r["refused"] == 0 and r["over"] == 0
     assert r["turn"] <= 0.9 * (1 + 1e-6) and r["speed"] <= 0.06 * (1 + 1e-6)
     assert 0.2 < r["acc"] <= math.hypot(0.25, 0.25) * 1.01
+
+
+_FEW_ON_SPHERE = np.array(
+    [[0.0023, -0.0247, 0.0879], [0.0952, 0.0604, 0.8044], [-0.0838, -0.0651, -0.0457],
+     [0.0215, 0.0743, -0.139]]
+)  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "acts, name",
+    [(_FEW_ON_SPHERE, "sph_convex"), (_load_sweep().zigzag(0), "cyl_concave")],
+)
+def test_bend_limit_reads_the_path_the_tool_follows_on_a_curved_surface(acts, name):
+    """The re-projection onto the surface can squash a wide turn of the fitted spline
+    into a near-cusp of the path (found by review): read on the spline, the bend limit
+    let these peak at 0.79 and 0.50 m/s^2."""
+    cfg = ASPIConfig(max_turn_rate_radps=0.9, max_centripetal_mps2=0.25)
+    traj = interpolate(acts, default_capture_pose(), CURVED[name], cfg)
+    assert _peak_acceleration(traj) <= math.hypot(0.25, 0.25) * 1.01
+
+
+def test_refining_is_asked_only_where_a_step_outruns_the_profile(monkeypatch):
+    """Fast limits (0.5 m/s, 50 m/s^2): the speed rises from 0 within the first sample, so
+    the trapezoid rule of the sampled speeds underestimates the progress by a third, and
+    checked against it every pass spent all four refinements (x256 the table, 0.3-0.5 s);
+    against the profile's own progress none is asked."""
+    refines = []
+    orig = aspi._Retry.refine
+    monkeypatch.setattr(aspi._Retry, "refine", lambda self: refines.append(1) or orig(self))
+    cfg = ASPIConfig(
+        v_max_mps=0.5, a_max_mps2=50.0, max_turn_rate_radps=5.0, max_centripetal_mps2=20.0
+    )
+    interpolate(_jittery(26), default_capture_pose(), config=cfg)
+    assert refines == []
+
+
+@given(
+    st.integers(3, 11),
+    st.floats(0.1, 1.0),
+    st.floats(-1.0, 3.0),
+    st.lists(st.floats(1e-6, 1e-1), min_size=11, max_size=11),
+    st.integers(0, 2**32 - 1),
+)
+def test_limit_curve_profile_never_exceeds_a_limit(n, base, log_a, ties, seed):
+    """Limits that nearly tie with what the acceleration from a neighbour allows, beside
+    one long step (found by review: a near-tied running minimum rounded 0.9% over)."""
+    rng = np.random.default_rng(seed)
+    a = 10.0**log_a
+    s = np.concatenate(([0.0, base], base + np.cumsum(10.0 ** rng.uniform(-15, -10, n - 2))))
+    if not np.all(np.diff(s) > 0):
+        return
+    lim = np.sqrt(10.0 ** rng.uniform(-14, -10, n))
+    lim[1] = np.inf
+    for k in range(3, n - 1):
+        lim[k] = math.sqrt(lim[k - 1] ** 2 + 2 * a * (s[k] - s[k - 1])) * (1 - ties[k])
+    prof = aspi.LimitCurveProfile(s, lim, a)
+    assert np.all(prof._v <= lim) and np.isfinite(prof.duration)
+
+
+def test_limit_curve_profile_keeps_a_near_tied_limit():
+    """The review's case: 0.86% over the limit at node 3 before the clamp."""
+    s = np.array([0.0, 0.7230892669730298, 0.723089266973649, 0.72308926697365,
+                  0.7230892669745498, 0.723089266975274, 0.7230892669753615])  # fmt: skip
+    lim = np.array([1.8312642122172618e-06, np.inf, 3.0969111049818896e-07,
+                    1.2642787062447474e-06, 3.7140800931497015e-05, 4.988345471389111e-05,
+                    2.084540339654909e-06])  # fmt: skip
+    prof = aspi.LimitCurveProfile(s, lim, 765.6486660799754)
+    assert np.all(prof._v[1:-1] <= lim[1:-1])
+    np.testing.assert_allclose(prof._v, _sequential_passes(s, lim, 765.6486660799754), rtol=1e-6)

@@ -291,8 +291,14 @@ def test_coached_choice_is_the_nearest_push_that_keeps_the_gain(scores, ys, ref_
     best = min(scores)
     ref = _line(-0.1, ref_y)
     push, score = coached_choice(lines, best, ref, slack)
+
+    def dist(stroke):  # the mean distance of the sponge-centre paths, action by action
+        return float(np.linalg.norm(stroke.actions[:, :2] - ref.actions[:, :2], axis=1).mean())
+
+    # (the same distance as documented: a |dy| mean disagrees with it only where dy^2
+    # underflows, at y differences below 1e-154 m, which a thorough search found)
     ok = [
-        (float(np.abs(lines[i][0].actions[:, 1] - ref.actions[:, 1]).mean()), sc, i)
+        (dist(lines[i][0]), sc, i)
         for i, sc in enumerate(scores)
         if sc == best or 1 - sc >= (1 - slack) * (1 - best) - 1e-12
     ]

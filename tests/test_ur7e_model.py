@@ -274,3 +274,20 @@ def test_cold_ik_takes_each_joints_turn_inside_the_limits_nearest_the_seed(model
         np.testing.assert_allclose(model.fk(q), T, atol=1e-6)  # the same pose
         first = model.ik_trajectory(T[None], seed).q[0]  # the trajectory's cold solve too
         np.testing.assert_allclose(first, _nearest_inside_turn(model, first, seed), atol=1e-12)
+
+
+def test_a_path_from_joints_outside_the_limits_is_refused_before_any_ik(model):
+    """The arm measured with its elbow at 3.2 rad (limit pi): a 2 cm move from there was
+    approved once the cold solve took the in-limit turn of the elbow, a joint path that
+    does not start where the arm is (found by review).  It is refused, naming the joint."""
+    q_arm = np.array([0.3, -1.2, 3.2, -1.5, -1.57, 0.2])
+    T = np.repeat(model.fk(q_arm)[None], 30, axis=0)
+    T[:, 0, 3] += np.linspace(0.0, 0.02, 30)
+    with pytest.raises(TrajectoryRefused, match=r"starts with joint elbow = 3\.2000") as err:
+        model.solve_checked(T, np.linspace(0.0, 1.0, 30), q_arm)
+    assert err.value.reason == "joint_limit" and err.value.index == 0
+    q_in = q_arm.copy()
+    q_in[2] = 3.0
+    T = np.repeat(model.fk(q_in)[None], 30, axis=0)
+    T[:, 0, 3] += np.linspace(0.0, 0.02, 30)
+    assert abs(model.solve_checked(T, np.linspace(0.0, 1.0, 30), q_in).q[0, 2] - 3.0) < 1e-6
