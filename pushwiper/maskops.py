@@ -175,7 +175,9 @@ def _resize(m: np.ndarray, shape: tuple[int, int], threshold: float = RESIZE_THR
         if shape[axis] > src.shape[axis]:
             src = np.repeat(src, -(-shape[axis] // src.shape[axis]), axis=axis)
     area = cv2.resize(src, (shape[1], shape[0]), interpolation=cv2.INTER_AREA)
-    return area > threshold
+    # compared in float64: against a Python float numpy would round the threshold to
+    # float32 (0.9999999999999999 -> 1.0, and an all-stain mask came out clean)
+    return area > np.float64(threshold)
 
 
 def _face_pixels(a: np.ndarray, frame: CaptureFrame, sponge: SpongeSize) -> np.ndarray:

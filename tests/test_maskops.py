@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
@@ -123,6 +123,7 @@ def test_block_downsampling_equals_the_exact_fraction_rule(dims, data):
     st.floats(0.0, 1.0),
     st.integers(0, 2**32 - 1),
 )
+@example(1, 1, 1, 2, 0.0, 0.9999999999999999, 0)  # the threshold rounded to float32 (1.0)
 def test_resize_properties(h, w, th, tw, t1, t2, seed):
     """All-stain stays all-stain (threshold < 1), clean stays clean, same shape is the
     identity (a copy), and a higher threshold keeps a subset of the cells."""
