@@ -51,7 +51,9 @@ def resize_mask(
         mask: (H, W) bool, True = stain (uint8 0/1 or 0/255 accepted).
         shape: target (H, W) [px], two integers >= 1.
         threshold: a target cell is stain when more than this fraction of its area is
-            stain, in [0, 1] (0: any coverage; 1: never).
+            stain, in [0, 1] (0: any coverage; 1: never).  The shares are float32 area
+            averages, exact to about 1e-7: a threshold that close to a share's exact
+            value (above 1 - 1e-6 for an all-stain cell) may fall on either side.
 
     Returns:
         A new bool array of ``shape`` (a copy when the shape is unchanged).

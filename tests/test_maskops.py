@@ -124,12 +124,14 @@ def test_block_downsampling_equals_the_exact_fraction_rule(dims, data):
     st.integers(0, 2**32 - 1),
 )
 @example(1, 1, 1, 2, 0.0, 0.9999999999999999, 0)  # the threshold rounded to float32 (1.0)
+@example(27, 1, 10, 1, 0.0, 1.0 - 2e-6, 0)  # float32 shares of all-stain just below 1
 def test_resize_properties(h, w, th, tw, t1, t2, seed):
-    """All-stain stays all-stain (threshold < 1), clean stays clean, same shape is the
-    identity (a copy), and a higher threshold keeps a subset of the cells."""
+    """All-stain stays all-stain (threshold < 1, to the float32 shares' 1e-6), clean stays
+    clean, same shape is the identity (a copy), and a higher threshold keeps a subset of
+    the cells."""
     shape = (th, tw)
     full = np.ones((h, w), bool)
-    if max(t1, t2) < 1.0:
+    if max(t1, t2) < 1.0 - 1e-6:  # a 27 -> 10 share of all-stain sums to 0.99999994
         assert resize_mask(full, shape, threshold=max(t1, t2)).all()
     assert not resize_mask(np.zeros((h, w), bool), shape, threshold=min(t1, t2)).any()
     m = np.random.default_rng(seed).random((h, w)) < 0.4
