@@ -4,23 +4,29 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from pushwiper.errors import InvalidInputError
-from pushwiper.policy.normalizer import MinMaxNormalizer
+from pushwiper.policy.normalizer import CONSTANT_EPS, MinMaxNormalizer
 
 finite = st.floats(-1e3, 1e3, allow_nan=False, allow_infinity=False)
 
 
 @given(arrays(np.float64, (12, 4), elements=finite))
+@example(np.pad(np.full((1, 1), 1.5e-9), ((0, 11), (0, 3))))  # a range below CONSTANT_EPS
 def test_round_trip_and_range(data):
     n = MinMaxNormalizer.fit(data)
     y = n.normalize(data)
     assert np.all(y >= -1 - 1e-9) and np.all(y <= 1 + 1e-9)
-    np.testing.assert_allclose(n.unnormalize(y), data, atol=1e-9 * (1 + np.abs(data).max()))
     varying = ~n.constant
+    back = n.unnormalize(y)
+    np.testing.assert_allclose(
+        back[:, varying], data[:, varying], atol=1e-9 * (1 + np.abs(data).max())
+    )
+    # a dimension whose range is at most CONSTANT_EPS comes back as its constant (its min)
+    assert np.all(np.abs(back[:, ~varying] - data[:, ~varying]) <= CONSTANT_EPS)
     if varying.any():
         assert np.allclose(y[:, varying].min(axis=0), -1) and np.allclose(
             y[:, varying].max(axis=0), 1
