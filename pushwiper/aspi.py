@@ -86,8 +86,8 @@ MAX_SAMPLES = 1_000_000
 MAX_TABLE = 2_000_000
 #: Relative slack of the sample-to-sample speed check (rounding only).
 SPEED_RTOL = 1e-9
-#: Relative slack of the check that a sample step keeps to the profile's speed, under the
-#: turn or bend limit (a table that misjudges a loop is refined past it).
+#: Relative slack of the check that a sample step keeps to the profile's progress, under
+#: the turn or bend limit (a table that misjudges a loop is refined past it).
 PROFILE_RTOL = 0.1
 #: Table refinements (x4 each) tried when the speed check fails by more than REFINE_ABOVE.
 MAX_REFINE = 4
@@ -153,10 +153,11 @@ class ASPIConfig:
             curvature kappa asks at speed v, ``v^2 kappa`` [m/s^2]; None (default): not
             limited, so a stroke that bends sharply between close waypoints is taken at
             cruise speed.  Set, the speed is held to ``sqrt(limit / kappa)``, kappa the
-            fitted spline's curvature sampled between the arc-length table's nodes (and
-            the tangent's turn over a sample's chord, which sees a cusp), with
-            ``a_max_mps2`` to slow down and speed up (:class:`LimitCurveProfile`); a
-            stroke that never asks more keeps its timing.  Needs
+            curvature of the path the tool follows, sampled between the arc-length
+            table's nodes (the tangent's turn over each sample's chord, which also sees
+            a cusp; on a plane also the spline's curvature), with ``a_max_mps2`` to slow
+            down and speed up (:class:`LimitCurveProfile`); a stroke that never asks
+            more keeps its timing.  Needs
             ``profile="trapezoid"``; applied by :func:`interpolate` as
             ``max_turn_rate_radps`` is.
     """
@@ -869,9 +870,13 @@ def _general(a: np.ndarray, T: np.ndarray, surf: Surface, cfg: ASPIConfig):
                 v_path = v_bend if v_path is None else np.minimum(v_path, v_bend)
 
         # -- speed profile, sampled -----------------------------------------------------
-        trapezoid_w = np.minimum(retry.v_lim**2, 2.0 * cfg.a_max_mps2 * np.minimum(sd, L - sd))
-        slowed = v_path is not None and bool(np.any(v_path * v_path < trapezoid_w))
-        if slowed:  # the limits ask for less than the trapezoid's speed at some node
+        slowed = v_path is not None and bool(  # below the trapezoid's speed at some node
+            np.any(
+                v_path * v_path
+                < np.minimum(retry.v_lim**2, 2.0 * cfg.a_max_mps2 * np.minimum(sd, L - sd))
+            )
+        )
+        if slowed:  # the limits ask for less than the paper's timing gives
             prof = LimitCurveProfile(sd, np.minimum(v_path, retry.v_lim), cfg.a_max_mps2)
             # a slow span does not trip the speed check that refines the table where u(s)
             # is steep: monotone slopes keep the samples from going back along the path
