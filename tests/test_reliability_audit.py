@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
@@ -121,6 +121,8 @@ def test_stroke_is_valid_or_refused(actions):
     ),
     st.one_of(st.integers(-3, 300), st.floats(allow_nan=True), st.booleans()),
 )
+@example(np.array([[1.0, 2.225073858507e-311], [0.0, 2.225073858507e-311],
+                   [2.225073858507e-311, 2.225073858507e-311]]), 2)  # fmt: skip
 def test_resample_polyline_is_even_or_refused(points, n):
     try:
         s = resample_polyline(points, n=n)
@@ -134,8 +136,9 @@ def test_resample_polyline_is_even_or_refused(points, n):
     for p in s.positions:
         t = np.clip(np.einsum("ij,ij->i", p - a, d) / np.maximum((d * d).sum(1), 1e-300), 0, 1)
         assert np.min(np.linalg.norm(a + t[:, None] * d - p, axis=1)) < 1e-9
-    np.testing.assert_allclose(s.positions[0], points[0])
-    np.testing.assert_allclose(s.positions[-1], points[-1])
+    # the ends, to a picometre: a step whose length underflows (2e-311 m) counts as none
+    np.testing.assert_allclose(s.positions[0], points[0], atol=1e-12)
+    np.testing.assert_allclose(s.positions[-1], points[-1], atol=1e-12)
 
 
 @given(st.one_of(st.integers(), st.floats(), st.booleans(), st.none(), st.text(max_size=2)))
