@@ -90,12 +90,12 @@ def peak_acceleration(traj) -> float:
     return float(np.linalg.norm(np.gradient(np.gradient(p, t, axis=0), t, axis=0), axis=1).max())
 
 
-def peak_turn_rate(traj) -> float:
-    """Largest rotation angle between consecutive samples over their time step [rad/s]."""
+def turn_rates(traj) -> np.ndarray:
+    """Rotation angle between consecutive samples over their time step [rad/s], (N-1,)."""
     R = traj.rotation_matrices()
     rel = np.einsum("nji,njk->nik", R[:-1], R[1:])
     cos = np.clip((np.trace(rel, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
-    return float((np.arccos(cos) / np.diff(traj.times)).max())
+    return np.arccos(cos) / np.diff(traj.times)
 
 
 def sweep(family: str, surface_name: str, n: int, config) -> dict:
@@ -118,7 +118,7 @@ def sweep(family: str, surface_name: str, n: int, config) -> dict:
         out["over"] += acc > bound
         if acc > out["acc"]:
             out["acc"], out["acc_seed"] = acc, seed
-        out["turn"] = max(out["turn"], peak_turn_rate(tr))
+        out["turn"] = max(out["turn"], float(turn_rates(tr).max()))
         step = np.linalg.norm(np.diff(tr.positions, axis=0), axis=1) / np.diff(tr.times)
         out["speed"] = max(out["speed"], float(step.max()))
     return out

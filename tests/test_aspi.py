@@ -416,14 +416,6 @@ def test_property_large_yaw_steps_below_pi_agree_on_both_paths(step):
 
 
 # -- the turn-rate limit (ASPIConfig.max_turn_rate_radps) ----------------------------------
-def _turn_rates(traj) -> np.ndarray:
-    """Rotation angle between consecutive samples over their time step [rad/s]."""
-    R = traj.rotation_matrices()
-    rel = np.einsum("nji,njk->nik", R[:-1], R[1:])
-    cos = np.clip((np.trace(rel, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
-    return np.arccos(cos) / np.diff(traj.times)
-
-
 def _load_sweep():
     import importlib.util
     from pathlib import Path
@@ -435,9 +427,11 @@ def _load_sweep():
     return mod
 
 
-# a push with uneven waypoint spacing and a wandering yaw, as the policy samples (the
-# stroke family of scripts/aspi_limit_sweep.py)
-_jittery = _load_sweep().jittery
+_SWEEP = _load_sweep()  # scripts/aspi_limit_sweep.py: its stroke families and measures
+# a push with uneven waypoint spacing and a wandering yaw, as the policy samples
+_jittery = _SWEEP.jittery
+_turn_rates = _SWEEP.turn_rates  # rotation between consecutive samples / dt [rad/s]
+_peak_acceleration = _SWEEP.peak_acceleration  # largest |d^2 p / dt^2| [m/s^2]
 
 
 @given(st.integers(0, 10_000), st.floats(0.2, 3.0))
@@ -553,10 +547,15 @@ def test_both_limits_keep_speed_and_turn_rate_on_jittery_strokes(seed):
     assert traj.duration >= interpolate(acts, default_capture_pose()).duration * (1.0 - 1e-9)
 
 
-def _peak_acceleration(traj) -> float:
-    """Largest |d^2 p / dt^2| of the samples, by central differences [m/s^2]."""
-    t, p = traj.times, traj.positions
-    return float(np.linalg.norm(np.gradient(np.gradient(p, t, axis=0), t, axis=0), axis=1).max())
+def _sequential_passes(s, v_limit, a_max):
+    """Independent truth: the forward and backward passes as plain loops on v."""
+    v = np.array(v_limit, dtype=float)
+    v[0] = v[-1] = 0.0
+    for k in range(1, v.size):
+        v[k] = min(v[k], math.sqrt(v[k - 1] ** 2 + 2 * a_max * (s[k] - s[k - 1])))
+    for k in range(v.size - 2, -1, -1):
+        v[k] = min(v[k], math.sqrt(v[k + 1] ** 2 + 2 * a_max * (s[k + 1] - s[k])))
+    return v
 
 
 def _time_optimal_on_a_line(ds: np.ndarray, v_span: np.ndarray, a_max: float) -> float:
@@ -569,13 +568,8 @@ def _time_optimal_on_a_line(ds: np.ndarray, v_span: np.ndarray, a_max: float) ->
     span = np.minimum(np.searchsorted(edges, s, side="right") - 1, ds.size - 1)
     v = v_span[span].copy()
     v[np.searchsorted(edges, edges[1:-1])] = np.minimum(v_span[:-1], v_span[1:])
-    v[0] = v[-1] = 0.0
-    h = s[1] - s[0]
-    for k in range(1, v.size):
-        v[k] = min(v[k], math.sqrt(v[k - 1] ** 2 + 2 * a_max * h))
-    for k in range(v.size - 2, -1, -1):
-        v[k] = min(v[k], math.sqrt(v[k + 1] ** 2 + 2 * a_max * h))
-    return float(np.sum(2 * h / (v[1:] + v[:-1])))
+    v = _sequential_passes(s, v, a_max)
+    return float(np.sum(2 * np.diff(s) / (v[1:] + v[:-1])))
 
 
 @pytest.mark.parametrize("seed", range(4))
@@ -666,17 +660,6 @@ def test_a_limit_the_stroke_never_reaches_keeps_the_papers_timing_exactly():
     np.testing.assert_allclose(limited.positions, free.positions, atol=1e-9)
 
 
-def _sequential_passes(s, v_limit, a_max):
-    """Independent truth: the forward and backward passes as plain loops on v."""
-    v = np.array(v_limit, dtype=float)
-    v[0] = v[-1] = 0.0
-    for k in range(1, v.size):
-        v[k] = min(v[k], math.sqrt(v[k - 1] ** 2 + 2 * a_max * (s[k] - s[k - 1])))
-    for k in range(v.size - 2, -1, -1):
-        v[k] = min(v[k], math.sqrt(v[k + 1] ** 2 + 2 * a_max * (s[k + 1] - s[k])))
-    return v
-
-
 @given(
     st.lists(st.floats(1e-7, 1e-2), min_size=2, max_size=60),
     st.lists(st.floats(1e-4, 0.2) | st.just(math.inf), min_size=61, max_size=61),
@@ -717,9 +700,8 @@ def test_limit_curve_profile_validates_its_input():
 
 
 def test_limit_sweep_script_reports_its_rows():
-    sweep = _load_sweep()
     cfg = ASPIConfig(max_turn_rate_radps=0.9, max_centripetal_mps2=0.25)
-    r = sweep.sweep("jittery", "plane", 4, cfg)
+    r = _SWEEP.sweep("jittery", "plane", 4, cfg)
     assert r["n"] == 4 and r["refused"] == 0 and r["over"] == 0
     assert r["turn"] <= 0.9 * (1 + 1e-6) and r["speed"] <= 0.06 * (1 + 1e-6)
     assert 0.2 < r["acc"] <= math.hypot(0.25, 0.25) * 1.01
@@ -733,7 +715,7 @@ _FEW_ON_SPHERE = np.array(
 
 @pytest.mark.parametrize(
     "acts, name",
-    [(_FEW_ON_SPHERE, "sph_convex"), (_load_sweep().zigzag(0), "cyl_concave")],
+    [(_FEW_ON_SPHERE, "sph_convex"), (_SWEEP.zigzag(0), "cyl_concave")],
 )
 def test_bend_limit_reads_the_path_the_tool_follows_on_a_curved_surface(acts, name):
     """The re-projection onto the surface can squash a wide turn of the fitted spline
