@@ -402,7 +402,9 @@ class PinocchioExecutor:
             raise InvalidInputError(
                 f"trajectory must be in the 'base' frame, got {trajectory.frame!r}"
             )
-        res = self.model.solve_checked(trajectory.as_matrices(), trajectory.times, q_seed=self.q)
+        res = self.model.solve_checked(
+            trajectory.as_matrices(), trajectory.times, q_seed=self.q, joint_move_start=True
+        )
         if self.env is not None:
             path = self._env_path(
                 trajectory.times, trajectory.positions, trajectory.rotation_matrices()[:, :, 0]
@@ -737,7 +739,9 @@ class PinocchioExecutor:
             raise InvalidTypeError(
                 f"trajectory must be a PoseTrajectory, got {type(traj).__name__}"
             )
-        return self.model.solve_checked(traj.as_matrices(), traj.times, q_seed=self.q).q
+        return self.model.solve_checked(
+            traj.as_matrices(), traj.times, q_seed=self.q, joint_move_start=True
+        ).q
 
     # -- statistics ---------------------------------------------------------------------
     @property

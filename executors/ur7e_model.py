@@ -378,6 +378,27 @@ class UR7eModel:
         )
         return cand[np.arange(q.size), best]
 
+    def path_turns(self, q: np.ndarray, seed: np.ndarray) -> np.ndarray:
+        """``q`` (N, 6) with each joint's whole path moved by the whole turns (2 pi) that
+        keep it inside the joint's limits, the first sample nearest ``seed`` (6,) [rad];
+        a joint whose path fits no turn is left as it is (the limit check refuses it).
+
+        For a path the arm reaches by a joint-space move (the simulated executor's
+        transfer): a uniform shift of whole turns changes neither a pose, nor a Jacobian,
+        nor a joint speed, only the turn the transfer unwinds to.  A path already inside
+        its limits is returned unchanged whenever its first sample is the in-limit turn
+        nearest ``seed`` (what the cold solve of :meth:`ik_trajectory` gives)."""
+        q = as_array(q, "q", shape=(None, 6))
+        seed = self._check_q(seed)
+        if q.shape[0] == 0:
+            return q.copy()
+        lo = q.min(axis=0)[:, None] + _TURNS[None, :]  # (6, 7)
+        hi = q.max(axis=0)[:, None] + _TURNS[None, :]
+        fits = (lo >= self.q_min[:, None]) & (hi <= self.q_max[:, None])
+        dist = np.where(fits, np.abs(q[0][:, None] + _TURNS[None, :] - seed[:, None]), np.inf)
+        k = np.where(fits.any(axis=1), dist.argmin(axis=1), _TURNS.size // 2)
+        return q + _TURNS[k][None, :]
+
     def ik_trajectory(self, T_targets: np.ndarray, q_seed: np.ndarray | None = None) -> IKResult:
         """IK of (N, 4, 4) TCP poses, each warm-started along the trajectory.
 
@@ -496,7 +517,12 @@ class UR7eModel:
         )
 
     def solve_checked(
-        self, T_targets: np.ndarray, times: np.ndarray, q_seed: np.ndarray | None = None
+        self,
+        T_targets: np.ndarray,
+        times: np.ndarray,
+        q_seed: np.ndarray | None = None,
+        *,
+        joint_move_start: bool = False,
     ) -> IKResult:
         """IK along a trajectory plus every pre-motion check.
 
@@ -505,6 +531,13 @@ class UR7eModel:
             times: (N,) sample times [s], strictly increasing.
             q_seed: (6,) configuration the arm starts from (home if None); outside the
                 joint limits it is refused before any IK.
+            joint_move_start: True where the arm reaches the first sample by a
+                joint-space move of its own (the simulated executor's transfer): each
+                joint's path is then taken at the whole turn that keeps it inside the
+                limits, nearest ``q_seed`` (:meth:`path_turns`), so a wrist wound near
+                its limit by earlier strokes unwinds in the transfer instead of being
+                refused.  False (the default) where the path itself starts at the arm's
+                joints (the real executor's Cartesian free move is part of the path).
 
         Returns:
             The :class:`IKResult` when every sample is reachable, inside the joint limits,
@@ -532,6 +565,11 @@ class UR7eModel:
         res = self.ik_trajectory(T, q_seed)
         bad = np.nonzero(~res.converged)[0]
         first_unreach = int(bad[0]) if bad.size else T.shape[0]
+        if joint_move_start and first_unreach > 0:  # turns chosen on the reachable samples
+            reach = res.q[:first_unreach]
+            res.q[:] += (
+                self.path_turns(reach, self.q_home if q_seed is None else q_seed)[0] - reach[0]
+            )
         self.check_joint_path(
             res.q[:first_unreach], times[:first_unreach], res.jacobians[:first_unreach]
         )

@@ -9,7 +9,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
@@ -41,16 +41,30 @@ def smooth_stroke() -> Stroke:
     return Stroke(np.column_stack((0.12 * np.cos(th), 0.08 * np.sin(th), 0.4 * th)))
 
 
-def fine_arc_length(stroke: Stroke, T, surface=None, config=None) -> float:
-    """The path's length [m], as the chord sum of the same trajectory sampled 20x finer:
-    a 100 Hz chord cuts the corner of a cusp a loopy spline turns within one sample."""
+def fine_trajectory(stroke: Stroke, T, surface=None, config=None):
+    """The same trajectory sampled 20x finer (its samples include the coarse ones but the
+    last): a 100 Hz chord cuts the corner of a cusp a loopy spline turns within one
+    sample, and hides how far the tangent turns between two samples."""
     cfg = config or aspi.ASPIConfig()
-    fine = aspi.interpolate(stroke, T, surface, replace(cfg, rate_hz=20 * cfg.rate_hz))
-    return float(np.linalg.norm(np.diff(fine.positions, axis=0), axis=1).sum())
+    return aspi.interpolate(stroke, T, surface, replace(cfg, rate_hz=20 * cfg.rate_hz))
 
 
-def check_speed_and_velocities(tr, v_max: float, a_max: float, arc_m: float) -> None:
-    """``arc_m``: the path's length [m] from :func:`fine_arc_length`."""
+def turn_between_samples(tr, fine) -> np.ndarray:
+    """(N-1,) how far the velocity's direction turns over each sample interval of ``tr``
+    [rad], summed over the 20 fine samples within it (a turn and a turn back both count)."""
+    idx = np.searchsorted(fine.times, tr.times - 1e-9)
+    idx[-1] = fine.times.size - 1
+    np.testing.assert_allclose(fine.times[idx[:-1]], tr.times[:-1], atol=1e-9)
+    v = fine.velocities
+    n = np.linalg.norm(v, axis=1)
+    cos = np.einsum("ij,ij->i", v[1:], v[:-1]) / np.maximum(n[1:] * n[:-1], 1e-300)
+    ang = np.where((n[1:] > 0) & (n[:-1] > 0), np.arccos(np.clip(cos, -1.0, 1.0)), 0.0)
+    cum = np.concatenate(([0.0], np.cumsum(ang)))
+    return cum[idx[1:]] - cum[idx[:-1]]
+
+
+def check_speed_and_velocities(tr, v_max: float, a_max: float, fine) -> None:
+    """``fine``: the same trajectory from :func:`fine_trajectory`."""
     dp = np.diff(tr.positions, axis=0)
     dt = np.diff(tr.times)
     chord = np.linalg.norm(dp, axis=1)
@@ -65,23 +79,27 @@ def check_speed_and_velocities(tr, v_max: float, a_max: float, arc_m: float) -> 
     # chords (up to the trapezoid rule's error where the profile changes phase within a
     # sample), and the finely sampled path's length
     integral = float(np.sum(0.5 * (vn[1:] + vn[:-1]) * dt))
+    arc_m = float(np.linalg.norm(np.diff(fine.positions, axis=0), axis=1).sum())
     assert chord.sum() <= integral * (1 + 1e-5)
     assert abs(arc_m - integral) <= 1e-3 * integral
-    # and finite differences agree with the reported velocities, up to the chord's
-    # O((v dt / r)^2) deviation from the tangent: large only in the few intervals where a
-    # loop turns by a large angle within one sample
+    # finite differences agree with the reported velocities: the mean velocity over an
+    # interval differs from the mean of its end velocities by at most what the velocity
+    # changes within it, a_max dt in speed plus v_max times the tangent's turn in
+    # direction (|v e1 - v e2| <= v angle).  Mostly the turn is tiny: 95 % within 1 %.
     err = np.linalg.norm(dp / dt[:, None] - 0.5 * (tr.velocities[1:] + tr.velocities[:-1]), axis=1)
+    bound = a_max * dt + v_max * turn_between_samples(tr, fine)
+    assert np.all(err <= bound * (1 + 1e-6) + 1e-12), (err / bound).max()
     assert np.quantile(err, 0.95) <= 0.01 * v_max
-    assert np.quantile(err, 0.99) <= 0.03 * v_max
 
 
 @settings(max_examples=40, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), v_max=st.sampled_from([0.02, 0.06, 0.2]))
+@example(seed=262, v_max=0.2)  # 1.1 % of its intervals turn 0.35-3 rad within a sample
 def test_property_speed_limit_holds_on_loopy_strokes(seed, v_max):
     cfg = aspi.ASPIConfig(v_max_mps=v_max)
     s = random_stroke(seed)
     tr = aspi.interpolate(s, T_CAP, None, cfg)
-    check_speed_and_velocities(tr, v_max, 0.25, fine_arc_length(s, T_CAP, None, cfg))
+    check_speed_and_velocities(tr, v_max, 0.25, fine_trajectory(s, T_CAP, None, cfg))
 
 
 def test_speed_integral_matches_a_cusp_the_samples_cut():
@@ -89,7 +107,7 @@ def test_speed_integral_matches_a_cusp_the_samples_cut():
     0.1% short of the reported speed's integral, the 20x finer path does not."""
     s, cfg = random_stroke(10000), aspi.ASPIConfig(v_max_mps=0.2)
     tr = aspi.interpolate(s, T_CAP, None, cfg)
-    check_speed_and_velocities(tr, 0.2, 0.25, fine_arc_length(s, T_CAP, None, cfg))
+    check_speed_and_velocities(tr, 0.2, 0.25, fine_trajectory(s, T_CAP, None, cfg))
 
 
 @pytest.mark.parametrize("seed", range(3))
@@ -99,7 +117,7 @@ def test_speed_limit_holds_on_curved_surfaces(seed):
     sphere = Sphere(np.array([0.0, 0.0, -0.5]), 0.6)
     s = Stroke(random_stroke(seed).actions * [0.5, 0.5, 1.0])
     tr = aspi.interpolate(s, T_CAP, sphere)
-    check_speed_and_velocities(tr, 0.06, 0.25, fine_arc_length(s, T_CAP, sphere))
+    check_speed_and_velocities(tr, 0.06, 0.25, fine_trajectory(s, T_CAP, sphere))
 
 
 def test_smooth_stroke_velocities_match_finite_differences():
@@ -107,7 +125,7 @@ def test_smooth_stroke_velocities_match_finite_differences():
     fd = np.diff(tr.positions, axis=0) / np.diff(tr.times)[:, None]
     mean_v = 0.5 * (tr.velocities[1:] + tr.velocities[:-1])
     assert np.abs(fd - mean_v).max() < 2e-4  # m/s, against v_max 0.06
-    check_speed_and_velocities(tr, 0.06, 0.25, fine_arc_length(smooth_stroke(), T_CAP))
+    check_speed_and_velocities(tr, 0.06, 0.25, fine_trajectory(smooth_stroke(), T_CAP))
 
 
 def _both(stroke, T, surface=None, config=None):

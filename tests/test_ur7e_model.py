@@ -291,3 +291,64 @@ def test_a_path_from_joints_outside_the_limits_is_refused_before_any_ik(model):
     T = np.repeat(model.fk(q_in)[None], 30, axis=0)
     T[:, 0, 3] += np.linspace(0.0, 0.02, 30)
     assert abs(model.solve_checked(T, np.linspace(0.0, 1.0, 30), q_in).q[0, 2] - 3.0) < 1e-6
+
+
+def _brute_path_turns(model, q: np.ndarray, seed: np.ndarray) -> np.ndarray:
+    """Brute force: per joint, every whole-turn shift of its whole path that stays inside
+    the limits; of those, the one whose first sample is nearest the seed."""
+    out = q.copy()
+    for j in range(6):
+        fits = [
+            k
+            for k in range(-4, 5)
+            if model.q_min[j] <= q[:, j].min() + 2 * math.pi * k
+            and q[:, j].max() + 2 * math.pi * k <= model.q_max[j]
+        ]
+        if fits:
+            k = min(fits, key=lambda k: abs(q[0, j] + 2 * math.pi * k - seed[j]))
+            out[:, j] = q[:, j] + 2 * math.pi * k
+    return out
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    sweep=st.floats(0.0, 14.0),
+    n=st.integers(1, 40),
+)
+def test_path_turns_matches_brute_force(seed, sweep, n):
+    model = UR7eModel()
+    rng = np.random.default_rng(seed)
+    start = rng.uniform(-9.0, 9.0, 6)
+    q = start + np.linspace(0.0, 1.0, n)[:, None] * rng.uniform(-sweep, sweep, 6)
+    arm = rng.uniform(model.q_min, model.q_max)
+    got = model.path_turns(q, arm)
+    np.testing.assert_allclose(got, _brute_path_turns(model, q, arm), atol=1e-12)
+    shift = (got - q) / (2 * math.pi)
+    np.testing.assert_allclose(shift, np.round(shift[:1]).repeat(n, axis=0), atol=1e-9)
+
+
+def test_a_wound_wrist_unwinds_in_a_joint_move_and_is_refused_without_one(model):
+    """The arm's wrist wound near -2 pi by earlier strokes, and a stroke that turns it on
+    by 0.6 rad (example 02 with po_synth: wrist_3 = -6.2843 at sample 1545 of a sweep).
+    Continuing from the arm's turn the path breaks the limit; reached by a joint move
+    (the simulated executor's transfer) it is the same poses one turn up, all inside."""
+    q0 = np.array([2.9, -1.4, 1.5, -1.7, -1.57, -5.9])
+    n = 60
+    q_path = np.repeat(q0[None], n, axis=0)
+    q_path[:, 5] = np.linspace(-5.9, -6.5, n)
+    q_path[:, 0] += np.linspace(0.0, 0.05, n)
+    T = model.fk_many(q_path)
+    times = np.linspace(0.0, 3.0, n)
+    with pytest.raises(TrajectoryRefused, match="wrist_3") as err:
+        model.solve_checked(T, times, q0)
+    assert err.value.reason == "joint_limit"
+    res = model.solve_checked(T, times, q0, joint_move_start=True)
+    assert np.all((res.q >= model.q_min) & (res.q <= model.q_max))
+    np.testing.assert_allclose(res.q[:, 5], q_path[:, 5] + 2 * math.pi, atol=1e-4)  # IK tol
+    np.testing.assert_allclose(res.q[:, :5], q_path[:, :5], atol=1e-4)
+    assert np.all(res.position_error_m <= model.config.ik_tol_m)
+    # a path already inside its limits is what it was without the flag, bit for bit
+    inside = model.solve_checked(T[:20], times[:20], q0)
+    again = model.solve_checked(T[:20], times[:20], q0, joint_move_start=True)
+    np.testing.assert_array_equal(inside.q, again.q)
