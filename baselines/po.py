@@ -21,6 +21,7 @@ empty mask.
 from __future__ import annotations
 
 import os
+from dataclasses import replace
 from importlib.resources import files
 from pathlib import Path
 
@@ -28,6 +29,7 @@ from pushwiper._validate import as_mask
 from pushwiper.baselines.po_synthesis import SweepConfig, synthesise_sweep
 from pushwiper.errors import CheckpointError, InvalidTypeError, NothingToClean
 from pushwiper.executor import Observation
+from pushwiper.planar import PlanarPath
 from pushwiper.stroke import Stroke
 
 #: Name of the PO checkpoint folder inside ``pushwiper/checkpoints``.
@@ -48,11 +50,35 @@ def _check_obs(obs: object) -> Observation:
     return obs
 
 
+#: Extra margin [m] a re-synthesised sweep keeps beyond the overshoot it corrects.
+OVERSHOOT_SLACK_M = 0.005
+
+#: Re-syntheses with a wider margin before the sweep is returned as it is.
+MAX_RESYNTH = 3
+
+
+def _overshoot_m(stroke: Stroke, bounds_m: tuple[float, float, float, float]) -> float:
+    """How far [m] ASPI's path of ``stroke`` (its spline through the waypoints, in the
+    capture plane) leaves the footprint ``bounds_m``; <= 0 when it stays inside."""
+    xy = PlanarPath.from_stroke(stroke).xy
+    x0, x1, y0, y1 = bounds_m
+    return float(
+        max(x0 - xy[:, 0].min(), xy[:, 0].max() - x1, y0 - xy[:, 1].min(), xy[:, 1].max() - y1)
+    )
+
+
 class POSynthPlanner:
     """PO by the synthesis tool itself: one global boustrophedon sweep per observation.
 
     Deterministic: ``seed`` is accepted for the planner-registry signature and unused.
-    ``config`` sets lane spacing, lead-in and margin.
+    ``config`` sets lane spacing, lead-in and margin.  The waypoints keep ``margin_m``
+    inside the image footprint, but ASPI's spline through a sharp lane reversal can
+    swing past them (up to 5 cm, a sweep over a scattered residue); where the path would
+    leave the footprint, which an executor refuses, the sweep is synthesised again with
+    the margin widened by the overshoot plus ``OVERSHOOT_SLACK_M`` (``meta["margin_m"]``
+    says which margin the stroke kept).  A deterministic planner refused once is refused
+    again, so this runs before the stroke is returned.  The PO training data
+    (:mod:`pushwiper.baselines.po_dataset`) uses :func:`synthesise_sweep` as it is.
     """
 
     name = "po_synth"
@@ -65,7 +91,20 @@ class POSynthPlanner:
     def plan(self, obs: Observation) -> Stroke:
         """Global sweep over ``obs.mask`` in ``obs.frame`` (16 actions by default)."""
         obs = _check_obs(obs)
-        return synthesise_sweep(as_mask(obs.mask, "obs.mask"), obs.frame, self.config)
+        mask = as_mask(obs.mask, "obs.mask")
+        bounds = obs.frame.bounds_m
+        config = self.config
+        stroke = synthesise_sweep(mask, obs.frame, config)
+        for _ in range(MAX_RESYNTH):
+            over = _overshoot_m(stroke, bounds)
+            if over <= 0.0:
+                break
+            margin = config.margin_m + over + OVERSHOOT_SLACK_M
+            if not (2 * margin < min(bounds[1] - bounds[0], bounds[3] - bounds[2])):
+                break  # no room for a wider margin: the executor judges the path
+            config = replace(config, margin_m=margin)
+            stroke = synthesise_sweep(mask, obs.frame, config)
+        return stroke
 
 
 class POPlanner:

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from pushwiper.baselines.po import POPlanner, POSynthPlanner, po_checkpoint_dir
 from pushwiper.baselines.po_synthesis import SweepConfig, synthesise_sweep
-from pushwiper.errors import CheckpointError, InvalidTypeError, NothingToClean
+from pushwiper.errors import CheckpointError, InvalidTypeError, NothingToClean, TrajectoryRefused
 from pushwiper.executor import Observation
 from pushwiper.frames import CaptureFrame, default_capture_pose
 
@@ -33,6 +35,41 @@ def test_po_synth_planner_is_the_synthesis_tool():
     np.testing.assert_array_equal(stroke.actions, synthesise_sweep(mask, FRAME, cfg).actions)
     assert stroke.meta["planner"] == "po_synth"
     assert stroke.bounds_m == FRAME.bounds_m
+
+
+def test_po_synth_keeps_aspis_path_inside_the_footprint_where_the_spline_swings_out():
+    """The residue after four sweeps of seed 5's complex peanut butter (flat proxy, a
+    saved mask): the synthesised waypoints keep 4 cm inside the image, but ASPI's spline
+    through a lane reversal swings 9.6 mm past its edge, and the executor refused the
+    sweep three times and ended the run.  The planner widens the margin instead."""
+    import cv2
+
+    from pushwiper.baselines.po import _overshoot_m
+    from pushwiper.planar import PlanarPath
+    from pushwiper.sim import StainEnv
+
+    png = Path(__file__).parent / "data" / "po_synth_overshoot_mask.png"
+    mask = cv2.imread(str(png), cv2.IMREAD_GRAYSCALE) > 127
+    raw = synthesise_sweep(mask, FRAME)
+    assert _overshoot_m(raw, FRAME.bounds_m) > 0.005  # the premise
+    env = StainEnv()
+    env.reset(seed=0)
+    assert env.frame.bounds_m == FRAME.bounds_m
+    with pytest.raises(TrajectoryRefused, match="outside the work area"):
+        env.check_path(PlanarPath.from_stroke(raw))
+    stroke = POSynthPlanner().plan(_obs(mask))
+    env.check_path(PlanarPath.from_stroke(stroke))  # accepted
+    assert _overshoot_m(stroke, FRAME.bounds_m) <= 0.0
+    assert stroke.meta["margin_m"] > SweepConfig().margin_m
+    x0, x1, y0, y1 = FRAME.bounds_m
+    m = stroke.meta["margin_m"]
+    a = stroke.actions
+    assert np.all((a[:, 0] >= x0 + m - 1e-12) & (a[:, 0] <= x1 - m + 1e-12))
+    assert np.all((a[:, 1] >= y0 + m - 1e-12) & (a[:, 1] <= y1 - m + 1e-12))
+    for layout in _masks(4):  # where the path stays inside, the synthesis as it is
+        np.testing.assert_array_equal(
+            POSynthPlanner().plan(_obs(layout)).actions, synthesise_sweep(layout, FRAME).actions
+        )
 
 
 def test_planners_refuse_empty_and_bad_observations(tmp_path):
