@@ -228,6 +228,47 @@ def run_trial(
     return res, trial_statistics(res.reports)
 
 
+def _trial(spec: tuple):
+    """One trial of :func:`curved_table` from its picklable spec (a pool's task)."""
+    from pushwiper.planning import load_planner
+
+    surface, material, _i, planner, planner_kw, seed, trial_kw = spec
+    return run_trial(
+        surface, material, seed, planner=load_planner(planner)(**planner_kw), **trial_kw
+    )
+
+
+def _run_trials(specs: list[tuple], jobs: int, progress) -> list[tuple]:
+    """``(result, stats)`` of every spec, in ``specs`` order."""
+    out: list[tuple | None] = [None] * len(specs)
+
+    def done(k: int) -> None:
+        if progress is not None:
+            s, m, i = specs[k][:3]
+            progress(s, m, i, *out[k])
+
+    if jobs <= 1 or len(specs) <= 1:
+        for k, spec in enumerate(specs):
+            out[k] = _trial(spec)
+            done(k)
+        return out
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    from pushwiper._workers import worker_init
+
+    ctx = mp.get_context("spawn")
+    with ProcessPoolExecutor(
+        max_workers=min(jobs, len(specs)), mp_context=ctx, initializer=worker_init
+    ) as pool:
+        futures = {pool.submit(_trial, spec): k for k, spec in enumerate(specs)}
+        for fut in as_completed(futures):
+            k = futures[fut]
+            out[k] = fut.result()
+            done(k)
+    return out
+
+
 def curved_table(
     *,
     surfaces: tuple[str, ...] = SURFACE_KINDS,
@@ -244,6 +285,7 @@ def curved_table(
     post_process: bool = False,
     run_root: str | Path | None = None,
     progress=None,
+    jobs: int = 1,
 ) -> CurvedTable:
     """Reproduce the paper's curved-surface table in the proxy.
 
@@ -261,7 +303,11 @@ def curved_table(
         max_strokes, q_th_px, q_th_shape, post_process: passed to
             :func:`pushwiper.runner.clean`.
         run_root: if given, every trial logs a run folder under it.
-        progress: optional callable ``(surface, material, trial, result, stats)``.
+        progress: optional callable ``(surface, material, trial, result, stats)``, called
+            as each trial finishes (in this process; in completion order when ``jobs > 1``).
+        jobs: trials run at once, each in a process of its own when > 1 (the library's
+            spawn pool, one OpenMP thread a worker).  Every trial is seeded on its own,
+            so the table does not depend on ``jobs``.
     """
     import inspect
 
@@ -283,38 +329,36 @@ def curved_table(
             )
     if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
         raise InvalidInputError(f"trials must be an integer >= 1, got {trials!r}")
-    cells: dict[tuple[str, str], CurvedCell] = {}
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise InvalidInputError(f"jobs must be an integer >= 1, got {jobs!r}")
+    specs = []
     for s in surfaces:
         for m in materials:
-            cell = CurvedCell(s, m)
             for i in range(trials):
                 kw = dict(planner_kwargs or {})
                 kw.setdefault("seed", seed + i)
                 if takes_material:
                     kw.setdefault("material", m)
                 run_dir = None if run_root is None else Path(run_root) / f"{s}_{m}_{i:02d}"
-                res, stats = run_trial(
-                    s,
-                    m,
-                    seed + i,
-                    planner=factory(**kw),
-                    layout=layout,
-                    radius_m=radius_m,
-                    max_strokes=max_strokes,
-                    q_th_px=q_th_px,
-                    q_th_shape=q_th_shape,
-                    post_process=post_process,
-                    run_dir=run_dir,
-                )
-                cell.cs.append(res.cs)
-                cell.force_rms_n.append(stats["force_rms_n"])
-                cell.alignment_mean_deg.append(stats["alignment_mean_deg"])
-                cell.alignment_max_deg.append(stats["alignment_max_deg"])
-                cell.strokes.append(res.n_strokes)
-                cell.sim_time_s.append(res.sim_time_s)
-                if progress is not None:
-                    progress(s, m, i, res, stats)
-            cells[(s, m)] = cell
+                trial_kw = {
+                    "layout": layout,
+                    "radius_m": radius_m,
+                    "max_strokes": max_strokes,
+                    "q_th_px": q_th_px,
+                    "q_th_shape": q_th_shape,
+                    "post_process": post_process,
+                    "run_dir": run_dir,
+                }
+                specs.append((s, m, i, planner, kw, seed + i, trial_kw))
+    cells = {(s, m): CurvedCell(s, m) for s in surfaces for m in materials}
+    for (s, m, *_), (res, stats) in zip(specs, _run_trials(specs, jobs, progress), strict=True):
+        cell = cells[(s, m)]
+        cell.cs.append(res.cs)
+        cell.force_rms_n.append(stats["force_rms_n"])
+        cell.alignment_mean_deg.append(stats["alignment_mean_deg"])
+        cell.alignment_max_deg.append(stats["alignment_max_deg"])
+        cell.strokes.append(res.n_strokes)
+        cell.sim_time_s.append(res.sim_time_s)
     settings = {
         "trials": trials,
         "layout": layout,

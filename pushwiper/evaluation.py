@@ -110,6 +110,7 @@ def evaluate(
             max_strokes=config.max_strokes,
             q_th_px=config.q_th_px,
             q_th_shape=config.q_th_shape,
+            jobs=config.jobs,
         )
         curved = {**table.to_dict(), "text": table.format()}
     summary = summarise(results)
@@ -120,7 +121,13 @@ def evaluate(
         "cases": len(cases),
         "resumed_cases": len(cases) - len(todo),
     }
-    md += f"\nHarness wall time: {timing['wall_s']:.1f} s for {len(cases)} cases, jobs={config.jobs}.\n"
+    n_curved = 0 if curved is None else sum(len(c["cs"]) for c in curved["cells"])
+    timing["curved_trials"] = n_curved
+    work = " and ".join(
+        [f"{len(cases)} cases"] * bool(cases or not n_curved)
+        + [f"{n_curved} curved-surface trials"] * bool(n_curved)
+    )
+    md += f"\nHarness wall time: {timing['wall_s']:.1f} s for {work}, jobs={config.jobs}.\n"
     report = {
         "config": asdict(config),
         "summary": summary,

@@ -45,6 +45,21 @@ def test_curved_table_runs_the_cycle_and_reports_execution_quality():
     assert d["cells"][0]["cs"] == cell.cs and d["settings"]["planner"] == "expert"
 
 
+def test_curved_table_in_parallel_is_the_serial_table():
+    """Each trial is seeded on its own: two worker processes give the serial table, bit
+    for bit, and progress hears of every trial."""
+    kw = dict(surfaces=("concave",), materials=("ketchup",), trials=2, planner="expert")
+    heard = []
+    serial = curved_table(**kw, max_strokes=1)
+    parallel = curved_table(
+        **kw, max_strokes=1, jobs=2, progress=lambda s, m, i, res, st: heard.append((s, m, i))
+    )
+    assert serial.to_dict() == parallel.to_dict()
+    assert sorted(heard) == [("concave", "ketchup", 0), ("concave", "ketchup", 1)]
+    with pytest.raises(InvalidInputError, match="jobs"):
+        curved_table(**kw, jobs=0)
+
+
 def test_curved_table_validates_its_arguments():
     with pytest.raises(InvalidInputError, match="surfaces"):
         curved_table(surfaces=("saddle",), trials=1)
