@@ -25,8 +25,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--table",
         choices=TABLE_CHOICES,
         default="all",
-        help="which table to run (all = main, unseen, post; curved is run on its own: it "
-        "is not parallelised yet and takes tens of minutes)",
+        help="which table to run (all = main, unseen, post; curved is run on its own: "
+        "the simulated UR7e on two cylinders, its trials over --jobs as the others' cases)",
     )
     parser.add_argument(
         "--trials",
