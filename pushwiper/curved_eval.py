@@ -22,6 +22,7 @@ quality ASPI and the controller are responsible for:
 from __future__ import annotations
 
 import math
+import pickle
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -257,15 +258,26 @@ def _run_trials(specs: list[tuple], jobs: int, progress) -> list[tuple]:
 
     from pushwiper._workers import worker_init
 
+    try:
+        pickle.dumps(specs)
+    except Exception as exc:  # a lambda, an open env, a module ...
+        raise InvalidInputError(
+            f"planner_kwargs must be picklable to run trials in worker processes (jobs={jobs}): "
+            f"{type(exc).__name__}: {exc}; pass jobs=1 to keep them in this process"
+        ) from exc
     ctx = mp.get_context("spawn")
     with ProcessPoolExecutor(
         max_workers=min(jobs, len(specs)), mp_context=ctx, initializer=worker_init
     ) as pool:
         futures = {pool.submit(_trial, spec): k for k, spec in enumerate(specs)}
-        for fut in as_completed(futures):
-            k = futures[fut]
-            out[k] = fut.result()
-            done(k)
+        try:
+            for fut in as_completed(futures):
+                k = futures[fut]
+                out[k] = fut.result()
+                done(k)
+        except BaseException:  # a trial failed (or Ctrl-C): do not start the others
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
     return out
 
 
@@ -296,7 +308,8 @@ def curved_table(
         trials: episodes per (surface, material) (paper: 5).
         layout: layout kind (paper: complex).
         planner: planner name for :func:`pushwiper.planning.make_planner`.
-        planner_kwargs: keyword arguments of the planner (``seed`` is set per trial).
+        planner_kwargs: keyword arguments of the planner (``seed`` is set per trial);
+            picklable when ``jobs > 1``.
         seed: base seed; trial ``i`` uses layout seed ``seed + i`` (the same layouts on
             both surfaces and for both materials).
         radius_m: cylinder radius [m].

@@ -395,12 +395,16 @@ def run_cases(
                 max_workers=jobs, mp_context=ctx, initializer=worker_init
             ) as pool:
                 futures = {pool.submit(run_case, c): i for i, c in enumerate(cases)}
-                for fut in as_completed(futures):
-                    i = futures[fut]
-                    results[i] = fut.result()
-                    done(i)
-                    if bar:
-                        bar.update(1)
+                try:
+                    for fut in as_completed(futures):
+                        i = futures[fut]
+                        results[i] = fut.result()
+                        done(i)
+                        if bar:
+                            bar.update(1)
+                except BaseException:  # a case failed (or Ctrl-C): do not start the others
+                    pool.shutdown(wait=False, cancel_futures=True)
+                    raise
     finally:
         if bar:
             bar.close()

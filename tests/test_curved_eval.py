@@ -45,12 +45,20 @@ def test_curved_table_runs_the_cycle_and_reports_execution_quality():
     assert d["cells"][0]["cs"] == cell.cs and d["settings"]["planner"] == "expert"
 
 
-def test_curved_table_in_parallel_is_the_serial_table():
+def test_curved_table_in_parallel_is_the_serial_table(monkeypatch):
     """Each trial is seeded on its own: two worker processes give the serial table, bit
-    for bit, and progress hears of every trial."""
+    for bit, and progress hears of every trial.  The parallel run cannot have run here:
+    this process's run_trial raises (spawned workers import the module afresh)."""
+    from pushwiper import curved_eval
+
     kw = dict(surfaces=("concave",), materials=("ketchup",), trials=2, planner="expert")
     heard = []
     serial = curved_table(**kw, max_strokes=1)
+
+    def not_here(*args, **kwargs):
+        raise AssertionError("a trial ran in the parent process")
+
+    monkeypatch.setattr(curved_eval, "run_trial", not_here)
     parallel = curved_table(
         **kw, max_strokes=1, jobs=2, progress=lambda s, m, i, res, st: heard.append((s, m, i))
     )
@@ -58,6 +66,8 @@ def test_curved_table_in_parallel_is_the_serial_table():
     assert sorted(heard) == [("concave", "ketchup", 0), ("concave", "ketchup", 1)]
     with pytest.raises(InvalidInputError, match="jobs"):
         curved_table(**kw, jobs=0)
+    with pytest.raises(InvalidInputError, match="picklable"):
+        curved_table(**kw, jobs=2, planner_kwargs={"hook": lambda: None})
 
 
 def test_curved_table_validates_its_arguments():

@@ -256,3 +256,27 @@ def test_the_scrape_after_a_half_turn_sweep_is_reachable():
     q = rep.extra["q"]
     assert np.all((q >= ex.model.q_min) & (q <= ex.model.q_max))
     assert rep.extra["removed_m3"] >= 0.0
+
+
+def test_a_wrist_wound_a_turn_up_unwinds_in_the_transfer():
+    """The arm at the capture pose with wrist_3 a whole turn up (4.47 rad, the same pose)
+    and a stroke that turns the tool by +3 rad: continuing from the arm's turn, wrist_3
+    would pass +2 pi (refused); the executor's transfer is a joint move, so it plans the
+    same poses a turn down, and the stroke runs."""
+    ex = PinocchioExecutor(seed=0)
+    q_wound = ex.q.copy()
+    q_wound[5] += 2.0 * math.pi
+    ex = PinocchioExecutor(seed=0, q_start=q_wound)
+    acts = np.column_stack((np.linspace(-0.08, 0.08, 16), np.zeros(16), np.linspace(0, 3, 16)))
+    traj = aspi.interpolate(Stroke(acts), T_CAP, None, ex.aspi_config)
+    with pytest.raises(TrajectoryRefused, match="wrist_3") as err:  # the premise
+        ex.model.solve_checked(traj.as_matrices(), traj.times, q_seed=ex.q)
+    assert err.value.reason == "joint_limit"
+    q_plan = ex.plan_joints(traj)
+    assert np.all((q_plan >= ex.model.q_min) & (q_plan <= ex.model.q_max))
+    assert q_plan[0, 5] < q_wound[5] - 5.0  # a turn down
+    np.testing.assert_allclose(ex.model.fk_many(q_plan)[:, :3, 3], traj.positions, atol=1e-4)
+    rep = ex.execute(traj)
+    assert rep.fault is None
+    q_run = np.asarray(rep.extra["q"])
+    assert np.all((q_run >= ex.model.q_min) & (q_run <= ex.model.q_max))
