@@ -83,11 +83,13 @@ def check_speed_and_velocities(tr, v_max: float, a_max: float, fine) -> None:
     assert chord.sum() <= integral * (1 + 1e-5)
     assert abs(arc_m - integral) <= 1e-3 * integral
     # finite differences agree with the reported velocities: the mean velocity over an
-    # interval differs from the mean of its end velocities by at most what the velocity
-    # changes within it, a_max dt in speed plus v_max times the tangent's turn in
-    # direction (|v e1 - v e2| <= v angle).  Mostly the turn is tiny: 95 % within 1 %.
+    # interval, minus the mean of its end velocities, is the mean of (v(t) - v0) / 2 +
+    # (v(t) - v1) / 2, so at most half the velocity's total variation within it: a_max dt
+    # in speed plus v_max times the tangent's turn in direction (|v e1 - v e2| <= v
+    # angle).  Over 1,806 strokes (602 seeds, 3 speeds) the largest error was 0.89 of
+    # that.  Mostly the turn is tiny: 95 % of the intervals within 1 % of v_max.
     err = np.linalg.norm(dp / dt[:, None] - 0.5 * (tr.velocities[1:] + tr.velocities[:-1]), axis=1)
-    bound = a_max * dt + v_max * turn_between_samples(tr, fine)
+    bound = 0.5 * (a_max * dt + v_max * turn_between_samples(tr, fine))
     assert np.all(err <= bound * (1 + 1e-6) + 1e-12), (err / bound).max()
     assert np.quantile(err, 0.95) <= 0.01 * v_max
 
