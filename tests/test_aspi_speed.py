@@ -49,18 +49,29 @@ def fine_trajectory(stroke: Stroke, T, surface=None, config=None):
     return aspi.interpolate(stroke, T, surface, replace(cfg, rate_hz=20 * cfg.rate_hz))
 
 
-def turn_between_samples(tr, fine) -> np.ndarray:
-    """(N-1,) how far the velocity's direction turns over each sample interval of ``tr``
-    [rad], summed over the 20 fine samples within it (a turn and a turn back both count)."""
-    idx = np.searchsorted(fine.times, tr.times - 1e-9)
-    idx[-1] = fine.times.size - 1
-    np.testing.assert_allclose(fine.times[idx[:-1]], tr.times[:-1], atol=1e-9)
-    v = fine.velocities
+def _turns(v: np.ndarray) -> np.ndarray:
+    """(N-1,) angles [rad] between consecutive velocity vectors (0 where one is zero)."""
     n = np.linalg.norm(v, axis=1)
     cos = np.einsum("ij,ij->i", v[1:], v[:-1]) / np.maximum(n[1:] * n[:-1], 1e-300)
-    ang = np.where((n[1:] > 0) & (n[:-1] > 0), np.arccos(np.clip(cos, -1.0, 1.0)), 0.0)
-    cum = np.concatenate(([0.0], np.cumsum(ang)))
-    return cum[idx[1:]] - cum[idx[:-1]]
+    return np.where((n[1:] > 0) & (n[:-1] > 0), np.arccos(np.clip(cos, -1.0, 1.0)), 0.0)
+
+
+def turn_between_samples(tr, fine) -> np.ndarray:
+    """(N-1,) how far the velocity's direction turns over each sample interval of ``tr``
+    [rad]: the turn of the fine samples within it and its two neighbours (a turn and a
+    turn back both count), and at least the angle between its two end velocities.
+
+    The neighbours because on a curved surface ``fine`` is the same path timed up to
+    tens of ms apart (its arc-length table is refined at its own rate); the end angle
+    because there a cusp of one timing may fall outside the other's window."""
+    cum = np.interp(
+        tr.times, fine.times, np.concatenate(([0.0], np.cumsum(_turns(fine.velocities))))
+    )
+    turn = np.diff(cum)
+    window = turn.copy()
+    window[1:] += turn[:-1]
+    window[:-1] += turn[1:]
+    return np.maximum(window, _turns(tr.velocities))
 
 
 def check_speed_and_velocities(tr, v_max: float, a_max: float, fine) -> None:
@@ -86,8 +97,9 @@ def check_speed_and_velocities(tr, v_max: float, a_max: float, fine) -> None:
     # interval, minus the mean of its end velocities, is the mean of (v(t) - v0) / 2 +
     # (v(t) - v1) / 2, so at most half the velocity's total variation within it: a_max dt
     # in speed plus v_max times the tangent's turn in direction (|v e1 - v e2| <= v
-    # angle).  Over 1,806 strokes (602 seeds, 3 speeds) the largest error was 0.89 of
-    # that.  Mostly the turn is tiny: 95 % of the intervals within 1 % of v_max.
+    # angle).  Over 900 strokes on the plane and 882 on a sphere (300 seeds, 3 speeds)
+    # the largest error was 0.77 of that.  Mostly the turn is tiny: 95 % of the intervals
+    # within 1 % of v_max.
     err = np.linalg.norm(dp / dt[:, None] - 0.5 * (tr.velocities[1:] + tr.velocities[:-1]), axis=1)
     bound = 0.5 * (a_max * dt + v_max * turn_between_samples(tr, fine))
     assert np.all(err <= bound * (1 + 1e-6) + 1e-12), (err / bound).max()
@@ -120,6 +132,19 @@ def test_speed_limit_holds_on_curved_surfaces(seed):
     s = Stroke(random_stroke(seed).actions * [0.5, 0.5, 1.0])
     tr = aspi.interpolate(s, T_CAP, sphere)
     check_speed_and_velocities(tr, 0.06, 0.25, fine_trajectory(s, T_CAP, sphere))
+
+
+def test_velocities_at_a_cusp_on_a_sphere_that_the_finer_timing_moves():
+    """At 0.02 m/s on the sphere, stroke 10 reverses within one sample at t = 51.92 s:
+    the two end velocities point 168 deg apart, while the 20x finer trajectory, its table
+    refined at its own rate, runs 75 ms later there and turns by 0.02 rad in that window.
+    The end angle bounds the turn; the whole check holds."""
+    from pushwiper.surfaces import Sphere
+
+    sphere = Sphere(np.array([0.0, 0.0, -0.5]), 0.6)
+    s, cfg = Stroke(random_stroke(10).actions * [0.5, 0.5, 1.0]), aspi.ASPIConfig(v_max_mps=0.02)
+    tr = aspi.interpolate(s, T_CAP, sphere, cfg)
+    check_speed_and_velocities(tr, 0.02, 0.25, fine_trajectory(s, T_CAP, sphere, cfg))
 
 
 def test_smooth_stroke_velocities_match_finite_differences():
