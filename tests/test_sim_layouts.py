@@ -66,6 +66,27 @@ def test_png_round_trip_and_resize(tmp_path):
     assert np.array_equal(resolve_layout(str(p), rng, (480, 640)), m)
 
 
+@pytest.mark.parametrize(
+    "dtype, on", [(np.uint8, 1), (np.uint8, 255), (np.uint16, 1000), (np.uint16, 65535)]
+)
+def test_png_masks_of_any_scale_read_alike(tmp_path, dtype, on):
+    """A mask saved as 0/1 (what numpy users write) read as no stain at all before: the
+    loader compared 8-bit grey levels with 127.  Now stain is above half the image's
+    brightest value, in its own bit depth; a half-lit anti-aliased edge is not stain."""
+    import cv2
+
+    m = make_layout("simple", seed=1)
+    img = (m * on).astype(dtype)
+    img[0, 0] = on // 2  # an edge pixel at half the level: not stain
+    cv2.imwrite(str(tmp_path / "m.png"), img)
+    assert np.array_equal(load_mask_png(tmp_path / "m.png"), m)
+    rgba = np.zeros((*m.shape, 4), np.uint8)
+    rgba[m, :3] = 255
+    rgba[..., 3] = 255
+    cv2.imwrite(str(tmp_path / "rgba.png"), rgba)
+    assert np.array_equal(load_mask_png(tmp_path / "rgba.png"), m)
+
+
 def test_bad_layouts_are_refused():
     rng = np.random.default_rng(0)
     with pytest.raises(UnknownNameError, match="simple, complex, solid"):

@@ -15,7 +15,10 @@ from pushwiper.commands import _args
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("mask", help="binary stain PNG (non-zero = stain), 480x640 or any size")
+    parser.add_argument(
+        "mask",
+        help="stain mask PNG (stain above half its brightest value: 0/255, 0/1 or 16-bit), any size",
+    )
     parser.add_argument("--output", default="plan.png", help="PNG of the plan (sweep mode)")
     parser.add_argument("--interactive", action="store_true", help="label strokes by hand")
     parser.add_argument("--strokes", default="strokes.json", help="JSON of the labelled strokes")
@@ -64,9 +67,6 @@ def headless_reason(environ=None, platform: str | None = None) -> str | None:
 
 def run(args: argparse.Namespace) -> int:
     import json
-    from pathlib import Path
-
-    import cv2
 
     from pushwiper._io import atomic_write_json
     from pushwiper.baselines.po_synthesis import (
@@ -78,11 +78,9 @@ def run(args: argparse.Namespace) -> int:
     )
     from pushwiper.errors import InvalidInputError
     from pushwiper.frames import CaptureFrame
+    from pushwiper.sim.layouts import read_mask_png
 
-    img = cv2.imread(str(Path(args.mask)), cv2.IMREAD_GRAYSCALE)
-    if img is None:
-        raise InvalidInputError(f"mask {args.mask} is not a readable image")
-    mask = img > 127
+    mask = read_mask_png(args.mask)
     frame = CaptureFrame.orthographic(mask.shape, tuple(args.work_area))
     if args.interactive:
         reason = headless_reason()

@@ -256,19 +256,35 @@ def make_layout(
     raise RuntimeError(f"could not draw a {kind} layout in {_MAX_TRIES} tries")  # pragma: no cover
 
 
-def load_mask_png(path: str | Path, shape: tuple[int, int] = (480, 640)) -> np.ndarray:
-    """Read a binary PNG mask (non-zero = stain), resized to ``shape`` (nearest neighbour)."""
+def read_mask_png(path: str | Path) -> np.ndarray:
+    """Read a mask PNG at its own size: stain where a pixel is brighter than half the
+    image's brightest, so a 0/255, a 0/1 and a 16-bit 0/65535 mask read alike, and an
+    anti-aliased edge counts where it is more than half lit.  A colour image is read as
+    its grey level (its alpha channel ignored).
+
+    Raises:
+        InvalidInputError: the file does not exist or is not a readable image.
+    """
     import cv2
 
     p = Path(path)
     if not p.is_file():
-        raise InvalidInputError(f"layout PNG {p} does not exist")
-    img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
+        raise InvalidInputError(f"mask PNG {p} does not exist")
+    img = cv2.imread(str(p), cv2.IMREAD_ANYDEPTH | cv2.IMREAD_GRAYSCALE)
     if img is None:
-        raise InvalidInputError(f"layout {p} is not a readable image")
-    if img.shape != tuple(shape):
-        img = cv2.resize(img, (shape[1], shape[0]), interpolation=cv2.INTER_NEAREST)
-    return img > 127
+        raise InvalidInputError(f"{p} is not a readable image")
+    return 2 * img.astype(np.float64) > float(img.max())
+
+
+def load_mask_png(path: str | Path, shape: tuple[int, int] = (480, 640)) -> np.ndarray:
+    """:func:`read_mask_png`, resized to ``shape`` (nearest neighbour)."""
+    import cv2
+
+    m = read_mask_png(path)
+    if m.shape != tuple(shape):
+        m = cv2.resize(m.view(np.uint8), (shape[1], shape[0]), interpolation=cv2.INTER_NEAREST)
+        m = m.astype(bool)
+    return m
 
 
 def resolve_layout(
