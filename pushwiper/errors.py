@@ -22,7 +22,14 @@ class InvalidTypeError(PushWiperError, TypeError):
 
 
 class NothingToClean(PushWiperError):
-    """The observed mask holds no stain pixel: there is no stroke to plan."""
+    """There is no stroke to plan: the observed mask holds no stain pixel (this class), or
+    the planner finds no push to make (:class:`NoPushFound`)."""
+
+
+class NoPushFound(NothingToClean):
+    """Stain is left, but the planner finds no push it can make or none that improves the
+    state: the gathering phase ends there (runner stop reason ``"no_push"``) and
+    post-processing follows, as after the stop rule."""
 
 
 class CheckpointError(PushWiperError):

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pushwiper._validate import as_mask, in_range, positive, seed_value
-from pushwiper.errors import InvalidInputError, InvalidTypeError, NothingToClean
+from pushwiper.errors import InvalidInputError, InvalidTypeError, NoPushFound, NothingToClean
 from pushwiper.frames import CaptureFrame
 from pushwiper.maskops import _predict, _resize, _start_overlap
 from pushwiper.objective import _cost
@@ -140,14 +140,18 @@ class ExpertPlanner:
         """Plan one stroke for a bool mask (True = stain) seen through ``frame``.
 
         ``frame`` defaults to the proxy's orthographic 0.50 x 0.40 m frame of the mask's
-        shape.  Raises :class:`~pushwiper.errors.NothingToClean` on an empty mask.
+        shape.  Raises :class:`~pushwiper.errors.NothingToClean` on an empty mask, its
+        subclass :class:`~pushwiper.errors.NoPushFound` where no candidate push is valid.
         """
         m, frame = self._checked(mask, frame)
         if not m.any():
             raise NothingToClean("the mask holds no stain pixel")
         cands = self._candidates(m, frame)
         if not cands:
-            raise NothingToClean("no valid push found for the stain (all candidates degenerate)")
+            raise NoPushFound(
+                "no valid push found for the stain (every candidate is degenerate or has no "
+                "room to start behind the stain)"
+            )
         overlap = np.array([c.meta["start_overlap"] for c in cands])
         allowed = overlap <= max(self.config.max_start_overlap, float(overlap.min()))
         costs = np.where(allowed, [c.meta["cost"] for c in cands], np.inf)

@@ -38,6 +38,7 @@ from pushwiper.errors import (
     ExecutionFault,
     InvalidInputError,
     InvalidTypeError,
+    NoPushFound,
     NothingToClean,
     TrajectoryRefused,
 )
@@ -56,6 +57,7 @@ STOP_REASONS = (
     "max_strokes",
     "time_budget",
     "nothing_to_clean",
+    "no_push",
     "refused",
     "fault",
 )
@@ -655,6 +657,9 @@ def clean(
                 break
             try:
                 stroke = planner.plan(obs)
+            except NoPushFound:  # stain left, but no push to make: on to post-processing
+                stop = "no_push"
+                break
             except NothingToClean:
                 stop = "nothing_to_clean"
                 break

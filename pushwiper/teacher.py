@@ -5,7 +5,7 @@ and never looks at the physics.  The teacher does: at every step it proposes can
 pushes, simulates each one (push + scrape) in a :meth:`pushwiper.sim.StainEnv.clone` of
 the current episode, keeps the ``width`` best states, expands them again down to
 ``depth`` pushes, and plays the first push of the best line.  When no line improves the
-state it raises :class:`~pushwiper.errors.NothingToClean`, so the runner moves on to
+state it raises :class:`~pushwiper.errors.NoPushFound`, so the runner moves on to
 post-processing instead of pushing on.
 
 Candidates (all gathering strokes start with the sponge lowered on clean table behind
@@ -50,7 +50,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pushwiper._validate import positive, seed_value
-from pushwiper.errors import InvalidInputError, InvalidTypeError, NothingToClean
+from pushwiper.errors import InvalidInputError, InvalidTypeError, NoPushFound, NothingToClean
 from pushwiper.maskops import _start_overlap
 from pushwiper.objective import _cost
 from pushwiper.stop_rule import gathered
@@ -186,8 +186,8 @@ class LookaheadTeacher:
         environment (its observation is the same mask).  ``reference``: the learner's
         push at this state (a DAgger rollout); with ``config.coach_slack > 0`` the
         teacher coaches toward it (see :class:`TeacherConfig`), otherwise it is only
-        one more candidate.  Raises NothingToClean when the stain is gone or no
-        candidate line improves the state.
+        one more candidate.  Raises NothingToClean when the stain is gone, its
+        subclass NoPushFound when no candidate line improves the state.
         """
         if self.env is None:
             raise InvalidInputError("bind(env) the teacher to a StainEnv before planning")
@@ -231,7 +231,7 @@ class LookaheadTeacher:
                 break
         self.stats["steps"] += 1
         if best is None or best.score >= 1.0 - cfg.min_gain:  # improving: below it
-            raise NothingToClean(
+            raise NoPushFound(
                 "no candidate push improves the state "
                 f"(best score {best.score if best else float('nan'):.3f} of 1)"
             )

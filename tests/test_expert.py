@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from pushwiper.errors import InvalidInputError, NothingToClean
+from pushwiper.errors import InvalidInputError, NoPushFound, NothingToClean
 from pushwiper.expert import ExpertConfig, ExpertPlanner
 from pushwiper.frames import CaptureFrame
 from pushwiper.maskops import rasterize_footprints
@@ -90,8 +90,9 @@ def test_candidates_lower_predicted_J():
 
 
 def test_errors():
-    with pytest.raises(NothingToClean):
+    with pytest.raises(NothingToClean) as err:
         ExpertPlanner().plan_mask(np.zeros((480, 640), bool), FRAME)
+    assert not isinstance(err.value, NoPushFound)
     with pytest.raises(InvalidInputError, match="does not match"):
         ExpertPlanner().plan_mask(two_blobs(), CaptureFrame.orthographic((96, 96)))
     with pytest.raises(InvalidInputError, match="far_fraction"):
@@ -123,3 +124,19 @@ def test_one_proxy_push_lowers_J(material):
         obs, *_ = env.step(ExpertPlanner(seed=seed).plan(env.observation()))
         lower += aggregation_cost(obs["mask"], frame=env.frame, min_area=200) < j0
     assert lower >= 3
+
+
+def test_a_stain_packed_into_a_corner_is_no_push_not_nothing_to_clean():
+    """A 60 x 60 px stain in the image's corner (3,600 px, 108 on the stop map): no
+    candidate has room to start behind it.  The run said "nothing_to_clean" with all of it
+    left (CS 0); it now says "no_push", and post-processing follows."""
+    from pushwiper.registry import make_executor
+    from pushwiper.runner import clean
+
+    m = np.zeros((480, 640), bool)
+    m[:60, :60] = True
+    with pytest.raises(NoPushFound, match="no valid push"):
+        ExpertPlanner().plan_mask(m, FRAME)
+    res = clean(make_executor("sim", layout=m), ExpertPlanner(seed=0), max_strokes=5)
+    assert res.stop_reason == "no_push" and res.n_strokes == 0
+    assert res.post_pixels is not None and res.post_pixels < res.stain_pixels[0]

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pushwiper.errors import InvalidInputError, InvalidTypeError, NothingToClean
+from pushwiper.errors import InvalidInputError, InvalidTypeError, NoPushFound, NothingToClean
 from pushwiper.sim import StainEnv
 from pushwiper.stroke import Stroke
 from pushwiper.teacher import LookaheadTeacher, TeacherConfig
@@ -66,7 +66,7 @@ def test_says_so_when_no_line_improves():
     strict = TeacherConfig(
         width=1, depth=1, expert_candidates=2, sides=1, policy_samples=0, min_gain=0.99
     )
-    with pytest.raises(NothingToClean, match="no candidate push improves"):
+    with pytest.raises(NoPushFound, match="no candidate push improves"):
         LookaheadTeacher(env, strict).plan()
     empty = StainEnv()
     m = np.zeros((480, 640), bool)
@@ -85,7 +85,7 @@ def test_teacher_runs_through_the_runner_on_the_sim_executor():
     ex = SimExecutor(seed=21, layout="complex", material="peanut_butter")
     res = clean(ex, LookaheadTeacher(ex, FAST, seed=1), max_strokes=2, post_process=False)
     assert res.n_strokes >= 1 and res.cs_before_post > 0
-    assert res.stop_reason in ("q_th", "max_strokes", "nothing_to_clean")
+    assert res.stop_reason in ("q_th", "max_strokes", "no_push", "nothing_to_clean")
 
 
 def test_configuration_and_binding_are_validated():

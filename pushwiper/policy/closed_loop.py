@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pushwiper.errors import InvalidInputError, NothingToClean
+from pushwiper.errors import InvalidInputError, NoPushFound, NothingToClean
 
 #: The paper's protocol: 75 ketchup + 75 peanut butter, each 25 simple + 50 complex.
 MATERIALS = ("ketchup", "peanut_butter")
@@ -189,6 +189,9 @@ def run_episode(
             if labeler is not None:  # DAgger: the planner's push is executed, the label kept
                 t0 = time.perf_counter()  # plan_seconds counts the labeler alone
                 label = labeler.plan(obs, reference=stroke) if coached else labeler.plan(obs)
+        except NoPushFound:
+            stop = "no_push"
+            break
         except NothingToClean:
             stop = "nothing_to_clean"
             break
