@@ -28,6 +28,7 @@ import math
 
 import numpy as np
 
+from pushwiper._validate import positive
 from pushwiper.errors import (
     InvalidInputError,
     InvalidTypeError,
@@ -101,7 +102,7 @@ class SimExecutor:
             raise InvalidTypeError(f"env must be a StainEnv, got {type(env).__name__}")
         self.env = env
         self.surface = surface
-        self.force_setpoint_n = float(force_setpoint_n)
+        self.force_setpoint_n = positive(force_setpoint_n, "force_setpoint_n")
         if not (math.isfinite(max_speed_mps) and max_speed_mps > 0):
             raise InvalidInputError(f"max_speed_mps must be finite and > 0, got {max_speed_mps}")
         self.max_speed_mps = float(max_speed_mps)

@@ -88,7 +88,8 @@ def read_json_object(path: str | os.PathLike, error: type[Exception], what: str 
     p = Path(path)
     try:
         data = json.loads(p.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+        # RecursionError: arrays nested deeper than the decoder's recursion limit
         raise error(f"{what}{p} is not readable JSON: {exc}") from exc
     if not isinstance(data, dict):
         raise error(f"{what}{p} must hold a JSON object, got {type(data).__name__}")

@@ -66,6 +66,8 @@ def as_array(
         arr = np.asarray(value, dtype=dtype)
     except (TypeError, ValueError) as exc:
         raise InvalidTypeError(f"{name} must be numeric array-like: {exc}") from exc
+    except OverflowError as exc:  # a Python int beyond the float range (e.g. 10**400)
+        raise InvalidInputError(f"{name} must be finite, got a number too large: {exc}") from exc
     if shape is not None:
         if arr.ndim != len(shape) or any(
             s is not None and a != s for a, s in zip(arr.shape, shape, strict=True)
@@ -98,11 +100,19 @@ def as_rotation(value: object, name: str = "rotation") -> np.ndarray:
     return R
 
 
+def _as_float(value: float, name: str) -> float:
+    """``float(value)``; a Python int beyond the float range is an InvalidInputError."""
+    try:
+        return float(value)
+    except OverflowError as exc:
+        raise InvalidInputError(f"{name} must be finite, got a number too large: {exc}") from exc
+
+
 def positive(value: float, name: str, *, allow_zero: bool = False) -> float:
     """Check a positive finite scalar (or non-negative with ``allow_zero``)."""
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise InvalidTypeError(f"{name} must be a number, got {type(value).__name__}")
-    v = float(value)
+    v = _as_float(value, name)
     if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
         want = ">= 0" if allow_zero else "> 0"
         raise InvalidInputError(f"{name} must be finite and {want}, got {value}")
@@ -113,7 +123,7 @@ def in_range(value: float, name: str, lo: float, hi: float) -> float:
     """Check a finite scalar in the closed interval [lo, hi]."""
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise InvalidTypeError(f"{name} must be a number, got {type(value).__name__}")
-    v = float(value)
+    v = _as_float(value, name)
     if not math.isfinite(v) or not lo <= v <= hi:
         raise InvalidInputError(f"{name} must be in [{lo}, {hi}], got {value}")
     return v
@@ -154,8 +164,15 @@ def count(value: object, name: str, lo: int, hi: int) -> int:
     return int(value)
 
 
+#: Largest side [px] and number of pixels an image shape may ask for (2**26: a 8192 x
+#: 8192 map; one float32 copy of it is 256 MiB, where 100000 x 100000 asked for 37 GiB).
+MAX_SIDE_PX = 16384
+MAX_SHAPE_PX = 2**26
+
+
 def hw_shape(value: object, name: str = "shape", *, allow_none: bool = False):
-    """Check an image shape ``(H, W)``: two integers >= 1 [px] (or None when allowed).
+    """Check an image shape ``(H, W)``: two integers in [1, MAX_SIDE_PX] [px], at most
+    MAX_SHAPE_PX pixels in all (or None when allowed).
 
     Returns ``(int(H), int(W))`` or None."""
     if value is None and allow_none:
@@ -168,4 +185,9 @@ def hw_shape(value: object, name: str = "shape", *, allow_none: bool = False):
     for v in (h, w):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
             raise InvalidInputError(f"{name} must be {want}, got {value!r}")
+    if max(h, w) > MAX_SIDE_PX or int(h) * int(w) > MAX_SHAPE_PX:
+        raise InvalidInputError(
+            f"{name} {value!r} is too large: at most {MAX_SIDE_PX} px a side and "
+            f"{MAX_SHAPE_PX} px in all"
+        )
     return (int(h), int(w))

@@ -427,6 +427,9 @@ class LimitCurveProfile:
 
 def _profile(length_m: float, v_max: float, a_max: float, cfg: ASPIConfig):
     if cfg.profile == "ruckig":
+        # no profile lasts less than length / v_max: refuse an absurd length here, with
+        # the sample-count error, before ruckig's own solver raises on it
+        check_sample_count(length_m / v_max, cfg.rate_hz, "v_max_mps")
         return _RuckigProfile(length_m, v_max, a_max, cfg.max_jerk_mps3)
     return TrapezoidProfile(length_m, v_max, a_max)
 
@@ -807,7 +810,11 @@ def _general(a: np.ndarray, T: np.ndarray, surf: Surface, cfg: ASPIConfig):
 
     # -- deduplicate consecutive waypoints ------------------------------------------
     P = poses[:, :3, 3]
-    step = _rownorm(np.diff(P, axis=0))
+    with np.errstate(over="ignore"):
+        step = _rownorm(np.diff(P, axis=0))
+    # the path is no shorter than its chords, so no trajectory is shorter than their sum
+    # at v_max: an absurd stroke is refused here, before the spline fit overflows
+    check_sample_count(float(np.sum(step)) / cfg.v_max_mps, cfg.rate_hz, "v_max_mps")
     keep = np.concatenate(([True], step > DUPLICATE_TOL_M))
     P, R_key = P[keep], poses[keep, :3, :3]
     m = P.shape[0]

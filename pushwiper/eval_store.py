@@ -96,7 +96,7 @@ class CaseStore:
         if resume and fp_file.is_file():
             try:
                 old = json.loads(fp_file.read_text(encoding="utf-8")).get("fingerprint")
-            except (OSError, UnicodeDecodeError, json.JSONDecodeError, AttributeError):
+            except (OSError, UnicodeDecodeError, ValueError, AttributeError, RecursionError):
                 old = None
             if old != self.fingerprint:
                 raise InvalidInputError(
@@ -121,7 +121,7 @@ class CaseStore:
                 continue
             try:
                 done[i] = _decode(json.loads(f.read_text(encoding="utf-8")))
-            except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as exc:
+            except (OSError, ValueError, KeyError, TypeError, RecursionError) as exc:
                 logger.warning("case %s is unreadable (%s): running it again", f.name, exc)
         return done
 

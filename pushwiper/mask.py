@@ -31,6 +31,7 @@ import numpy as np
 from pushwiper import paper
 from pushwiper._validate import as_mask, in_range
 from pushwiper.errors import InvalidInputError, InvalidTypeError
+from pushwiper.maskops import MAX_KERNEL_PX as _MAX_KERNEL_PX
 from pushwiper.maskops import close_gaps, open_specks
 from pushwiper.objective import _components
 
@@ -114,8 +115,11 @@ class ColorRule:
 
 
 #: Largest blur / opening / closing kernel a DetectorConfig takes [px] (a 100001 px
-#: Gaussian runs for minutes inside OpenCV and cannot be interrupted).
-MAX_KERNEL_PX = 255
+#: Gaussian runs for minutes inside OpenCV and cannot be interrupted): maskops' limit.
+MAX_KERNEL_PX = _MAX_KERNEL_PX
+
+#: Most colour rules a DetectorConfig holds (:func:`rule_votes` counts them in uint8).
+MAX_RULES = 255
 
 
 def _check_kernel(value: object, name: str, hi: int = 10**9) -> int:
@@ -161,6 +165,8 @@ class DetectorConfig:
             raise InvalidInputError(
                 f"rules must be a non-empty sequence of ColorRule, got {rules!r}"
             )
+        if len(rules) > MAX_RULES:  # the votes are counted in 8 bits
+            raise InvalidInputError(f"rules must hold at most {MAX_RULES} rules, got {len(rules)}")
         for i, r in enumerate(rules):
             if not isinstance(r, ColorRule):
                 raise InvalidTypeError(f"rules[{i}] must be a ColorRule, got {type(r).__name__}")
@@ -216,10 +222,13 @@ class DetectorConfig:
 
     @classmethod
     def from_json(cls, text: str) -> DetectorConfig:
+        if not isinstance(text, (str, bytes, bytearray)):
+            raise InvalidInputError(f"detector config JSON must be text, got {type(text).__name__}")
         try:
-            return cls.from_dict(json.loads(text))
-        except json.JSONDecodeError as exc:
+            d = json.loads(text)
+        except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
             raise InvalidInputError(f"detector config JSON is malformed: {exc}") from exc
+        return cls.from_dict(d)
 
 
 def default_detector_config() -> DetectorConfig:
@@ -593,7 +602,7 @@ def solid_cleaning_score(after: np.ndarray, *, min_area: int = 1, close_px: int 
     mask is exactly one 8-connected region (of at least ``min_area`` px), counted after
     a closing with an elliptic kernel of ``close_px`` px (0: none; the detector's is
     :attr:`DetectorConfig.close_px`), else 0."""
-    m = close_gaps(as_mask(after, "after"), close_px)
+    m = close_gaps(as_mask(after, "after"), close_px, name="close_px")
     return 100.0 if _components(m, min_area=min_area) == 1 else 0.0
 
 

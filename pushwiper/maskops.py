@@ -37,6 +37,8 @@ from pushwiper.stroke import SPONGE, SpongeSize
 RESIZE_THRESHOLD = 0.5
 #: Sub-pixel bits of ``cv2.fillConvexPoly`` (footprints are rasterised at 1/16 px).
 _SHIFT = 4
+#: Largest pixel coordinate a face corner may have (int32 with _SHIFT fraction bits).
+_MAX_PX = 2**27
 
 
 # ---------------------------------------------------------------------------------------
@@ -118,30 +120,37 @@ def start_overlap(
 # ---------------------------------------------------------------------------------------
 # Kernels: trust their inputs (validated bool mask, float (n, 3) actions)
 # ---------------------------------------------------------------------------------------
-def close_gaps(mask: np.ndarray, kernel_px: int) -> np.ndarray:
+#: Largest opening / closing kernel [px] (a closing of 3001 px runs for about a minute
+#: inside OpenCV and cannot be interrupted); the detector's limit too.
+MAX_KERNEL_PX = 255
+
+
+def close_gaps(mask: np.ndarray, kernel_px: int, *, name: str = "kernel_px") -> np.ndarray:
     """Morphological closing of ``mask`` (bool (H, W)) with an elliptic kernel of
     ``kernel_px`` px, as :func:`pushwiper.mask.detect_stain` closes its mask: gaps
     narrower than about the kernel between two regions are bridged.  A true closing for
     every kernel size (extensive and idempotent; for odd sizes it equals OpenCV's
     ``MORPH_CLOSE``).  ``kernel_px`` <= 1: the mask unchanged (a copy).  Returns a new
-    bool (H, W) mask."""
-    return _morphology(as_mask(mask), kernel_px, close=True)
+    bool (H, W) mask.  ``name``: the argument named in an error (the caller's own).
+    """
+    return _morphology(as_mask(mask), kernel_px, close=True, name=name)
 
 
-def open_specks(mask: np.ndarray, kernel_px: int) -> np.ndarray:
+def open_specks(mask: np.ndarray, kernel_px: int, *, name: str = "kernel_px") -> np.ndarray:
     """Morphological opening of ``mask`` (bool (H, W)) with an elliptic kernel of
     ``kernel_px`` px, as :func:`pushwiper.mask.detect_stain` opens its mask: specks and
     threads thinner than about the kernel are removed.  A true opening for every kernel
     size (anti-extensive and idempotent; for odd sizes it equals OpenCV's
-    ``MORPH_OPEN``).  ``kernel_px`` <= 1: the mask unchanged (a copy)."""
-    return _morphology(as_mask(mask), kernel_px, close=False)
+    ``MORPH_OPEN``).  ``kernel_px`` <= 1: the mask unchanged (a copy); at most
+    :data:`MAX_KERNEL_PX`."""
+    return _morphology(as_mask(mask), kernel_px, close=False, name=name)
 
 
-def _morphology(m: np.ndarray, kernel_px: object, *, close: bool) -> np.ndarray:
+def _morphology(m: np.ndarray, kernel_px: object, *, close: bool, name: str) -> np.ndarray:
     if isinstance(kernel_px, bool) or not isinstance(kernel_px, int | np.integer):
-        raise InvalidTypeError(f"kernel_px must be an integer, got {type(kernel_px).__name__}")
-    if kernel_px < 0:
-        raise InvalidInputError(f"kernel_px must be >= 0, got {kernel_px}")
+        raise InvalidTypeError(f"{name} must be an integer, got {type(kernel_px).__name__}")
+    if not 0 <= kernel_px <= MAX_KERNEL_PX:
+        raise InvalidInputError(f"{name} must be in [0, {MAX_KERNEL_PX}] px, got {kernel_px}")
     if kernel_px <= 1:
         return m.copy()
     import cv2
@@ -190,6 +199,11 @@ def _face_pixels(a: np.ndarray, frame: CaptureFrame, sponge: SpongeSize) -> np.n
     wx = a[:, None, 0] + c * local[:, 0] - s * local[:, 1]  # (n, 4) metres
     wy = a[:, None, 1] + s * local[:, 0] + c * local[:, 1]
     px = np.stack(((wx / frame.sx + frame.cx), (wy / frame.sy + frame.cy)), axis=-1)
+    if not np.abs(px).max() < _MAX_PX:  # beyond it the fixed-point int32 wraps around
+        raise InvalidInputError(
+            f"actions put the sponge {np.abs(px).max():.3g} px from the image; "
+            f"at most {_MAX_PX} px can be drawn"
+        )
     return np.round(px * (1 << _SHIFT)).astype(np.int32)
 
 

@@ -37,7 +37,7 @@ import logging
 
 import numpy as np
 
-from pushwiper._validate import seed_value
+from pushwiper._validate import as_mask, seed_value
 from pushwiper.errors import InvalidInputError, InvalidTypeError, NothingToClean, UnknownNameError
 from pushwiper.frames import map_actions
 from pushwiper.objective import _cost
@@ -196,10 +196,9 @@ class ProxyScoredPolicy:
 
     @staticmethod
     def _stain_mask(obs) -> np.ndarray:
-        """``obs.mask`` checked: a bool array holding stain (NothingToClean if none)."""
-        mask = np.asarray(obs.mask)
-        if mask.dtype != bool:
-            raise InvalidTypeError(f"obs.mask must be a bool array, got {mask.dtype}")
+        """``obs.mask`` checked (:func:`~pushwiper._validate.as_mask`: bool, or uint8 0/1 or
+        0/255 as every planner takes it) and holding stain (NothingToClean if none)."""
+        mask = as_mask(obs.mask, "obs.mask")
         if not mask.any():
             raise NothingToClean("the mask holds no stain pixel: nothing to plan")
         return mask

@@ -123,7 +123,14 @@ def _read_mask(path: Path) -> np.ndarray:
 
 
 def _is_num(v: object) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
+    """A JSON number a float can hold (an integer literal of 400 digits cannot)."""
+    if not isinstance(v, (int, float)) or isinstance(v, bool):
+        return False
+    try:
+        float(v)
+    except OverflowError:
+        return False
+    return True
 
 
 def _observed(step: dict) -> bool:
@@ -181,7 +188,7 @@ def load_run(path: str | Path) -> RunRecord:
         meta = json.loads(f.read_text(encoding="utf-8"))
     except UnicodeDecodeError as exc:
         raise InvalidInputError(f"{f} is not UTF-8 text (byte {exc.start})") from exc
-    except json.JSONDecodeError as exc:
+    except (json.JSONDecodeError, RecursionError) as exc:
         raise InvalidInputError(f"{f} is not valid JSON: {exc}") from exc
     if not isinstance(meta, dict):
         raise InvalidInputError(f"{f} must hold a JSON object, got {type(meta).__name__}")

@@ -65,7 +65,7 @@ def gathered(
     (solids)."""
     from pushwiper.objective import _components
 
-    m = close_gaps(as_mask(mask), close_px)
+    m = close_gaps(as_mask(mask), close_px, name="close_px")
     k = _components(m, min_area=int(min_area))
     return 1 <= k <= int(max_regions)
 

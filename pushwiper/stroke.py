@@ -202,7 +202,7 @@ class Stroke:
             raise InvalidInputError(f"stroke JSON must be text, got {type(text).__name__}")
         try:
             d = json.loads(text)
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
             raise InvalidInputError(f"stroke JSON is malformed: {exc}") from exc
         return cls.from_dict(d)
 

@@ -134,8 +134,10 @@ def test_validates_its_settings_and_input():
     empty = Observation(np.zeros_like(obs.mask), obs.T_base_cap, obs.frame, 0.0)
     with pytest.raises(NothingToClean):
         guard.plan(empty)
-    with pytest.raises(InvalidTypeError, match="bool"):
-        guard.plan(Observation(obs.mask.astype(np.uint8), obs.T_base_cap, obs.frame, 0.0))
+    with pytest.raises(InvalidTypeError, match="bool"):  # a float mask, never thresholded
+        guard.plan(Observation(obs.mask.astype(np.float32), obs.T_base_cap, obs.frame, 0.0))
+    with pytest.raises(InvalidInputError, match="0/1 or 0/255"):
+        guard.plan(Observation(obs.mask.astype(np.uint8) * 7, obs.T_base_cap, obs.frame, 0.0))
 
 
 def test_registered_as_a_planner_and_an_eval_method():

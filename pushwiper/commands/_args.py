@@ -58,14 +58,18 @@ seed.__name__ = "seed"
 
 def stop_map(text: str) -> tuple[int, int] | None:
     """``--q_th_shape``: "H,W" (the map the stop rule counts on) or "full" (None)."""
+    from pushwiper._validate import MAX_SHAPE_PX, MAX_SIDE_PX
+
     if text.strip().lower() == "full":
         return None
     try:
         h, w = (int(v, 10) for v in text.split(","))
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected H,W or 'full', got {text!r}") from None
-    if not (1 <= h <= 100_000 and 1 <= w <= 100_000):
-        raise argparse.ArgumentTypeError(f"H and W must be in [1, 100000], got {text!r}")
+    if not (1 <= h <= MAX_SIDE_PX and 1 <= w <= MAX_SIDE_PX and h * w <= MAX_SHAPE_PX):
+        raise argparse.ArgumentTypeError(
+            f"H and W must be in [1, {MAX_SIDE_PX}], H x W at most {MAX_SHAPE_PX}, got {text!r}"
+        )
     return h, w
 
 

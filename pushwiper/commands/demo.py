@@ -63,7 +63,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--fps",
-        type=_args.float_in(0.0, 240.0, open_lo=True),
+        type=_args.float_in(0.01, 240.0),
         default=6.0,
         help="video frames per simulated second",
     )

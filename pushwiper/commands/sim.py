@@ -50,7 +50,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--record", default=None, help="write the episode to this .mp4 or .gif")
     parser.add_argument(
         "--fps",
-        type=_args.float_in(0.0, 240.0, open_lo=True),
+        type=_args.float_in(0.01, 240.0),
         default=8.0,
         help="frames per simulated second",
     )

@@ -127,7 +127,7 @@ def read_meta(directory: str | os.PathLike) -> CheckpointMeta:
         raise CheckpointError(
             f"{path} is not UTF-8 text: {exc.reason} at byte {exc.start}"
         ) from exc
-    except json.JSONDecodeError as exc:
+    except (json.JSONDecodeError, RecursionError) as exc:
         raise CheckpointError(f"{path} is not valid JSON: {exc}") from exc
     except OSError as exc:
         raise CheckpointError(f"{path} cannot be read: {exc}") from exc

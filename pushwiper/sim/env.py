@@ -23,7 +23,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from pushwiper._validate import hw_shape, seed_value
+from pushwiper._validate import hw_shape, positive, seed_value
 from pushwiper.errors import InvalidInputError, InvalidTypeError, TrajectoryRefused
 from pushwiper.frames import (
     DEFAULT_CAPTURE_HEIGHT_M,
@@ -110,6 +110,11 @@ class StainEnv:
 
         if seed is not None:
             self.np_random = np.random.default_rng(seed_value(seed))
+        if options is not None and not isinstance(options, dict):
+            raise InvalidTypeError(
+                f"options must be a dict (e.g. {{'layout': 'simple'}}) or None, "
+                f"got {type(options).__name__}"
+            )
         options = dict(options or {})
         unknown = set(options) - {"layout", "material", "capture_pose"}
         if unknown:
@@ -182,8 +187,7 @@ class StainEnv:
 
     def add_time(self, seconds: float, reason: str) -> None:
         """Account ``seconds`` of simulated time under ``reason``."""
-        if not math.isfinite(seconds) or seconds < 0:
-            raise InvalidInputError(f"seconds must be finite and >= 0, got {seconds}")
+        seconds = positive(seconds, "seconds", allow_zero=True)
         self.sim_time_s += float(seconds)
         self.time_log[reason] = self.time_log.get(reason, 0.0) + float(seconds)
 
@@ -374,7 +378,7 @@ class StainEnv:
         for name, v in (("x", x), ("y", y), ("yaw", yaw)):
             if (
                 isinstance(v, bool)
-                or not isinstance(v, (int, float, np.floating))
+                or not isinstance(v, (int, float, np.integer, np.floating))
                 or not math.isfinite(v)
             ):
                 raise InvalidInputError(f"{name} must be a finite number, got {v!r}")
@@ -395,8 +399,9 @@ class StainEnv:
 
     def start_recording(self, sink: Callable[[np.ndarray], None], fps: float = 10.0) -> None:
         """Call ``sink(render())`` every 1/fps simulated seconds while paths execute."""
-        if fps <= 0:
-            raise InvalidInputError(f"fps must be > 0, got {fps}")
+        fps = positive(fps, "fps")  # NaN never recorded again, a string raised TypeError
+        if not callable(sink):
+            raise InvalidTypeError(f"sink must be callable, got {type(sink).__name__}")
         self._recorder = sink
         self._record_dt = 1.0 / fps
         self._next_frame_t = self.sim_time_s

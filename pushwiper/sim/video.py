@@ -23,6 +23,10 @@ from pushwiper.errors import InvalidInputError
 
 logger = logging.getLogger(__name__)
 
+#: Frame rates a video may have [frames/s]: a GIF stores a frame's delay in 1/100 s in
+#: 16 bits (at most 655 s a frame), and 1000 fps is a 1 ms delay.
+MIN_FPS = 0.01
+MAX_FPS = 1000.0
 #: Supported output suffixes.
 VIDEO_SUFFIXES = (".mp4", ".gif")
 #: x264 constant rate factor (lower = better, 23 = x264 default; 20 keeps thin outlines).
@@ -43,8 +47,12 @@ class VideoWriter:
             raise InvalidInputError(
                 f"video path must end in one of {VIDEO_SUFFIXES}, got {self.path.name!r}"
             )
-        if isinstance(fps, bool) or not isinstance(fps, int | float) or not 0 < fps <= 1000:
-            raise InvalidInputError(f"fps must be in (0, 1000], got {fps!r}")
+        if (
+            isinstance(fps, bool)
+            or not isinstance(fps, int | float)
+            or not MIN_FPS <= fps <= MAX_FPS
+        ):
+            raise InvalidInputError(f"fps must be in [{MIN_FPS}, {MAX_FPS}], got {fps!r}")
         self.fps = float(fps)
         if self.path.suffix.lower() == ".mp4" and not is_available("av"):
             gif = self.path.with_suffix(".gif")
