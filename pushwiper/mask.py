@@ -511,6 +511,12 @@ def calibrate_detector(
         raise InvalidTypeError(f"max_rules must be an integer, got {type(max_rules).__name__}")
     if max_rules < 1:
         raise InvalidInputError(f"max_rules must be >= 1, got {max_rules}")
+    if (
+        isinstance(percentiles, (str, bytes))
+        or not isinstance(percentiles, Sequence | np.ndarray)
+        or len(percentiles) != 2
+    ):
+        raise InvalidInputError(f"percentiles must be two numbers (lo, hi), got {percentiles!r}")
     p_lo, p_hi = (in_range(p, "percentiles", 0.0, 100.0) for p in percentiles)
     if p_lo >= p_hi:
         raise InvalidInputError(f"percentiles must be (lo, hi) with lo < hi, got {percentiles}")

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pushwiper._validate import as_array, count, positive, wrap_angle
-from pushwiper.errors import InvalidInputError
+from pushwiper.errors import InvalidInputError, InvalidTypeError
 from pushwiper.paper import N_ACTIONS, SPONGE_LENGTH_M, SPONGE_WIDTH_M  # n: actions per stroke
 
 #: Most actions a resampled stroke may hold.
@@ -69,6 +69,15 @@ def canonical_yaw(yaw: float) -> float:
     return (float(yaw) + math.pi / 2.0) % math.pi - math.pi / 2.0
 
 
+def _json_default(obj: object) -> object:
+    """``json.dumps``' fallback: numpy scalars as Python numbers, arrays as lists."""
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    raise TypeError(f"Object of type {type(obj).__name__} is not JSON serializable")
+
+
 def centre_limits(
     bounds_m: tuple[float, float, float, float],
     yaw: float,
@@ -79,10 +88,10 @@ def centre_limits(
     """``(x_lo, x_hi, y_lo, y_hi)`` [m]: where the sponge centre may be so that its face,
     at ``yaw`` [rad], stays ``margin_m`` inside the work area ``bounds_m``
     ``(x_lo, x_hi, y_lo, y_hi)`` [m] (capture frame).  Empty (lo > hi) when it cannot."""
+    x0, x1, y0, y1 = (float(v) for v in as_array(bounds_m, "bounds_m", shape=(4,)))
     hl, hw = sponge.length_m / 2.0, sponge.width_m / 2.0
     ex = abs(hl * math.cos(yaw)) + abs(hw * math.sin(yaw)) + margin_m
     ey = abs(hl * math.sin(yaw)) + abs(hw * math.cos(yaw)) + margin_m
-    x0, x1, y0, y1 = bounds_m
     return x0 + ex, x1 - ex, y0 + ey, y1 - ey
 
 
@@ -119,6 +128,10 @@ class Stroke:
                     f"bounds_m {tuple(round(float(b), 4) for b in self.bounds_m)}"
                 )
             object.__setattr__(self, "bounds_m", (x0, x1, y0, y1))
+        if self.meta is None:
+            object.__setattr__(self, "meta", {})
+        elif not isinstance(self.meta, dict):
+            raise InvalidTypeError(f"meta must be a dict, got {type(self.meta).__name__}")
         a.setflags(write=False)
         object.__setattr__(self, "actions", a)
 
@@ -194,7 +207,12 @@ class Stroke:
         )
 
     def to_json(self) -> str:
-        return json.dumps(self.to_dict())
+        """JSON of :meth:`to_dict`; numpy numbers and arrays in ``meta`` are written as
+        JSON numbers and lists, anything else JSON cannot hold is an InvalidInputError."""
+        try:
+            return json.dumps(self.to_dict(), default=_json_default)
+        except (TypeError, ValueError) as exc:
+            raise InvalidInputError(f"stroke meta cannot be written as JSON: {exc}") from exc
 
     @classmethod
     def from_json(cls, text: str) -> Stroke:

@@ -184,3 +184,28 @@ def test_the_proxy_planners_take_a_uint8_mask_as_every_planner_does():
     obs = Observation(m, default_capture_pose(), CaptureFrame.orthographic(), 0.0)
     got = ProxyScoredPolicy._stain_mask(obs)
     assert got.dtype == bool and got.sum() == 1600
+
+
+def test_stroke_meta_is_a_dict_and_numpy_values_survive_json():
+    from pushwiper.stroke import centre_limits
+
+    a = [[0, 0, 0], [0.1, 0, 0]]
+    with pytest.raises(InvalidTypeError, match="meta must be a dict"):
+        Stroke(a, meta=[1])  # accepted before, refused by from_json
+    s = Stroke(a, meta={"x": np.float32(1.5), "arr": np.arange(3)})  # to_json raised
+    assert Stroke.from_json(s.to_json()).meta == {"x": 1.5, "arr": [0, 1, 2]}
+    with pytest.raises(InvalidInputError, match="cannot be written as JSON"):
+        Stroke(a, meta={"o": object()}).to_json()
+    with pytest.raises(InvalidInputError, match="bounds_m"):
+        centre_limits((0, 1, 0), 0.0)  # a bare unpack error before
+
+
+def test_calibration_percentiles_are_two_numbers():
+    from pushwiper.mask import calibrate_detector
+
+    clean = np.full((20, 20, 3), 255, np.uint8)
+    stained = clean.copy()
+    stained[5:15, 5:15] = (0, 0, 200)
+    for bad in (5, (0, 50, 100)):
+        with pytest.raises(InvalidInputError, match="percentiles must be two numbers"):
+            calibrate_detector(clean, stained, percentiles=bad)
