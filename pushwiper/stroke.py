@@ -193,8 +193,9 @@ class Stroke:
     def from_dict(cls, d: dict) -> Stroke:
         if not isinstance(d, dict) or "actions" not in d:
             raise InvalidInputError("stroke dict must have an 'actions' key")
-        if not isinstance(d.get("meta", {}), dict):
-            raise InvalidInputError(f"stroke meta must be a dict, got {type(d['meta']).__name__}")
+        meta = d.get("meta") or {}  # null / absent: none, as in the constructor
+        if not isinstance(meta, dict):
+            raise InvalidTypeError(f"stroke meta must be a dict, got {type(meta).__name__}")
         if d.get("format", STROKE_FORMAT) != STROKE_FORMAT:
             raise InvalidInputError(
                 f"stroke format {d.get('format')} is not supported (expected {STROKE_FORMAT})"
@@ -203,7 +204,7 @@ class Stroke:
         return cls(
             as_array(d["actions"], "actions", shape=(None, 3)),
             None if b is None else tuple(as_array(b, "bounds_m", shape=(4,))),
-            d.get("meta", {}),
+            meta,
         )
 
     def to_json(self) -> str:

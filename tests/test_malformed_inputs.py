@@ -192,6 +192,9 @@ def test_stroke_meta_is_a_dict_and_numpy_values_survive_json():
     a = [[0, 0, 0], [0.1, 0, 0]]
     with pytest.raises(InvalidTypeError, match="meta must be a dict"):
         Stroke(a, meta=[1])  # accepted before, refused by from_json
+    with pytest.raises(InvalidTypeError, match="meta must be a dict"):
+        Stroke.from_dict({"actions": a, "meta": [1]})
+    assert Stroke(a, meta=None).meta == Stroke.from_dict({"actions": a, "meta": None}).meta == {}
     s = Stroke(a, meta={"x": np.float32(1.5), "arr": np.arange(3)})  # to_json raised
     assert Stroke.from_json(s.to_json()).meta == {"x": 1.5, "arr": [0, 1, 2]}
     with pytest.raises(InvalidInputError, match="cannot be written as JSON"):

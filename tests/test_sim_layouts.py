@@ -69,22 +69,43 @@ def test_png_round_trip_and_resize(tmp_path):
 @pytest.mark.parametrize(
     "dtype, on", [(np.uint8, 1), (np.uint8, 255), (np.uint16, 1000), (np.uint16, 65535)]
 )
-def test_png_masks_of_any_scale_read_alike(tmp_path, dtype, on):
+def test_two_level_png_masks_of_any_scale_read_alike(tmp_path, dtype, on):
     """A mask saved as 0/1 (what numpy users write) read as no stain at all before: the
-    loader compared 8-bit grey levels with 127.  Now stain is above half the image's
-    brightest value, in its own bit depth; a half-lit anti-aliased edge is not stain."""
+    loader compared 8-bit grey levels with 127.  A two-level image is stain where it is
+    not 0, in its own bit depth."""
     import cv2
 
     m = make_layout("simple", seed=1)
-    img = (m * on).astype(dtype)
-    img[0, 0] = on // 2  # an edge pixel at half the level: not stain
-    cv2.imwrite(str(tmp_path / "m.png"), img)
+    cv2.imwrite(str(tmp_path / "m.png"), (m * on).astype(dtype))
     assert np.array_equal(load_mask_png(tmp_path / "m.png"), m)
     rgba = np.zeros((*m.shape, 4), np.uint8)
     rgba[m, :3] = 255
     rgba[..., 3] = 255
     cv2.imwrite(str(tmp_path / "rgba.png"), rgba)
     assert np.array_equal(load_mask_png(tmp_path / "rgba.png"), m)
+
+
+def test_a_many_level_png_is_stain_above_half_its_bit_depth(tmp_path):
+    """Noise, a grey background and a faint label stay clean; an anti-aliased edge is
+    stain where more than half lit (a review found the brightest-value rule reading a
+    clean noisy photo as half stain)."""
+    import cv2
+
+    img = np.zeros((40, 60), np.uint8)
+    img[:, :30] = 3  # compression noise
+    img[10:20, 10:20] = 255
+    img[10:20, 20:25] = 200  # a lit edge: stain
+    img[10:20, 25:28] = 100  # a dim edge: not
+    cv2.imwrite(str(tmp_path / "aa.png"), img)
+    got = load_mask_png(tmp_path / "aa.png", shape=img.shape)
+    assert np.array_equal(got, img > 127) and got.sum() == 150
+    for flat, n in ((np.full((40, 60), 50, np.uint8), 0), (np.full((40, 60), 255, np.uint8), 2400)):
+        cv2.imwrite(str(tmp_path / "flat.png"), flat)  # no 0 in it: not a two-level mask
+        assert load_mask_png(tmp_path / "flat.png", shape=flat.shape).sum() == n
+    labels = np.zeros((40, 60), np.uint8)
+    labels[5:10, 5:10], labels[20:30, 20:30] = 1, 2  # a label map, not a mask
+    cv2.imwrite(str(tmp_path / "labels.png"), labels)
+    assert not load_mask_png(tmp_path / "labels.png", shape=labels.shape).any()
 
 
 def test_bad_layouts_are_refused():

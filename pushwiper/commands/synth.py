@@ -17,7 +17,8 @@ from pushwiper.commands import _args
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "mask",
-        help="stain mask PNG (stain above half its brightest value: 0/255, 0/1 or 16-bit), any size",
+        help="stain mask PNG, any size (a two-level 0/1, 0/255 or 16-bit mask: not 0 is stain; "
+        "other images: above half the bit depth)",
     )
     parser.add_argument("--output", default="plan.png", help="PNG of the plan (sweep mode)")
     parser.add_argument("--interactive", action="store_true", help="label strokes by hand")

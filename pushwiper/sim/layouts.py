@@ -257,8 +257,10 @@ def make_layout(
 
 
 def read_mask_png(path: str | Path) -> np.ndarray:
-    """Read a mask PNG at its own size: stain where a pixel is brighter than half the
-    image's brightest, so a 0/255, a 0/1 and a 16-bit 0/65535 mask read alike, and an
+    """Read a mask PNG at its own size.  A two-level image, 0 and one other value (a 0/1,
+    0/255 or 16-bit 0/1000 mask), is stain where it is not 0; any other image is stain
+    where it is brighter than half its bit depth (127 of 255, 32767 of 65535), so
+    compression noise, a grey background or a faint label stays clean and an
     anti-aliased edge counts where it is more than half lit.  A colour image is read as
     its grey level (its alpha channel ignored).
 
@@ -273,7 +275,10 @@ def read_mask_png(path: str | Path) -> np.ndarray:
     img = cv2.imread(str(p), cv2.IMREAD_ANYDEPTH | cv2.IMREAD_GRAYSCALE)
     if img is None:
         raise InvalidInputError(f"{p} is not a readable image")
-    return 2 * img.astype(np.float64) > float(img.max())
+    hi = int(img.max())
+    if int(img.min()) == 0 and hi > 0 and not np.count_nonzero((img != 0) & (img != hi)):
+        return img > 0  # two levels: the mask a program wrote
+    return img > (32767 if img.dtype == np.uint16 else 127)
 
 
 def load_mask_png(path: str | Path, shape: tuple[int, int] = (480, 640)) -> np.ndarray:
