@@ -212,3 +212,15 @@ def test_calibration_percentiles_are_two_numbers():
     for bad in (5, (0, 50, 100)):
         with pytest.raises(InvalidInputError, match="percentiles must be two numbers"):
             calibrate_detector(clean, stained, percentiles=bad)
+
+
+@pytest.mark.parametrize(
+    "text", [DEEP, "{", '{"format": 1}', '{"format": 1, "materials": {"x": 3}}']
+)
+def test_a_malformed_material_file_is_refused_by_name(tmp_path, text):
+    from pushwiper.sim.materials import load_materials
+
+    f = tmp_path / f"materials_{len(text)}.json"  # a fresh path: the loader caches by path
+    f.write_text(text)
+    with pytest.raises(InvalidInputError, match="material file"):
+        load_materials(f)

@@ -17,7 +17,6 @@ and the sponge's pores (:class:`pushwiper.sim.SimConfig`).
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Iterator, Mapping
 from dataclasses import asdict, dataclass, fields
@@ -367,14 +366,21 @@ def _load(path: str) -> dict[str, Material]:
             f"material file {p} is missing; run scripts/calibrate_materials.py --physical "
             "to write the physically argued values"
         )
-    data = json.loads(p.read_text())
+    from pushwiper._io import read_json_object
+
+    data = read_json_object(p, InvalidInputError, "material file ")
     if data.get("format") != 1:
         raise InvalidInputError(f"material file {p} has format {data.get('format')}, expected 1")
     out = {}
-    for name, entry in data["materials"].items():
-        params = dict(entry["params"])
-        params["color_rgb"] = tuple(params["color_rgb"])
-        out[name] = Material(**params)
+    try:
+        for name, entry in data["materials"].items():
+            params = dict(entry["params"])
+            params["color_rgb"] = tuple(params["color_rgb"])
+            out[name] = Material(**params)
+    except (KeyError, TypeError, AttributeError) as exc:  # Material validates the values
+        raise InvalidInputError(
+            f"material file {p} must map 'materials' to {{name: {{'params': {{...}}}}}}: {exc!r}"
+        ) from exc
     return out
 
 
