@@ -78,6 +78,16 @@ def write_png(path: str | os.PathLike, image: np.ndarray) -> Path:
     return atomic_write_bytes(path, buf.tobytes())
 
 
+def json_default(obj: object) -> object:
+    """``json.dumps``' ``default``: numpy scalars as Python numbers, arrays as lists;
+    anything else raises TypeError as ``json`` does."""
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    raise TypeError(f"Object of type {type(obj).__name__} is not JSON serializable")
+
+
 def read_json_object(path: str | os.PathLike, error: type[Exception], what: str = "") -> dict:
     """Read a JSON file that must hold an object; any failure raises ``error`` naming it.
 

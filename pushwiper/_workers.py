@@ -47,4 +47,33 @@ def worker_init(poll_s: float = PARENT_POLL_S) -> None:
     exit_with_parent(poll_s)
 
 
-__all__ = ["PARENT_POLL_S", "exit_with_parent", "worker_init"]
+def pool_map(fn, items: list, jobs: int, on_result=None) -> list:
+    """``fn(item)`` for every item, in ``jobs`` spawn worker processes (initialised by
+    :func:`worker_init`); the results in ``items``' order.
+
+    ``fn`` and the items must be picklable (``fn`` a module-level function).
+    ``on_result(k, result)`` runs in this process as item ``k`` finishes (completion
+    order).  When an item raises (or on Ctrl-C) the items not yet started are cancelled
+    and the error is re-raised once the running ones end."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    out: list = [None] * len(items)
+    ctx = mp.get_context("spawn")
+    with ProcessPoolExecutor(
+        max_workers=max(1, min(jobs, len(items))), mp_context=ctx, initializer=worker_init
+    ) as pool:
+        futures = {pool.submit(fn, item): k for k, item in enumerate(items)}
+        try:
+            for fut in as_completed(futures):
+                k = futures[fut]
+                out[k] = fut.result()
+                if on_result is not None:
+                    on_result(k, out[k])
+        except BaseException:  # an item failed (or Ctrl-C): do not start the others
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+    return out
+
+
+__all__ = ["PARENT_POLL_S", "exit_with_parent", "pool_map", "worker_init"]

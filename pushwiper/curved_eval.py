@@ -253,10 +253,7 @@ def _run_trials(specs: list[tuple], jobs: int, progress) -> list[tuple]:
             out[k] = _trial(spec)
             done(k)
         return out
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-
-    from pushwiper._workers import worker_init
+    from pushwiper._workers import pool_map
 
     try:
         pickle.dumps(specs)
@@ -265,20 +262,12 @@ def _run_trials(specs: list[tuple], jobs: int, progress) -> list[tuple]:
             f"planner_kwargs must be picklable to run trials in worker processes (jobs={jobs}): "
             f"{type(exc).__name__}: {exc}; pass jobs=1 to keep them in this process"
         ) from exc
-    ctx = mp.get_context("spawn")
-    with ProcessPoolExecutor(
-        max_workers=min(jobs, len(specs)), mp_context=ctx, initializer=worker_init
-    ) as pool:
-        futures = {pool.submit(_trial, spec): k for k, spec in enumerate(specs)}
-        try:
-            for fut in as_completed(futures):
-                k = futures[fut]
-                out[k] = fut.result()
-                done(k)
-        except BaseException:  # a trial failed (or Ctrl-C): do not start the others
-            pool.shutdown(wait=False, cancel_futures=True)
-            raise
-    return out
+
+    def finished(k: int, result: tuple) -> None:
+        out[k] = result
+        done(k)
+
+    return pool_map(_trial, specs, jobs, finished)
 
 
 def curved_table(

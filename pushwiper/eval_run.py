@@ -385,26 +385,15 @@ def run_cases(
                 if bar:
                     bar.update(1)
         else:
-            import multiprocessing as mp
-            from concurrent.futures import ProcessPoolExecutor, as_completed
+            from pushwiper._workers import pool_map
 
-            from pushwiper._workers import worker_init
+            def finished(i: int, result: dict) -> None:
+                results[i] = result
+                done(i)
+                if bar:
+                    bar.update(1)
 
-            ctx = mp.get_context("spawn")
-            with ProcessPoolExecutor(
-                max_workers=jobs, mp_context=ctx, initializer=worker_init
-            ) as pool:
-                futures = {pool.submit(run_case, c): i for i, c in enumerate(cases)}
-                try:
-                    for fut in as_completed(futures):
-                        i = futures[fut]
-                        results[i] = fut.result()
-                        done(i)
-                        if bar:
-                            bar.update(1)
-                except BaseException:  # a case failed (or Ctrl-C): do not start the others
-                    pool.shutdown(wait=False, cancel_futures=True)
-                    raise
+            pool_map(run_case, list(cases), jobs, finished)
     finally:
         if bar:
             bar.close()

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from pushwiper._io import json_default
 from pushwiper._validate import as_array, count, positive, wrap_angle
 from pushwiper.errors import InvalidInputError, InvalidTypeError
 from pushwiper.paper import N_ACTIONS, SPONGE_LENGTH_M, SPONGE_WIDTH_M  # n: actions per stroke
@@ -67,15 +68,6 @@ def sponge_footprint(x: float, y: float, yaw: float, sponge: SpongeSize = SPONGE
 def canonical_yaw(yaw: float) -> float:
     """Yaw [rad] folded to [-pi/2, pi/2): the sponge face is symmetric under a half turn."""
     return (float(yaw) + math.pi / 2.0) % math.pi - math.pi / 2.0
-
-
-def _json_default(obj: object) -> object:
-    """``json.dumps``' fallback: numpy scalars as Python numbers, arrays as lists."""
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    raise TypeError(f"Object of type {type(obj).__name__} is not JSON serializable")
 
 
 def centre_limits(
@@ -211,7 +203,7 @@ class Stroke:
         """JSON of :meth:`to_dict`; numpy numbers and arrays in ``meta`` are written as
         JSON numbers and lists, anything else JSON cannot hold is an InvalidInputError."""
         try:
-            return json.dumps(self.to_dict(), default=_json_default)
+            return json.dumps(self.to_dict(), default=json_default)
         except (TypeError, ValueError) as exc:
             raise InvalidInputError(f"stroke meta cannot be written as JSON: {exc}") from exc
 

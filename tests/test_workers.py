@@ -71,3 +71,19 @@ def test_worker_init_keeps_the_headless_settings(monkeypatch):
     _workers.worker_init()
     assert os.environ["SDL_VIDEODRIVER"] == "dummy" and os.environ["OMP_NUM_THREADS"] == "1"
     assert started == [_workers.PARENT_POLL_S]
+
+
+def test_pool_map_returns_results_in_order_and_reraises_a_failure():
+    import math
+
+    from pushwiper._workers import pool_map
+
+    heard = []
+    assert pool_map(math.sqrt, [1.0, 4.0, 9.0], 2, lambda k, r: heard.append((k, r))) == [
+        1.0,
+        2.0,
+        3.0,
+    ]
+    assert sorted(heard) == [(0, 1.0), (1, 2.0), (2, 3.0)]
+    with pytest.raises(ValueError, match="math domain"):
+        pool_map(math.sqrt, [1.0, -1.0], 2)

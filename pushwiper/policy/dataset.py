@@ -69,7 +69,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pushwiper._io import atomic_write_bytes, atomic_write_json, read_json_object
+from pushwiper._io import atomic_write_bytes, atomic_write_json, json_default, read_json_object
 from pushwiper._validate import as_array, as_mask
 from pushwiper.errors import InvalidInputError, PushWiperError
 from pushwiper.frames import CaptureFrame, capture_state, map_actions
@@ -538,7 +538,7 @@ class DemoWriter:
             **ep,
             "ended": True,
             "interrupted": bool(interrupted),
-            "meta": json.dumps(meta, default=_json_default),
+            "meta": json.dumps(meta, default=json_default),
         }
         self._open = ep
         self._write_staging()
@@ -808,14 +808,6 @@ def _table_stats(table, has_full: bool) -> dict[str, dict[str, list]]:
         x = np.asarray(col, dtype=np.float64)
         stats[key] = _feature_stats(x.reshape(len(col), -1))
     return stats
-
-
-def _json_default(obj: object) -> object:
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    raise TypeError(f"{type(obj).__name__} is not JSON serialisable")
 
 
 @dataclass(frozen=True)
