@@ -188,9 +188,14 @@ class FullCoverPlanner:
 
     def plan(self, obs) -> Stroke:
         mask = as_mask(obs.mask, "obs.mask")
+        frame = obs.frame
+        if mask.shape != tuple(frame.image_shape):
+            raise InvalidInputError(
+                f"obs.mask shape {mask.shape} does not match obs.frame.image_shape "
+                f"{tuple(frame.image_shape)}"
+            )
         if not mask.any():
             raise NothingToClean("the observed mask holds no stain pixel")
-        frame = obs.frame
         key = (*tuple(frame.to_dict()["image_shape"]), frame.sx, frame.sy, frame.cx, frame.cy)
         if key not in self._cache:
             self._cache[key] = self._sweep_fn(frame, **self.kwargs)

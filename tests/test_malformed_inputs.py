@@ -224,3 +224,14 @@ def test_a_malformed_material_file_is_refused_by_name(tmp_path, text):
     f.write_text(text)
     with pytest.raises(InvalidInputError, match="material file"):
         load_materials(f)
+
+
+def test_full_cover_refuses_a_mask_that_does_not_match_its_frame():
+    from pushwiper.baselines.full_cover import FullCoverPlanner
+    from pushwiper.executor import Observation
+
+    m = np.zeros((96, 96), bool)
+    m[40:50, 40:50] = True
+    obs = Observation(m, default_capture_pose(), CaptureFrame.orthographic(), 0.0)
+    with pytest.raises(InvalidInputError, match="does not match"):
+        FullCoverPlanner().plan(obs)
