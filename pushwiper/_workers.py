@@ -49,16 +49,23 @@ def worker_init(poll_s: float = PARENT_POLL_S) -> None:
 
 def pool_map(fn, items: list, jobs: int, on_result=None) -> list:
     """``fn(item)`` for every item, in ``jobs`` spawn worker processes (initialised by
-    :func:`worker_init`); the results in ``items``' order.
+    :func:`worker_init`), or here, one after another, when ``jobs <= 1`` or there is one
+    item at most; the results in ``items``' order.
 
     ``fn`` and the items must be picklable (``fn`` a module-level function).
     ``on_result(k, result)`` runs in this process as item ``k`` finishes (completion
     order).  When an item raises (or on Ctrl-C) the items not yet started are cancelled
     and the error is re-raised once the running ones end."""
+    out: list = [None] * len(items)
+    if jobs <= 1 or len(items) <= 1:
+        for k, item in enumerate(items):
+            out[k] = fn(item)
+            if on_result is not None:
+                on_result(k, out[k])
+        return out
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
-    out: list = [None] * len(items)
     ctx = mp.get_context("spawn")
     with ProcessPoolExecutor(
         max_workers=max(1, min(jobs, len(items))), mp_context=ctx, initializer=worker_init

@@ -241,31 +241,21 @@ def _trial(spec: tuple):
 
 def _run_trials(specs: list[tuple], jobs: int, progress) -> list[tuple]:
     """``(result, stats)`` of every spec, in ``specs`` order."""
-    out: list[tuple | None] = [None] * len(specs)
-
-    def done(k: int) -> None:
-        if progress is not None:
-            s, m, i = specs[k][:3]
-            progress(s, m, i, *out[k])
-
-    if jobs <= 1 or len(specs) <= 1:
-        for k, spec in enumerate(specs):
-            out[k] = _trial(spec)
-            done(k)
-        return out
     from pushwiper._workers import pool_map
 
-    try:
-        pickle.dumps(specs)
-    except Exception as exc:  # a lambda, an open env, a module ...
-        raise InvalidInputError(
-            f"planner_kwargs must be picklable to run trials in worker processes (jobs={jobs}): "
-            f"{type(exc).__name__}: {exc}; pass jobs=1 to keep them in this process"
-        ) from exc
+    if jobs > 1 and len(specs) > 1:
+        try:
+            pickle.dumps(specs)
+        except Exception as exc:  # a lambda, an open env, a module ...
+            raise InvalidInputError(
+                f"planner_kwargs must be picklable to run trials in worker processes "
+                f"(jobs={jobs}): {type(exc).__name__}: {exc}; pass jobs=1 to keep them in "
+                "this process"
+            ) from exc
 
     def finished(k: int, result: tuple) -> None:
-        out[k] = result
-        done(k)
+        if progress is not None:
+            progress(*specs[k][:3], *result)
 
     return pool_map(_trial, specs, jobs, finished)
 

@@ -377,23 +377,16 @@ def run_cases(
         from tqdm import tqdm
 
         bar = tqdm(total=len(cases), desc="eval", unit="case", file=sys.stderr)
+    from pushwiper._workers import pool_map
+
+    def finished(i: int, result: dict) -> None:
+        results[i] = result
+        done(i)
+        if bar:
+            bar.update(1)
+
     try:
-        if jobs <= 1 or len(cases) <= 1:
-            for i, c in enumerate(cases):
-                results[i] = run_case(c)
-                done(i)
-                if bar:
-                    bar.update(1)
-        else:
-            from pushwiper._workers import pool_map
-
-            def finished(i: int, result: dict) -> None:
-                results[i] = result
-                done(i)
-                if bar:
-                    bar.update(1)
-
-            pool_map(run_case, list(cases), jobs, finished)
+        pool_map(run_case, list(cases), jobs, finished)
     finally:
         if bar:
             bar.close()

@@ -31,8 +31,7 @@ import numpy as np
 from pushwiper import paper
 from pushwiper._validate import as_mask, in_range
 from pushwiper.errors import InvalidInputError, InvalidTypeError
-from pushwiper.maskops import MAX_KERNEL_PX as _MAX_KERNEL_PX
-from pushwiper.maskops import close_gaps, open_specks
+from pushwiper.maskops import MAX_KERNEL_PX, close_gaps, open_specks
 from pushwiper.objective import _components
 
 ColourSpace = Literal["hsv", "lab", "gray"]
@@ -114,9 +113,8 @@ class ColorRule:
         return cv2.bitwise_or(upper, lower)
 
 
-#: Largest blur / opening / closing kernel a DetectorConfig takes [px] (a 100001 px
-#: Gaussian runs for minutes inside OpenCV and cannot be interrupted): maskops' limit.
-MAX_KERNEL_PX = _MAX_KERNEL_PX
+# MAX_KERNEL_PX (from maskops): the largest blur / opening / closing kernel a
+# DetectorConfig takes [px] (a 100001 px Gaussian runs for minutes inside OpenCV).
 
 #: Most colour rules a DetectorConfig holds (:func:`rule_votes` counts them in uint8).
 MAX_RULES = 255

@@ -87,3 +87,11 @@ def test_pool_map_returns_results_in_order_and_reraises_a_failure():
     assert sorted(heard) == [(0, 1.0), (1, 2.0), (2, 3.0)]
     with pytest.raises(ValueError, match="math domain"):
         pool_map(math.sqrt, [1.0, -1.0], 2)
+
+
+def test_pool_map_runs_here_for_one_job_or_one_item():
+    """No pool: a lambda (which a spawn worker could not unpickle) runs in this process."""
+    from pushwiper._workers import pool_map
+
+    assert pool_map(lambda x: x + 1, [1, 2, 3], 1) == [2, 3, 4]
+    assert pool_map(lambda x: x * 2, [5], 4) == [10]
