@@ -7,6 +7,8 @@ One cycle of the paper on the arm::
         refuse (TrajectoryRefused) anything outside the workspace box, above the speed
         limits, unreachable or beyond the joint limits (Pinocchio model, when ``pin`` is
         installed), or outside the controller's safety limits -- before anything moves;
+        if only wrist_3's range refuses it, unwind wrist_3 by a whole turn at the
+        current pose first (moveJ; ``UR7eConfig.unwind_wrist``);
         moveL to a point ``approach_clearance_m`` above the first pose (along -tool z);
         settle, zero the F/T sensor (free of contact);
         hybrid controller loop at 100 or 500 Hz:  initPeriod -> getActualTCPPose, force

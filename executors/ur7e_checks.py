@@ -39,6 +39,9 @@ class MotionPlan:
         end_q_rad: (6,) joints [rad] the IK check found at the last trajectory sample
             (None when the checks did not run): the branch the arm ends the motion in,
             the seed for checking a motion that follows on from it.
+        unwind_q_rad: (6,) joints [rad] of a wrist unwinding before the free move: the
+            arm's joints with wrist_3 a whole turn away, the same TCP pose
+            (``UR7eConfig.unwind_wrist``); None = no unwinding.
         safety_limits_checked: poses the controller checked with isPoseWithinSafetyLimits.
     """
 
@@ -57,6 +60,7 @@ class MotionPlan:
     ik_checked: bool = False
     safety_limits_checked: int = 0
     end_q_rad: np.ndarray | None = None
+    unwind_q_rad: np.ndarray | None = None
     notes: list[str] = field(default_factory=list)
 
     def describe(self) -> str:
@@ -65,8 +69,10 @@ class MotionPlan:
         def f(v: np.ndarray) -> str:
             return "(" + ", ".join(f"{x:.4f}" for x in np.asarray(v)) + ")"
 
-        lines = [
-            f"  current TCP pose      {f(self.start_pose)}",
+        lines = [f"  current TCP pose      {f(self.start_pose)}"]
+        if self.unwind_q_rad is not None:
+            lines.append(f"  moveJ unwinding wrist {f(self.unwind_q_rad)} rad (same TCP pose)")
+        lines += [
             f"  moveL to approach     {f(self.approach_pose)}",
             f"  first / last sample   {f(self.first_pose)} / {f(self.last_pose)}",
             f"  samples {self.samples}, duration {self.duration_s:.3f} s, "
@@ -203,7 +209,7 @@ class PreMotionChecks:
         )
         if not cfg.inside_workspace(start[:3])[0]:
             plan.notes.append("the arm is currently outside the workspace box")
-        self._check_kinematics(T_start, T_app, traj, plan, start_q)
+        self._check_kinematics(T_start, T_app, traj, plan, start_q, allow_unwind=start_pose is None)
         if self.rtde_c is not None and cfg.safety_limit_stride > 0:
             idx = sorted({0, len(traj) - 1, *range(0, len(traj), cfg.safety_limit_stride)})
             for i in [-1, *idx]:
@@ -224,6 +230,8 @@ class PreMotionChecks:
         traj: PoseTrajectory,
         plan: MotionPlan,
         start_q: np.ndarray | None = None,
+        *,
+        allow_unwind: bool = False,
     ) -> None:
         from pushwiper._deps import is_available
 
@@ -264,19 +272,89 @@ class PreMotionChecks:
         try:
             res = model.solve_checked(T_targets, times, q_seed)
         except TrajectoryRefused as exc:
-            k = exc.index
-            where = (
-                "the free move to the approach point"
-                if k is not None and k < n_move
-                else f"trajectory sample {None if k is None else k - n_move}"
+            unwound = None
+            if allow_unwind and self.config.unwind_wrist and exc.reason == "joint_limit":
+                unwound = self._unwound_solve(model, T_start, T_targets, times, q_seed)
+            if unwound is None:
+                raise self._located(exc, n_move) from exc
+            plan.unwind_q_rad, res = unwound
+            plan.notes.append(
+                f"wrist_3 unwinds from {q_seed[5]:.4f} to {plan.unwind_q_rad[5]:.4f} rad "
+                "before the free move: the motion would take it past its limit"
             )
-            err = TrajectoryRefused(
-                f"{exc} (in {where})", index=None if k is None else max(k - n_move, 0)
-            )
-            err.reason = getattr(exc, "reason", "kinematics")  # type: ignore[attr-defined]
-            raise err from exc
         plan.ik_checked = True
         plan.end_q_rad = res.q[-1].copy()
+
+    @staticmethod
+    def _located(exc: TrajectoryRefused, n_move: int) -> TrajectoryRefused:
+        """``exc`` re-worded to say whether it is in the free move or the trajectory."""
+        k = exc.index
+        where = (
+            "the free move to the approach point"
+            if k is not None and k < n_move
+            else f"trajectory sample {None if k is None else k - n_move}"
+        )
+        err = TrajectoryRefused(
+            f"{exc} (in {where})", index=None if k is None else max(k - n_move, 0)
+        )
+        err.reason = getattr(exc, "reason", "kinematics")  # type: ignore[attr-defined]
+        return err
+
+    def _unwound_solve(
+        self,
+        model: Any,
+        T_start: np.ndarray,
+        T_targets: np.ndarray,
+        times: np.ndarray,
+        q_seed: np.ndarray,
+    ) -> tuple[np.ndarray, Any] | None:
+        """The wrist unwinding that makes the motion pass, or None.
+
+        Tries wrist_3 a whole turn either way of ``q_seed`` (the nearer the middle of
+        its range first, within its limits) and returns ``(q_unwound, IKResult)`` for the
+        first turn whose motion passes every kinematic check and whose unwinding keeps
+        the TCP inside the workspace box (its circle about the flange axis, sampled
+        every 5 degrees) and, when the controller can be asked, inside its safety
+        limits."""
+        from pushwiper.executors.ur7e_model import TWO_PI
+
+        lo, hi = float(model.q_min[5]), float(model.q_max[5])
+        turns = sorted((-1, 1), key=lambda k: abs(q_seed[5] + k * TWO_PI))
+        for k in turns:
+            q = q_seed.copy()
+            q[5] += k * TWO_PI
+            if not lo <= q[5] <= hi:
+                continue
+            try:
+                res = model.solve_checked(T_targets, times, q)
+            except TrajectoryRefused:
+                continue
+            if self._unwinding_is_clear(model, T_start, q_seed[5], q[5]):
+                return q, res
+        return None
+
+    def _unwinding_is_clear(
+        self, model: Any, T_start: np.ndarray, q5_from: float, q5_to: float
+    ) -> bool:
+        """Whether the TCP stays inside the box (and the controller's safety limits)
+        while wrist_3 turns from ``q5_from`` to ``q5_to`` [rad] at the pose ``T_start``."""
+        from scipy.spatial.transform import Rotation
+
+        n = max(2, math.ceil(abs(q5_to - q5_from) / math.radians(5.0)) + 1)
+        T_tcp = model.config.T_flange_tcp
+        T_flange = T_start @ np.linalg.inv(T_tcp)
+        spin = np.tile(np.eye(4), (n, 1, 1))
+        spin[:, :3, :3] = Rotation.from_rotvec(
+            np.outer(np.linspace(0.0, q5_to - q5_from, n), [0.0, 0.0, 1.0])
+        ).as_matrix()
+        T_path = T_flange @ spin @ T_tcp
+        if not self.config.inside_workspace(T_path[:, :3, 3]).all():
+            return False
+        if self.rtde_c is None:
+            return True
+        return all(
+            self.rtde_c.isPoseWithinSafetyLimits(transform_to_ur_pose(T).tolist()) for T in T_path
+        )
 
 
 __all__ = ["MotionPlan", "PreMotionChecks", "check_trajectory_limits"]

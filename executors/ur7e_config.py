@@ -125,6 +125,14 @@ class UR7eConfig:
             trajectory before it is a fault [s].
         check_ik: run the Pinocchio IK/joint-limit/speed/singularity checks before motion
             when ``pin`` is installed.
+        unwind_wrist: when those checks refuse a motion only because wrist_3 would leave
+            its +-2 pi range (a wrist wound up by earlier strokes and scrapes), turn
+            wrist_3 by a whole turn at the arm's current pose first (``moveJ`` at
+            ``max_tcp_angular_speed_radps``), if that makes the motion pass and the TCP's
+            circle about the flange axis stays inside the workspace box.  A whole turn of
+            wrist_3 leaves the flange in place and ends at the same TCP pose.  False:
+            such a motion is refused.
+        unwind_accel_radps2: joint acceleration of that ``moveJ`` [rad/s^2].
         safety_limit_stride: ask the controller ``isPoseWithinSafetyLimits`` for every
             k-th trajectory sample (first and last always); 0 = never.
         tcp_offset_pose: TCP in the flange frame (UR pose) for the kinematic model when
@@ -163,6 +171,8 @@ class UR7eConfig:
     move_timeout_s: float = 30.0
     loop_timeout_margin_s: float = 5.0
     check_ik: bool = True
+    unwind_wrist: bool = True
+    unwind_accel_radps2: float = 1.0
     safety_limit_stride: int = 10
     tcp_offset_pose: tuple[float, ...] = (0.0, 0.0, 0.15, 0.0, 0.0, 0.0)
     dry_run: bool = False
@@ -200,6 +210,7 @@ class UR7eConfig:
             "stale_after_s",
             "move_timeout_s",
             "loop_timeout_margin_s",
+            "unwind_accel_radps2",
         ):
             positive(getattr(self, name), name)
         positive(self.settle_s, "settle_s", allow_zero=True)
@@ -244,7 +255,7 @@ class UR7eConfig:
             raise InvalidInputError(
                 f"safety_limit_stride must be an int >= 0, got {self.safety_limit_stride!r}"
             )
-        for name in ("scrape_after_execute", "check_ik", "dry_run"):
+        for name in ("scrape_after_execute", "check_ik", "unwind_wrist", "dry_run"):
             if not isinstance(getattr(self, name), bool):
                 raise InvalidTypeError(f"{name} must be a bool, got {getattr(self, name)!r}")
 

@@ -12,6 +12,10 @@ is tested against this fake instead.  It models what matters for the executor's 
   speed (blocking, or asynchronously while the clock advances); ``teachMode`` lets a
   scripted "operator" (``operator(t) -> UR pose``) move the arm; ``speedL`` integrates a
   tool velocity;
+- **joints**: ``getActualQ`` reports :data:`FAKE_Q` with wrist_3 (the last joint)
+  following the tool's turns about its own z axis (a turn the Cartesian moves wind
+  up); ``moveJ`` turns wrist_3 only, the one joint whose move keeps the flange in
+  place (the fake has no kinematic model for any other joint move);
 - a **spring contact**: a table plane ``z = table_z_m`` in the base frame; the sponge face
   (the TCP) penetrating it by ``d`` gets the force ``k d`` along base +z and Coulomb
   friction ``mu k d`` against its sliding direction.  The arm is infinitely stiff (a
@@ -65,7 +69,7 @@ FAULT_KINDS = (
 )
 #: ``getSafetyMode`` the fake reports during a stop fault (UR: 3 protective, 7 robot e-stop).
 STOP_SAFETY_MODES = {"protective_stop": 3, "emergency_stop": 7}
-#: Joint vector the fake reports [rad] (elbow up, tool down; not used by the physics).
+#: Joint vector the fake starts at [rad] (elbow up, tool down); only wrist_3 moves.
 FAKE_Q = (math.pi, -math.pi / 2, math.pi / 2, -math.pi / 2, -math.pi / 2, 0.0)
 #: RTDE runs at 500 Hz on e-series: the fake's timestamps tick with this period [s].
 RTDE_TICK_S = 0.002
@@ -135,6 +139,11 @@ class FakeUR7e:
         faults: injected faults.
         operator: in teach mode the TCP follows ``operator(t_since_teach_start)`` (a UR pose).
         seed: RNG seed of the noise.
+        tcp_offset: (6,) TCP in the flange frame (UR pose) that ``getTCPOffset`` reports;
+            a joint move turns the TCP about the flange axis it defines.
+        initial_q: (6,) joints ``getActualQ`` starts at [rad] (default :data:`FAKE_Q`);
+            pass the kinematic model's IK at ``initial_pose`` for a cell whose wrist_3
+            is the model's.
         substep_s: longest integration step [s].  The servo lag and the linear moves are
             integrated exactly over a step (the target is constant between commands), so
             the step only sets the time resolution of friction and of the watchdog.
@@ -154,12 +163,17 @@ class FakeUR7e:
         faults: tuple[InjectedFault, ...] | list[InjectedFault] = (),
         operator: Callable[[float], np.ndarray] | None = None,
         seed: int = 0,
+        tcp_offset: np.ndarray | tuple[float, ...] = (0.0, 0.0, 0.15, 0.0, 0.0, 0.0),
+        initial_q: np.ndarray | tuple[float, ...] = FAKE_Q,
         substep_s: float = 0.01,
     ) -> None:
         pose = as_array(initial_pose, "initial_pose", shape=(6,))
         self.p = pose[:3].copy()
         self.R = _rot(pose[3:])
         self.v = np.zeros(3)
+        self.tcp_offset = as_array(tcp_offset, "tcp_offset", shape=(6,)).copy()
+        self._R_ft = _rot(self.tcp_offset[3:])  # flange -> TCP rotation
+        self.q = as_array(initial_q, "initial_q", shape=(6,)).copy()
         self.table_z_m = float(table_z_m)
         self.stiffness = positive(stiffness_n_per_m, "stiffness_n_per_m")
         self.friction = positive(friction, "friction", allow_zero=True)
@@ -179,7 +193,7 @@ class FakeUR7e:
         self.boot_s = 1000.0  # controller uptime at t = 0 (getTimestamp)
         self.calls: list[tuple[str, str, tuple]] = []
         self.script_running = True
-        self.mode = "idle"  # idle | servo | move | teach | speed
+        self.mode = "idle"  # idle | servo | move | joint | teach | speed
         self.servo_target: tuple[np.ndarray, np.ndarray] | None = None
         self._move: dict | None = None
         self._speed = np.zeros(6)
@@ -255,7 +269,7 @@ class FakeUR7e:
             self.async_progress = -1
 
     def _substep(self, h: float) -> None:
-        p_old = self.p.copy()
+        p_old, R_old = self.p.copy(), self.R  # R is replaced, never written in place
         if self.mode == "servo" and self.servo_target is not None:
             a = 1.0 - math.exp(-h / self.lag_s)
             p_t, R_t = self.servo_target
@@ -272,6 +286,19 @@ class FakeUR7e:
                 self._move = None
                 self.mode = "idle"
                 self.async_progress = -1
+        elif self.mode == "joint" and self._move is not None:
+            m = self._move
+            s = min(1.0, (self.t + h - m["t0"]) / m["duration"])
+            # the TCP turns about the flange axis: flange0 @ Rz(s dq) @ (flange -> TCP)
+            R_ft, p_ft = self._R_ft, self.tcp_offset[:3]
+            R_f0 = m["R0"] @ R_ft.T
+            R_f = R_f0 @ _rot(np.array([0.0, 0.0, s * m["dq"]]))
+            self.R = R_f @ R_ft
+            self.p = m["p0"] - R_f0 @ p_ft + R_f @ p_ft
+            if s >= 1.0:
+                self._move = None
+                self.mode = "idle"
+                self.async_progress = -1
         elif self.mode == "teach" and self.operator is not None:
             pose = as_array(self.operator(self.t + h - self._teach_t0), "operator pose", shape=(6,))
             self.p = pose[:3].copy()
@@ -280,6 +307,12 @@ class FakeUR7e:
             self.p = self.p + h * self._speed[:3]
             self.R = _rot(h * self._speed[3:]) @ self.R
         self.v = (self.p - p_old) / h
+        # wrist_3 follows the flange's turn about its own z axis (the share of that turn
+        # of the other joints, which the fake does not model, is a fraction of a radian
+        # across the workspace)
+        if self.R is not R_old:
+            R_ft = self._R_ft
+            self.q[5] += float(_rotvec(R_ft @ R_old.T @ self.R @ R_ft.T)[2])
         pen = self.table_z_m - self.p[2]
         self.max_penetration_m = max(self.max_penetration_m, pen)
 
@@ -436,8 +469,7 @@ class FakeRTDEControl:
         return self._rec("getAsyncOperationProgress", is_input=False).async_progress
 
     def getTCPOffset(self) -> list[float]:
-        self._rec("getTCPOffset")
-        return [0.0, 0.0, 0.15, 0.0, 0.0, 0.0]
+        return self._rec("getTCPOffset").tcp_offset.tolist()
 
     def isPoseWithinSafetyLimits(self, pose: list[float]) -> bool:
         self._rec("isPoseWithinSafetyLimits", list(pose))
@@ -489,6 +521,35 @@ class FakeRTDEControl:
         c.advance(duration + c.substep_s)
         return c.script_running
 
+    def moveJ(
+        self,
+        q: list[float],
+        speed: float = 1.05,
+        acceleration: float = 1.4,
+        asynchronous: bool = False,
+    ) -> bool:
+        """A joint move.  The fake models the wrist_3 turn only (every other joint of
+        ``q`` must equal the reported one): the tool turns about its own z axis by the
+        wrist_3 difference at ``speed`` [rad/s] (``acceleration`` is recorded only)."""
+        c = self._rec("moveJ", list(q), speed, acceleration, asynchronous)
+        if not c.script_running or c._active("reject_motion") is not None:
+            return False
+        target = np.asarray(q, dtype=float)
+        if target.shape != (6,) or not np.all(np.isfinite(target)):
+            raise RuntimeError(f"fake RTDE: moveJ needs 6 finite joints, got {list(q)}")
+        if np.any(np.abs(target[:5] - c.q[:5]) > 1e-9):
+            raise RuntimeError("fake RTDE: moveJ models a wrist_3 turn only")
+        dq = float(target[5] - c.q[5])
+        c.servo_target = None
+        c._move = {"p0": c.p.copy(), "R0": c.R.copy(), "t0": c.t, "dq": dq}
+        c._move["duration"] = max(abs(dq) / speed, 1e-3)
+        c.mode = "joint"
+        if asynchronous:
+            c.async_progress = 0
+            return True
+        c.advance(c._move["duration"] + c.substep_s)
+        return c.script_running
+
     def servoL(
         self,
         pose: list[float],
@@ -517,6 +578,10 @@ class FakeRTDEControl:
 
     def stopL(self, a: float = 10.0, asynchronous: bool = False) -> None:
         c = self._rec("stopL", a, asynchronous)
+        c._halt()
+
+    def stopJ(self, a: float = 2.0, asynchronous: bool = False) -> None:
+        c = self._rec("stopJ", a, asynchronous)
         c._halt()
 
     def speedL(self, xd: list[float], acceleration: float = 0.25, time: float = 0.0) -> bool:
@@ -588,8 +653,7 @@ class FakeRTDEReceive:
         return list(frozen["force"]) if frozen else c._force_now()
 
     def getActualQ(self) -> list[float]:
-        self._rec("getActualQ")
-        return list(FAKE_Q)
+        return list(self._rec("getActualQ").q)
 
     def getRobotMode(self) -> int:
         self._rec("getRobotMode")

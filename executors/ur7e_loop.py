@@ -355,6 +355,63 @@ class ServoLoop:
                 )
             self._sleep(cfg.period_s)
 
+    def _unwind(self, q_target: np.ndarray, f0: np.ndarray) -> None:
+        """The plan's wrist unwinding: an asynchronous ``moveJ`` of wrist_3 by a whole
+        turn at the arm's pose, at ``max_tcp_angular_speed_radps``, polled with the free
+        monitor (``f0``: its reference force) and the move timeout.
+
+        Faults (``ExecutionFault``) before sending it if the arm's joints are not the
+        plan's but for that turn (the arm moved since the plan: ``unexpected_state``),
+        and after it if wrist_3 did not arrive within 0.01 rad (``unwind_failed``)."""
+        cfg, c = self.config, self.rtde_c
+        q_now = np.asarray(self.rtde_r.getActualQ(), dtype=float)
+        if q_now.shape != (6,) or not np.all(np.isfinite(q_now)):
+            raise ExecutionFault(f"non-finite joints {q_now.tolist()}", "nan_input")
+        turn = q_target - q_now
+        turn[5] -= 2.0 * math.pi * round(turn[5] / (2.0 * math.pi))
+        if np.any(np.abs(turn) > 1e-3):
+            raise ExecutionFault(
+                f"the arm's joints {np.round(q_now, 4).tolist()} rad are not the planned "
+                f"{np.round(q_target, 4).tolist()} rad but for the wrist_3 turn; not unwinding",
+                "unexpected_state",
+            )
+        speed = cfg.max_tcp_angular_speed_radps
+        self._log(f"unwinding wrist_3 from {q_now[5]:.4f} to {q_target[5]:.4f} rad")
+        check = self._free_monitor(f0)
+        if not c.moveJ(
+            np.asarray(q_target, dtype=float).tolist(), speed, cfg.unwind_accel_radps2, True
+        ):
+            raise ExecutionFault(
+                "moveJ (wrist unwinding) was rejected by the controller", "command_rejected"
+            )
+        t0 = self._clock()
+        started = False
+        while True:
+            c.kickWatchdog()
+            progress = c.getAsyncOperationProgress()
+            try:
+                check(self._clock())
+            except RuntimeError:  # the receive side is lost: stop the move at once
+                c.stopJ(cfg.unwind_accel_radps2)
+                raise
+            started = started or progress >= 0
+            q = np.asarray(self.rtde_r.getActualQ(), dtype=float)
+            near = q.shape == (6,) and abs(float(q[5] - q_target[5])) < 0.01
+            if progress < 0 and (started or near):
+                break
+            if self._clock() - t0 > cfg.move_timeout_s:
+                c.stopJ(cfg.unwind_accel_radps2)
+                raise ExecutionFault(
+                    f"moveJ (wrist unwinding) did not finish within {cfg.move_timeout_s} s",
+                    "timeout",
+                )
+            self._sleep(cfg.period_s)
+        if not near:
+            raise ExecutionFault(
+                f"wrist_3 ended at {float(q[5]):.4f} rad, not the planned {q_target[5]:.4f} rad",
+                "unwind_failed",
+            )
+
     def _retract_moveL(self, target: np.ndarray, speed: float) -> bool:
         """The safety retract's asynchronous moveL, retried up to ``_RETRACT_RETRIES`` times
         (``_RETRACT_RETRY_SLEEP_S`` apart, kicking the watchdog in between) when the call
@@ -396,6 +453,8 @@ class ServoLoop:
         try:
             self._begin_motion()
             f_free = self._read_force_checked()  # free air, before the approach
+            if plan.unwind_q_rad is not None:
+                self._unwind(plan.unwind_q_rad, f_free)
             self._move_to(ur_pose_to_transform(start), monitor="free", f0=f_free)
             self._wait(self.config.settle_s, monitor=True)
             self._check_no_preload(f_free)

@@ -1,8 +1,11 @@
 """The fake ``rtde_control`` / ``rtde_receive`` interfaces used by the UR7e tests.
 
 The implementation ships with the package (``pushwiper.executors.ur7e_fake``) so that
-``examples/05_clean_ur7e.py --fake`` runs on a fresh install; this module only re-exports it.
+``examples/05_clean_ur7e.py --fake`` runs on a fresh install; this module re-exports it and parses the real bindings'
+signatures for the tests that compare the fake's calls with them.
 """
+
+import re
 
 from pushwiper.executors.ur7e_fake import (
     FAULT_KINDS,
@@ -13,6 +16,16 @@ from pushwiper.executors.ur7e_fake import (
     InjectedFault,
 )
 
+
+def ur_rtde_arities(method: object, name: str) -> list[tuple[int, int]]:
+    """(required, total) positional parameter counts of each pybind11 overload of ``name``."""
+    out = []
+    for m in re.finditer(rf"{name}\(self: [^,)]+(.*?)\) ->", method.__doc__ or ""):
+        params = [q for q in m.group(1).split(", ") if q]
+        out.append((sum(" = " not in q for q in params), len(params)))
+    return out
+
+
 __all__ = [
     "FAULT_KINDS",
     "MOTION_METHODS",
@@ -20,4 +33,5 @@ __all__ = [
     "FakeRTDEReceive",
     "FakeUR7e",
     "InjectedFault",
+    "ur_rtde_arities",
 ]

@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 import pytest
-from fake_rtde import MOTION_METHODS, FakeUR7e, InjectedFault
+from fake_rtde import MOTION_METHODS, FakeUR7e, InjectedFault, ur_rtde_arities
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -471,15 +471,6 @@ def test_external_source_needs_a_sensor():
         UR7eExecutor.fake(UR7eConfig(host="fake", ft_source="external"), cell=cell)
 
 
-def _arities(method: object, name: str) -> list[tuple[int, int]]:
-    """(required, total) positional parameter counts of each pybind11 overload of ``name``."""
-    out = []
-    for m in re.finditer(rf"{name}\(self: [^,)]+(.*?)\) ->", method.__doc__ or ""):
-        params = [q for q in m.group(1).split(", ") if q]
-        out.append((sum(" = " not in q for q in params), len(params)))
-    return out
-
-
 def test_fake_calls_match_ur_rtde_signatures():
     """Import-compat check against the real bindings (runs when ur-rtde is installed):
     every method the executor calls on the fake exists in ur_rtde and accepts the number
@@ -499,7 +490,7 @@ def test_fake_calls_match_ur_rtde_signatures():
         if method in ("RTDEControlInterface", "RTDEReceiveInterface"):
             method = "__init__"
         assert hasattr(real[iface], method), f"{iface}.{method} is not in ur_rtde"
-        arities = _arities(getattr(real[iface], method), method)
+        arities = ur_rtde_arities(getattr(real[iface], method), method)
         assert arities, f"no signature parsed for {iface}.{method}"
         assert any(lo <= len(args) <= hi for lo, hi in arities), (iface, method, args, arities)
         checked.add(method)

@@ -1,0 +1,185 @@
+"""The real-UR7e executor unwinds a wound wrist before a motion (against the fake arm).
+
+Strokes and scrapes that turn the tool the same way wind wrist_3 toward its +-2 pi
+limit, and the free moves (Cartesian ``moveL``) keep the winding.  Truths used: a whole
+turn of wrist_3 leaves the flange and the TCP pose where they are; the Pinocchio model's
+joint limits (a motion the unwinding makes pass is refused without it); the exact
+``ur_rtde`` call sequence.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from fake_rtde import FakeUR7e, InjectedFault, ur_rtde_arities
+from scipy.spatial.transform import Rotation
+
+from pushwiper.errors import TrajectoryRefused
+from pushwiper.executors.ur7e import UR7eConfig, UR7eExecutor
+from pushwiper.frames import ur_pose_to_transform
+from pushwiper.trajectory import PoseTrajectory
+
+pytest.importorskip("pinocchio")
+
+START = (0.40, 0.0, 0.05, math.pi, 0.0, 0.0)  # 5 cm above the table, tool down
+
+
+def wind(yaw0: float, yaw1: float, duration_s: float = 8.0) -> PoseTrajectory:
+    """A 5 cm push on the table along base +x turning the tool about its z from ``yaw0``
+    to ``yaw1`` [rad]."""
+    t = np.arange(0.0, duration_s + 1e-9, 0.01)
+    yaw = yaw0 + (yaw1 - yaw0) * t / duration_s
+    R = Rotation.from_euler("x", math.pi) * Rotation.from_euler("z", yaw[:, None])
+    pos = np.column_stack((0.40 + 0.05 * t / duration_s, np.zeros_like(t), np.zeros_like(t)))
+    return PoseTrajectory(t, pos, R.as_quat())
+
+
+def make(faults=(), tcp_offset=(0.0, 0.0, 0.15, 0.0, 0.0, 0.0), **cfg):
+    """The fake cell starting at START with the joints the model's IK gives there."""
+    from pushwiper.executors.ur7e_fake import FAKE_Q
+    from pushwiper.executors.ur7e_model import UR7eConfig as ModelConfig
+    from pushwiper.executors.ur7e_model import UR7eModel
+
+    model = UR7eModel(ModelConfig(tcp_pose=tuple(tcp_offset)))
+    q0 = model.ik_trajectory(ur_pose_to_transform(np.array(START))[None], np.array(FAKE_Q)).q[0]
+    cell = FakeUR7e(
+        START, stiffness_n_per_m=5.0e3, faults=list(faults), tcp_offset=tcp_offset, initial_q=q0
+    )
+    ex = UR7eExecutor.fake(UR7eConfig(host="fake", **cfg), cell=cell)
+    return ex, cell
+
+
+def wound(**cfg):
+    """An executor whose first push wound wrist_3 by +6 rad (to about 4.09 rad)."""
+    ex, cell = make(**cfg)
+    assert ex.execute(wind(0.0, 6.0)).ok
+    assert 3.9 < cell.q[5] < 4.3
+    return ex, cell
+
+
+def test_a_wound_wrist_is_refused_without_unwinding_and_nothing_moves():
+    ex, cell = wound(unwind_wrist=False)
+    n_calls = len(cell.motion_calls())
+    with pytest.raises(TrajectoryRefused, match="wrist_3") as info:
+        ex.execute(wind(6.0, 9.0))
+    assert info.value.reason == "joint_limit"
+    assert len(cell.motion_calls()) == n_calls
+
+
+def test_a_wound_wrist_unwinds_by_a_turn_at_its_pose_then_pushes(monkeypatch):
+    ex, cell = wound()
+    q_before, pose_before = cell.q.copy(), cell.pose()
+    n_calls = len(cell.motion_calls())
+    plan = ex.plan_motion(wind(6.0, 9.0))
+    assert plan.unwind_q_rad is not None
+    assert "moveJ unwinding" in plan.describe()
+    np.testing.assert_allclose(plan.unwind_q_rad - q_before, [0, 0, 0, 0, 0, -2 * math.pi])
+    at_free_move = []  # where the arm is when the free move is sent
+    move_l = ex.rtde_c.moveL
+
+    def spy(*args):
+        at_free_move.append((cell.pose(), cell.q.copy()))
+        return move_l(*args)
+
+    monkeypatch.setattr(ex.rtde_c, "moveL", spy)
+    report = ex.execute(wind(6.0, 9.0))
+    assert report.ok, report.message
+    motion = cell.motion_calls()[n_calls:]
+    assert [m for m, _ in motion][:2] == ["moveJ", "moveL"]  # the unwinding, the free move
+    q_cmd, speed, _accel, asynchronous = motion[0][1]
+    np.testing.assert_allclose(q_cmd, plan.unwind_q_rad)
+    assert speed == ex.config.max_tcp_angular_speed_radps and asynchronous
+    pose_then, q_then = at_free_move[0]
+    np.testing.assert_allclose(q_then, plan.unwind_q_rad, atol=1e-9)
+    np.testing.assert_allclose(pose_then[:3], pose_before[:3], atol=1e-9)  # same TCP pose
+    R_then, R_before = (ur_pose_to_transform(np.array(p))[:3, :3] for p in (pose_then, pose_before))
+    np.testing.assert_allclose(R_then, R_before, atol=1e-9)
+    # the push then turned the unwound wrist by its 3 rad, inside the limits
+    assert cell.q[5] == pytest.approx(q_before[5] - 2 * math.pi + 3.0, abs=1e-6)
+    assert np.median(report.force_z_n[report.force_z_n > 1.0]) == pytest.approx(20.0, abs=2.0)
+
+
+def test_the_unwinding_keeps_the_tcp_pose():
+    """A whole turn of wrist_3 at the fake's pose: the TCP ends where it started and,
+    with a TCP off the flange axis, circles it on the way (radius = the offset)."""
+    ex, cell = make(tcp_offset=(0.03, 0.0, 0.15, 0.0, 0.0, 0.0))
+    p0, R0 = cell.p.copy(), cell.R.copy()
+    q = cell.q.copy()
+    q[5] -= 2 * math.pi
+    ex.rtde_c.moveJ(q.tolist(), 1.0, 1.0, True)
+    axis_point = p0 - R0 @ np.array([0.03, 0.0, 0.0])  # the flange axis through the TCP plane
+    radii = []
+    for _ in range(700):
+        ex.rtde_c.kickWatchdog()
+        cell.advance(0.01)
+        radii.append(np.linalg.norm(cell.p - axis_point))
+    np.testing.assert_allclose(radii, 0.03, atol=1e-9)
+    np.testing.assert_allclose(cell.p, p0, atol=1e-9)
+    np.testing.assert_allclose(cell.R, R0, atol=1e-9)
+    assert cell.q[5] == pytest.approx(q[5], abs=1e-9)
+
+
+def test_no_unwinding_where_the_tcp_would_leave_the_box():
+    """With the TCP 3 cm off the flange axis and the box's y edge 2 cm beside the
+    pushes, the unwinding's circle leaves the box: the motion is refused as without it."""
+    ex, _ = make(tcp_offset=(0.03, 0.0, 0.15, 0.0, 0.0, 0.0), workspace_min_m=(0.15, -0.02, -0.02))
+    assert ex.execute(wind(0.0, 6.0)).ok
+    with pytest.raises(TrajectoryRefused, match="wrist_3"):
+        ex.plan_motion(wind(6.0, 9.0))
+    ex2, _ = make(tcp_offset=(0.03, 0.0, 0.15, 0.0, 0.0, 0.0))
+    assert ex2.execute(wind(0.0, 6.0)).ok
+    assert ex2.plan_motion(wind(6.0, 9.0)).unwind_q_rad is not None
+
+
+def test_no_unwinding_for_a_motion_no_turn_makes_pass():
+    """Winding 12.5 rad in one motion exceeds wrist_3's whole 4 pi range at any turn."""
+    ex, _ = make()
+    with pytest.raises(TrajectoryRefused, match="wrist_3"):
+        ex.plan_motion(wind(0.0, 12.6, 14.0))
+
+
+def test_a_fault_during_the_unwinding_runs_the_safety_path():
+    ex, cell = wound()
+    spike = InjectedFault("force_spike", at_s=cell.t + 2.0, duration_s=0.05)
+    cell.faults.append(spike)
+    n_calls = len(cell.motion_calls())
+    report = ex.execute(wind(6.0, 9.0))
+    assert report.fault == "over_force"
+    names = [m for m, _ in cell.motion_calls()[n_calls:]]
+    assert names == ["moveJ", "stopL", "servoStop", "moveL", "stopScript"]
+    assert report.times.size == 0
+
+
+def test_the_unwinding_is_not_sent_if_the_arm_moved_since_the_plan():
+    ex, cell = wound()
+    traj = wind(6.0, 9.0)
+    plan = ex.plan_motion(traj)
+    cell.q[0] += 0.05  # e.g. someone jogged the base
+    n_calls = len(cell.motion_calls())
+    report = ex._run_contact(traj, plan)
+    assert report.fault == "unexpected_state"
+    names = [m for m, _ in cell.motion_calls()[n_calls:]]
+    assert "moveJ" not in names and names[-1] == "stopScript"
+
+
+def test_the_unwinding_calls_match_ur_rtde_signatures():
+    """moveJ, stopJ and getActualQ as the unwinding calls them exist in ur_rtde with
+    those positional arities (runs when ur-rtde is installed)."""
+    rtde_control = pytest.importorskip("rtde_control")
+    rtde_receive = pytest.importorskip("rtde_receive")
+    ex, cell = wound()
+    ex.execute(wind(6.0, 9.0))
+    ex.rtde_c.stopJ(1.0)
+    real = {
+        "control": rtde_control.RTDEControlInterface,
+        "receive": rtde_receive.RTDEReceiveInterface,
+    }
+    seen = set()
+    for iface, method, args in cell.calls:
+        if method in ("moveJ", "stopJ", "getActualQ"):
+            arities = ur_rtde_arities(getattr(real[iface], method), method)
+            assert any(lo <= len(args) <= hi for lo, hi in arities), (method, args, arities)
+            seen.add(method)
+    assert seen == {"moveJ", "stopJ", "getActualQ"}
