@@ -147,6 +147,9 @@ class FakeUR7e:
         substep_s: longest integration step [s].  The servo lag and the linear moves are
             integrated exactly over a step (the target is constant between commands), so
             the step only sets the time resolution of friction and of the watchdog.
+
+    Read by tests: ``max_penetration_m``, ``max_force_n``, ``wrist_range_rad`` (the
+    lowest and highest wrist_3 seen [rad]), ``q`` (the joints now [rad]).
     """
 
     def __init__(
@@ -206,6 +209,7 @@ class FakeUR7e:
         self._frozen: dict | None = None
         self.period_s = 0.01
         self.max_penetration_m = 0.0
+        self.wrist_range_rad = (float(self.q[5]), float(self.q[5]))  # lowest, highest seen
         self.max_force_n = 0.0
         self.safety_mode = 1  # NORMAL
 
@@ -313,6 +317,8 @@ class FakeUR7e:
         if self.R is not R_old:
             R_ft = self._R_ft
             self.q[5] += float(_rotvec(R_ft @ R_old.T @ self.R @ R_ft.T)[2])
+            lo, hi = self.wrist_range_rad
+            self.wrist_range_rad = (min(lo, self.q[5]), max(hi, self.q[5]))
         pen = self.table_z_m - self.p[2]
         self.max_penetration_m = max(self.max_penetration_m, pen)
 

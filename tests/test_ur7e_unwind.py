@@ -14,6 +14,8 @@ import math
 import numpy as np
 import pytest
 from fake_rtde import FakeUR7e, InjectedFault, ur_rtde_arities
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from pushwiper.errors import TrajectoryRefused
@@ -183,3 +185,38 @@ def test_the_unwinding_calls_match_ur_rtde_signatures():
             assert any(lo <= len(args) <= hi for lo, hi in arities), (method, args, arities)
             seen.add(method)
     assert seen == {"moveJ", "stopJ", "getActualQ"}
+
+
+@settings(max_examples=12)
+@given(st.lists(st.integers(-36, 36).map(lambda k: k / 4), min_size=3, max_size=5))
+def test_strokes_winding_either_way_run_or_are_refused_as_the_limits_say(turns):
+    """Brute force over chains of pushes turning the tool by ``turns`` [rad] each, up
+    to 9 (the free moves between them do not turn it; the 12 chains of the ci profile
+    make 23 plain pushes, 14 unwound and 4 refused): a push runs iff wrist_3 fits its
+    range from where it is, or from a whole turn either way of it (the unwinding, whose
+    own turn must fit too); otherwise it is refused before anything moves.  The fake's
+    wrist never leaves +-2 pi."""
+    two_pi = 2 * math.pi
+    ex, cell = make()
+    yaw = 0.0
+    for d in turns:
+        q5 = float(cell.q[5])
+        fits = [k for k in (0, -1, 1) if all(abs(q5 + k * two_pi + x) <= two_pi for x in (0, d))]
+        margins = [abs(abs(q5 + k * two_pi + x) - two_pi) for k in (0, -1, 1) for x in (0, d)]
+        assume(min(margins) > 0.05)  # the model's wrist differs from the fake's by ~1e-3
+        n_calls = len(cell.motion_calls())
+        traj = wind(yaw, yaw + d, duration_s=max(2.0, abs(d) / 0.8))
+        if not fits:
+            with pytest.raises(TrajectoryRefused, match="wrist_3"):
+                ex.execute(traj)
+            assert len(cell.motion_calls()) == n_calls
+            continue
+        report = ex.execute(traj)
+        assert report.ok, report.message
+        unwound = [m for m, _ in cell.motion_calls()[n_calls:]].count("moveJ")
+        assert unwound == (fits[0] != 0)
+        # the arm ends a few mrad short of the last sample (the servo's lag)
+        assert float(cell.q[5]) == pytest.approx(q5 + fits[0] * two_pi + d, abs=0.02)
+        yaw += d
+    lo, hi = cell.wrist_range_rad
+    assert -two_pi <= lo and hi <= two_pi
