@@ -11,13 +11,16 @@ rate and speed.  Families (seeded, 16 waypoints ``(x, y, dtheta)`` in the captur
 * ``jittery``: a push with uneven spacing (1.5-14 mm) and a wandering yaw, as the
   shipped policy samples (:func:`jittery`, also the tests' stroke);
 * ``zigzag``: back and forth along a line (2-20 mm steps), 0.1 mm across it;
+* ``reversal``: along a line with one to three exact reversals (3-30 mm steps, 4-16
+  waypoints, no yaw; half of them exactly on the line, half 1 um across it), where
+  a cusp can fall inside a table interval;
 * ``uniform``: waypoints uniform in the 0.4 x 0.3 m work area, yaw in [-3, 3] rad.
 
 Surfaces, as in tests/test_aspi.py: ``plane`` (the capture plane), ``cylinder`` (convex,
 R 0.3 m), ``cylinder_concave`` (R 0.3 m), ``sphere`` (convex, R 0.35 m),
 ``sphere_concave`` (R 0.4 m), ``heightfield`` (a 3 cm sine bump field).
 
-    python scripts/aspi_limit_sweep.py [--n 300] [--families jittery,zigzag,uniform]
+    python scripts/aspi_limit_sweep.py [--n 300] [--families jittery,zigzag,reversal,uniform]
         [--surfaces plane,cylinder,cylinder_concave,sphere,sphere_concave,heightfield]
 
 (``uniform`` runs on the plane only: its strokes leave the curved test surfaces.)
@@ -55,6 +58,19 @@ def zigzag(seed: int, n: int = 16) -> np.ndarray:
     return np.column_stack((x, rng.normal(0.0, 1e-4, n), rng.normal(0.0, 0.1, n)))
 
 
+def reversal(seed: int, n: int = 16) -> np.ndarray:
+    """Along x with 1-3 exact reversals, 3-30 mm steps, 4 to ``n`` waypoints, no yaw."""
+    rng = np.random.default_rng(seed)
+    m = int(rng.integers(4, n + 1))
+    flips = rng.choice(np.arange(1, m - 1), size=min(int(rng.integers(1, 4)), m - 2), replace=False)
+    sign = np.ones(m - 1)
+    for f in flips:
+        sign[f:] *= -1.0
+    x = np.concatenate(([0.0], np.cumsum(rng.uniform(0.003, 0.03, m - 1) * sign)))
+    y = rng.normal(0.0, 1e-6, m) * float(rng.integers(0, 2))
+    return np.column_stack((x - x.mean(), y, np.zeros(m)))
+
+
 def uniform(seed: int, n: int = 16) -> np.ndarray:
     """Waypoints uniform in the default work area, yaw uniform in [-3, 3] rad."""
     rng = np.random.default_rng(seed)
@@ -63,7 +79,7 @@ def uniform(seed: int, n: int = 16) -> np.ndarray:
     )
 
 
-FAMILIES = {"jittery": jittery, "zigzag": zigzag, "uniform": uniform}
+FAMILIES = {"jittery": jittery, "zigzag": zigzag, "reversal": reversal, "uniform": uniform}
 
 
 def surfaces() -> dict:
@@ -127,7 +143,7 @@ def sweep(family: str, surface_name: str, n: int, config) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=300, help="strokes per family and surface")
-    ap.add_argument("--families", default="jittery,zigzag,uniform")
+    ap.add_argument("--families", default="jittery,zigzag,reversal,uniform")
     ap.add_argument(
         "--surfaces", default="plane,cylinder,cylinder_concave,sphere,sphere_concave,heightfield"
     )

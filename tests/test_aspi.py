@@ -649,6 +649,16 @@ def test_bend_limit_slows_a_stroke_that_goes_back_on_itself(tip_y):
     assert _peak_acceleration(interpolate(acts, default_capture_pose())) > 3.0
 
 
+@given(st.integers(0, 100_000))
+def test_bend_limit_bounds_strokes_with_exact_reversals(seed):
+    """One to three exact reversals along a line (the sweep's ``reversal`` family): a
+    cusp falls anywhere in the table's intervals, where the profile slows but does not
+    stop; every sample still accelerates within sqrt(a_max^2 + a_c^2)."""
+    cfg = ASPIConfig(max_turn_rate_radps=0.9, max_centripetal_mps2=0.25)
+    traj = interpolate(_SWEEP.reversal(seed), default_capture_pose(), config=cfg)
+    assert _peak_acceleration(traj) <= math.hypot(0.25, 0.25) * 1.01
+
+
 def test_a_limit_the_stroke_never_reaches_keeps_the_papers_timing_exactly():
     """A first span that turns slowly enough (0.40 rad/s at the paper's timing, limit
     0.9), where the trapezoid is still speeding up: the timing is the trapezoid's."""
