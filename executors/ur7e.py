@@ -46,7 +46,12 @@ from collections.abc import Callable
 
 import numpy as np
 
-from pushwiper.errors import ExecutionFault, InvalidInputError, InvalidTypeError
+from pushwiper.errors import (
+    ExecutionFault,
+    InvalidInputError,
+    InvalidTypeError,
+    TrajectoryRefused,
+)
 from pushwiper.executor import ExecutionReport, Observation
 from pushwiper.executors.ur7e_checks import (
     MotionPlan,
@@ -322,17 +327,7 @@ class UR7eExecutor(PreMotionChecks, ServoLoop):
         pieces = tuple(getattr(primitive, "contact", ()) or ())
         check_trajectory_limits(traj, self.config)
         if pieces:
-            # piece k starts where the controller's retract after piece k-1 ends, with the
-            # arm in the IK branch piece k-1 ended in (its check's last joints), not in
-            # the branch of the arm's joints now
-            lift = float(getattr(self.controller.config, "retract_height_m", 0.0))
-            plans, start, start_q = [], None, None
-            for c in pieces:
-                plans.append(self.plan_motion(c, start, start_q))
-                start = transform_to_ur_pose(
-                    _offset_along_tool_z(ur_pose_to_transform(plans[-1].last_pose), -lift)
-                )
-                start_q = plans[-1].end_q_rad
+            plans = self._plan_pieces(pieces)
         else:
             plans = [self.plan_motion(traj)]
         if self.config.dry_run:
@@ -350,6 +345,45 @@ class UR7eExecutor(PreMotionChecks, ServoLoop):
             report = _concat_reports(reports)
         report.extra["primitive"] = kind
         return report
+
+    def _plan_pieces(self, pieces: tuple) -> list:
+        """Plans of a primitive's contact pieces, every one checked before any moves.
+
+        Piece k starts where the controller's retract after piece k-1 ends, with the arm
+        in the IK branch piece k-1 ended in (its check's last joints), not in the branch
+        of the arm's joints now.  Only the first piece starts at the measured joints, so
+        only it can unwind the wrist: when a later piece is refused at wrist_3's limit,
+        the chain is planned again with the first piece unwound by a whole turn either
+        way (``wrist_turn``), and the first chain that passes is kept."""
+        lift = float(getattr(self.controller.config, "retract_height_m", 0.0))
+
+        def chain(first_turn: int | None) -> list:
+            plans, start, start_q = [], None, None
+            for k, c in enumerate(pieces):
+                turn = first_turn if k == 0 else None
+                try:
+                    plans.append(self.plan_motion(c, start, start_q, wrist_turn=turn))
+                except TrajectoryRefused as exc:
+                    exc.piece = k  # type: ignore[attr-defined]
+                    raise
+                start = transform_to_ur_pose(
+                    _offset_along_tool_z(ur_pose_to_transform(plans[-1].last_pose), -lift)
+                )
+                start_q = plans[-1].end_q_rad
+            return plans
+
+        try:
+            return chain(None)
+        except TrajectoryRefused as exc:
+            later_wrist = exc.piece > 0 and getattr(exc, "reason", None) == "joint_limit"
+            if not (later_wrist and self.config.unwind_wrist):
+                raise
+            for turn in (-1, 1):
+                try:
+                    return chain(turn)
+                except TrajectoryRefused:
+                    continue
+            raise
 
     def scrape(self) -> ExecutionReport:
         """Scrape the sponge at the configured scraper edge (``config.stations``)."""

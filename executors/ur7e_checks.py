@@ -17,8 +17,17 @@ from typing import Any
 import numpy as np
 
 from pushwiper._validate import as_array
-from pushwiper.errors import InvalidTypeError, TrajectoryRefused
+from pushwiper.errors import InvalidInputError, InvalidTypeError, TrajectoryRefused
 from pushwiper.executors.ur7e_config import UR7eConfig
+from pushwiper.executors.ur7e_unwind import (
+    TWO_PI,
+    Unwinding,
+    candidate_turns,
+    tcp_circle,
+    tcp_radius_m,
+    turn_duration,
+    wrist_speed,
+)
 from pushwiper.frames import transform_to_ur_pose, ur_pose_to_transform
 from pushwiper.trajectory import PoseTrajectory
 
@@ -39,9 +48,9 @@ class MotionPlan:
         end_q_rad: (6,) joints [rad] the IK check found at the last trajectory sample
             (None when the checks did not run): the branch the arm ends the motion in,
             the seed for checking a motion that follows on from it.
-        unwind_q_rad: (6,) joints [rad] of a wrist unwinding before the free move: the
-            arm's joints with wrist_3 a whole turn away, the same TCP pose
-            (``UR7eConfig.unwind_wrist``); None = no unwinding.
+        unwind: the wrist unwinding before the free move
+            (:class:`~pushwiper.executors.ur7e_unwind.Unwinding`: wrist_3 a whole turn
+            away, the same TCP pose; ``UR7eConfig.unwind_wrist``); None = none.
         safety_limits_checked: poses the controller checked with isPoseWithinSafetyLimits.
     """
 
@@ -60,7 +69,7 @@ class MotionPlan:
     ik_checked: bool = False
     safety_limits_checked: int = 0
     end_q_rad: np.ndarray | None = None
-    unwind_q_rad: np.ndarray | None = None
+    unwind: Unwinding | None = None
     notes: list[str] = field(default_factory=list)
 
     def describe(self) -> str:
@@ -70,8 +79,12 @@ class MotionPlan:
             return "(" + ", ".join(f"{x:.4f}" for x in np.asarray(v)) + ")"
 
         lines = [f"  current TCP pose      {f(self.start_pose)}"]
-        if self.unwind_q_rad is not None:
-            lines.append(f"  moveJ unwinding wrist {f(self.unwind_q_rad)} rad (same TCP pose)")
+        if self.unwind is not None:
+            u = self.unwind
+            lines.append(
+                f"  moveJ unwinding wrist {f(u.to_q_rad)} rad (wrist_3 {u.turn_rad:+.4f} rad, "
+                f"{u.speed_radps:.3f} rad/s, ~{u.duration_s:.1f} s; same TCP pose)"
+            )
         lines += [
             f"  moveL to approach     {f(self.approach_pose)}",
             f"  first / last sample   {f(self.first_pose)} / {f(self.last_pose)}",
@@ -160,6 +173,8 @@ class PreMotionChecks:
         traj: PoseTrajectory,
         start_pose: np.ndarray | None = None,
         start_q: np.ndarray | None = None,
+        *,
+        wrist_turn: int | None = None,
     ) -> MotionPlan:
         """Check ``traj`` against every limit and describe the motion; raises before motion.
 
@@ -209,7 +224,19 @@ class PreMotionChecks:
         )
         if not cfg.inside_workspace(start[:3])[0]:
             plan.notes.append("the arm is currently outside the workspace box")
-        self._check_kinematics(T_start, T_app, traj, plan, start_q, allow_unwind=start_pose is None)
+        if wrist_turn not in (None, -1, 0, 1) or isinstance(wrist_turn, bool):
+            raise InvalidInputError(f"wrist_turn must be None, -1, 0 or 1, got {wrist_turn!r}")
+        if wrist_turn and (start_pose is not None or start_q is not None):
+            raise InvalidInputError("wrist_turn needs the measured start (no start_pose/start_q)")
+        self._check_kinematics(
+            T_start,
+            T_app,
+            traj,
+            plan,
+            start_q,
+            allow_unwind=start_pose is None and start_q is None,
+            wrist_turn=wrist_turn,
+        )
         if self.rtde_c is not None and cfg.safety_limit_stride > 0:
             idx = sorted({0, len(traj) - 1, *range(0, len(traj), cfg.safety_limit_stride)})
             for i in [-1, *idx]:
@@ -232,10 +259,15 @@ class PreMotionChecks:
         start_q: np.ndarray | None = None,
         *,
         allow_unwind: bool = False,
+        wrist_turn: int | None = None,
     ) -> None:
         from pushwiper._deps import is_available
 
         if not self.config.check_ik or not is_available("pinocchio"):
+            if wrist_turn:
+                raise InvalidInputError(
+                    "wrist_turn needs the kinematic checks (check_ik and the pin package)"
+                )
             return
         from pushwiper.executors.ur7e_model import UR7eConfig as ModelConfig
         from pushwiper.executors.ur7e_model import UR7eModel
@@ -269,18 +301,47 @@ class PreMotionChecks:
             q_seed = np.asarray(self.rtde_r.getActualQ(), dtype=float)
         else:
             q_seed = as_array(start_q, "start_q", shape=(6,))
-        try:
-            res = model.solve_checked(T_targets, times, q_seed)
-        except TrajectoryRefused as exc:
-            unwound = None
-            if allow_unwind and self.config.unwind_wrist and exc.reason == "joint_limit":
-                unwound = self._unwound_solve(model, T_start, T_targets, times, q_seed)
-            if unwound is None:
-                raise self._located(exc, n_move) from exc
-            plan.unwind_q_rad, res = unwound
+        if wrist_turn:  # the caller asks for this unwinding
+            unwinding, res, why = self._unwound_solve(
+                model, T_start, T_targets, times, q_seed, [wrist_turn], plan
+            )
+            if unwinding is None:
+                err = TrajectoryRefused(
+                    f"trajectory refused (joint_limit): unwinding wrist_3 by {wrist_turn:+d} "
+                    f"turn first does not help: {why}"
+                )
+                err.reason = "joint_limit"  # type: ignore[attr-defined]
+                raise err
+        else:
+            unwinding = None
+            try:
+                res = model.solve_checked(T_targets, times, q_seed)
+            except TrajectoryRefused as exc:
+                why = ""
+                if (
+                    wrist_turn is None
+                    and allow_unwind
+                    and self.config.unwind_wrist
+                    and exc.reason == "joint_limit"
+                ):
+                    turns = candidate_turns(q_seed[5], float(model.q_min[5]), float(model.q_max[5]))
+                    unwinding, res, why = self._unwound_solve(
+                        model, T_start, T_targets, times, q_seed, turns, plan
+                    )
+                if unwinding is None:
+                    err = self._located(exc, n_move)
+                    if why:
+                        err = TrajectoryRefused(
+                            f"{err}; unwinding wrist_3 by a whole turn first does not help: {why}",
+                            index=err.index,
+                        )
+                        err.reason = "joint_limit"  # type: ignore[attr-defined]
+                    raise err from exc
+        if unwinding is not None:
+            plan.unwind = unwinding
             plan.notes.append(
-                f"wrist_3 unwinds from {q_seed[5]:.4f} to {plan.unwind_q_rad[5]:.4f} rad "
-                "before the free move: the motion would take it past its limit"
+                f"wrist_3 unwinds from {unwinding.from_q_rad[5]:.4f} to "
+                f"{unwinding.to_q_rad[5]:.4f} rad before the free move"
             )
         plan.ik_checked = True
         plan.end_q_rad = res.q[-1].copy()
@@ -307,54 +368,61 @@ class PreMotionChecks:
         T_targets: np.ndarray,
         times: np.ndarray,
         q_seed: np.ndarray,
-    ) -> tuple[np.ndarray, Any] | None:
-        """The wrist unwinding that makes the motion pass, or None.
+        turns: list[int],
+        plan: MotionPlan,
+    ) -> tuple[Unwinding | None, Any, str]:
+        """The first of ``turns`` (whole turns of wrist_3 from ``q_seed``) whose motion
+        passes every kinematic check and whose unwinding is clear: ``(Unwinding,
+        IKResult, "")``, else ``(None, None, why)``.
 
-        Tries wrist_3 a whole turn either way of ``q_seed`` (the nearer the middle of
-        its range first, within its limits) and returns ``(q_unwound, IKResult)`` for the
-        first turn whose motion passes every kinematic check and whose unwinding keeps
-        the TCP inside the workspace box (its circle about the flange axis, sampled
-        every 5 degrees) and, when the controller can be asked, inside its safety
-        limits."""
-        from pushwiper.executors.ur7e_model import TWO_PI
-
-        lo, hi = float(model.q_min[5]), float(model.q_max[5])
-        turns = sorted((-1, 1), key=lambda k: abs(q_seed[5] + k * TWO_PI))
+        Clear: it lasts no longer than ``move_timeout_s``; the TCP's circle about the
+        flange axis (every 5 deg) stays inside the workspace box; the controller, when it
+        can be asked, has the unwound joints (``isJointsWithinSafetyLimits``) and every
+        pose of the circle (``isPoseWithinSafetyLimits``) inside its safety limits.  The
+        ``moveJ`` runs at the TCP's turn-rate limit, held to the joint's speed limit and
+        to the TCP's speed limit on its circle."""
+        cfg = self.config
+        why = "no whole turn of wrist_3 keeps it inside its limits"
+        T_ft = model.config.T_flange_tcp
+        radius = tcp_radius_m(T_ft)
+        speed = wrist_speed(
+            cfg.max_tcp_angular_speed_radps, cfg.max_tcp_speed_mps, float(model.v_max[5]), radius
+        )
         for k in turns:
             q = q_seed.copy()
             q[5] += k * TWO_PI
-            if not lo <= q[5] <= hi:
+            if not float(model.q_min[5]) <= q[5] <= float(model.q_max[5]):
+                why = f"wrist_3 at {q[5]:.4f} rad would leave its limits"
                 continue
             try:
                 res = model.solve_checked(T_targets, times, q)
-            except TrajectoryRefused:
+            except TrajectoryRefused as exc:
+                why = f"from wrist_3 = {q[5]:.4f} rad: {exc}"
                 continue
-            if self._unwinding_is_clear(model, T_start, q_seed[5], q[5]):
-                return q, res
-        return None
-
-    def _unwinding_is_clear(
-        self, model: Any, T_start: np.ndarray, q5_from: float, q5_to: float
-    ) -> bool:
-        """Whether the TCP stays inside the box (and the controller's safety limits)
-        while wrist_3 turns from ``q5_from`` to ``q5_to`` [rad] at the pose ``T_start``."""
-        from scipy.spatial.transform import Rotation
-
-        n = max(2, math.ceil(abs(q5_to - q5_from) / math.radians(5.0)) + 1)
-        T_tcp = model.config.T_flange_tcp
-        T_flange = T_start @ np.linalg.inv(T_tcp)
-        spin = np.tile(np.eye(4), (n, 1, 1))
-        spin[:, :3, :3] = Rotation.from_rotvec(
-            np.outer(np.linspace(0.0, q5_to - q5_from, n), [0.0, 0.0, 1.0])
-        ).as_matrix()
-        T_path = T_flange @ spin @ T_tcp
-        if not self.config.inside_workspace(T_path[:, :3, 3]).all():
-            return False
-        if self.rtde_c is None:
-            return True
-        return all(
-            self.rtde_c.isPoseWithinSafetyLimits(transform_to_ur_pose(T).tolist()) for T in T_path
-        )
+            duration = turn_duration(k * TWO_PI, speed, cfg.unwind_accel_radps2)
+            if duration > cfg.move_timeout_s:
+                why = f"it would take {duration:.1f} s, more than move_timeout_s {cfg.move_timeout_s} s"
+                continue
+            circle = tcp_circle(T_start, T_ft, k * TWO_PI)
+            if radius > 1e-9 and not cfg.inside_workspace(circle[:, :3, 3]).all():
+                why = (
+                    f"the TCP, {radius * 1e3:.1f} mm off the flange axis, would leave the "
+                    "workspace box on its circle"
+                )
+                continue
+            if self.rtde_c is not None:
+                if not self.rtde_c.isJointsWithinSafetyLimits(q.tolist()):
+                    why = "the controller reports the unwound joints outside its safety limits"
+                    continue
+                plan.safety_limits_checked += circle.shape[0]
+                if not all(
+                    self.rtde_c.isPoseWithinSafetyLimits(transform_to_ur_pose(T).tolist())
+                    for T in circle
+                ):
+                    why = "the controller reports the TCP's circle outside its safety limits"
+                    continue
+            return Unwinding(q_seed.copy(), q, speed, duration), res, ""
+        return None, None, why
 
 
 __all__ = ["MotionPlan", "PreMotionChecks", "check_trajectory_limits"]

@@ -128,11 +128,15 @@ class UR7eConfig:
         unwind_wrist: when those checks refuse a motion only because wrist_3 would leave
             its +-2 pi range (a wrist wound up by earlier strokes and scrapes), turn
             wrist_3 by a whole turn at the arm's current pose first (``moveJ`` at
-            ``max_tcp_angular_speed_radps``), if that makes the motion pass and the TCP's
-            circle about the flange axis stays inside the workspace box.  A whole turn of
+            ``max_tcp_angular_speed_radps``, slower if the TCP's speed on its circle
+            about the flange axis would exceed ``max_tcp_speed_mps``), if that makes the
+            motion pass, lasts at most ``move_timeout_s``, and the circle stays inside the
+            workspace box and the controller's safety limits.  A whole turn of
             wrist_3 leaves the flange in place and ends at the same TCP pose.  False:
             such a motion is refused.
         unwind_accel_radps2: joint acceleration of that ``moveJ`` [rad/s^2].
+        stop_joint_decel_radps2: deceleration of ``stopJ`` (a stop of that ``moveJ``)
+            [rad/s^2].
         safety_limit_stride: ask the controller ``isPoseWithinSafetyLimits`` for every
             k-th trajectory sample (first and last always); 0 = never.
         tcp_offset_pose: TCP in the flange frame (UR pose) for the kinematic model when
@@ -173,6 +177,7 @@ class UR7eConfig:
     check_ik: bool = True
     unwind_wrist: bool = True
     unwind_accel_radps2: float = 1.0
+    stop_joint_decel_radps2: float = 4.0
     safety_limit_stride: int = 10
     tcp_offset_pose: tuple[float, ...] = (0.0, 0.0, 0.15, 0.0, 0.0, 0.0)
     dry_run: bool = False
@@ -211,6 +216,7 @@ class UR7eConfig:
             "move_timeout_s",
             "loop_timeout_margin_s",
             "unwind_accel_radps2",
+            "stop_joint_decel_radps2",
         ):
             positive(getattr(self, name), name)
         positive(self.settle_s, "settle_s", allow_zero=True)

@@ -141,6 +141,9 @@ class FakeUR7e:
         seed: RNG seed of the noise.
         tcp_offset: (6,) TCP in the flange frame (UR pose) that ``getTCPOffset`` reports;
             a joint move turns the TCP about the flange axis it defines.
+        safety_limits: the controller's safety limits, ``safety_limits(kind, value) ->
+            bool`` with ``kind`` ``"pose"`` (a UR pose, ``isPoseWithinSafetyLimits``) or
+            ``"joints"`` (``isJointsWithinSafetyLimits``); None: everything is inside.
         initial_q: (6,) joints ``getActualQ`` starts at [rad] (default :data:`FAKE_Q`);
             pass the kinematic model's IK at ``initial_pose`` for a cell whose wrist_3
             is the model's.
@@ -167,6 +170,7 @@ class FakeUR7e:
         operator: Callable[[float], np.ndarray] | None = None,
         seed: int = 0,
         tcp_offset: np.ndarray | tuple[float, ...] = (0.0, 0.0, 0.15, 0.0, 0.0, 0.0),
+        safety_limits: Callable[[str, np.ndarray], bool] | None = None,
         initial_q: np.ndarray | tuple[float, ...] = FAKE_Q,
         substep_s: float = 0.01,
     ) -> None:
@@ -174,6 +178,7 @@ class FakeUR7e:
         self.p = pose[:3].copy()
         self.R = _rot(pose[3:])
         self.v = np.zeros(3)
+        self.safety_limits = safety_limits
         self.tcp_offset = as_array(tcp_offset, "tcp_offset", shape=(6,)).copy()
         self._R_ft = _rot(self.tcp_offset[3:])  # flange -> TCP rotation
         self.q = as_array(initial_q, "initial_q", shape=(6,)).copy()
@@ -478,8 +483,12 @@ class FakeRTDEControl:
         return self._rec("getTCPOffset").tcp_offset.tolist()
 
     def isPoseWithinSafetyLimits(self, pose: list[float]) -> bool:
-        self._rec("isPoseWithinSafetyLimits", list(pose))
-        return True
+        c = self._rec("isPoseWithinSafetyLimits", list(pose))
+        return c.safety_limits is None or bool(c.safety_limits("pose", np.asarray(pose, float)))
+
+    def isJointsWithinSafetyLimits(self, q: list[float]) -> bool:
+        c = self._rec("isJointsWithinSafetyLimits", list(q))
+        return c.safety_limits is None or bool(c.safety_limits("joints", np.asarray(q, float)))
 
     # -- watchdog -------------------------------------------------------------------------
     def setWatchdog(self, min_frequency: float = 10.0) -> bool:

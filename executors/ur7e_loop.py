@@ -24,11 +24,12 @@ from typing import Any
 
 import numpy as np
 
-from pushwiper.errors import ExecutionFault
+from pushwiper.errors import ExecutionFault, TrajectoryRefused
 from pushwiper.executor import ExecutionReport
 from pushwiper.executors.ur7e_checks import MotionPlan, _offset_along_tool_z
 from pushwiper.executors.ur7e_config import SAFETY_MODES_OK, UR7eConfig, safety_mode_fault
 from pushwiper.executors.ur7e_math import matrix_to_pose, pose_to_matrix
+from pushwiper.executors.ur7e_unwind import Unwinding
 from pushwiper.frames import transform_to_ur_pose, ur_pose_to_transform
 from pushwiper.rotations import quat_to_matrix, slerp
 from pushwiper.trajectory import PoseTrajectory
@@ -355,32 +356,42 @@ class ServoLoop:
                 )
             self._sleep(cfg.period_s)
 
-    def _unwind(self, q_target: np.ndarray, f0: np.ndarray) -> None:
-        """The plan's wrist unwinding: an asynchronous ``moveJ`` of wrist_3 by a whole
-        turn at the arm's pose, at ``max_tcp_angular_speed_radps``, polled with the free
-        monitor (``f0``: its reference force) and the move timeout.
-
-        Faults (``ExecutionFault``) before sending it if the arm's joints are not the
-        plan's but for that turn (the arm moved since the plan: ``unexpected_state``),
-        and after it if wrist_3 did not arrive within 0.01 rad (``unwind_failed``)."""
-        cfg, c = self.config, self.rtde_c
+    def _check_unwind_start(self, unwinding: Unwinding) -> np.ndarray:
+        """The joints to send the unwinding's ``moveJ`` to: the measured joints with
+        wrist_3 turned by the planned turn.  Refuses (``TrajectoryRefused``, reason
+        ``unexpected_state``; nothing has moved) if the measured joints are not the ones
+        the plan was made from (the arm moved since).  Like the plan's own reads, it
+        lets a ``RuntimeError`` of a lost connection propagate: nothing has moved."""
         q_now = np.asarray(self.rtde_r.getActualQ(), dtype=float)
-        if q_now.shape != (6,) or not np.all(np.isfinite(q_now)):
-            raise ExecutionFault(f"non-finite joints {q_now.tolist()}", "nan_input")
-        turn = q_target - q_now
-        turn[5] -= 2.0 * math.pi * round(turn[5] / (2.0 * math.pi))
-        if np.any(np.abs(turn) > 1e-3):
-            raise ExecutionFault(
-                f"the arm's joints {np.round(q_now, 4).tolist()} rad are not the planned "
-                f"{np.round(q_target, 4).tolist()} rad but for the wrist_3 turn; not unwinding",
-                "unexpected_state",
-            )
-        speed = cfg.max_tcp_angular_speed_radps
-        self._log(f"unwinding wrist_3 from {q_now[5]:.4f} to {q_target[5]:.4f} rad")
-        check = self._free_monitor(f0)
-        if not c.moveJ(
-            np.asarray(q_target, dtype=float).tolist(), speed, cfg.unwind_accel_radps2, True
+        if (
+            q_now.shape != (6,)
+            or not np.all(np.isfinite(q_now))
+            or np.any(np.abs(q_now - unwinding.from_q_rad) > 1e-3)
         ):
+            err = TrajectoryRefused(
+                f"the arm's joints {np.round(q_now, 4).tolist()} rad are not the "
+                f"{np.round(unwinding.from_q_rad, 4).tolist()} rad the wrist unwinding was "
+                "planned from: plan the motion again"
+            )
+            err.reason = "unexpected_state"  # type: ignore[attr-defined]
+            raise err
+        q_cmd = q_now.copy()
+        q_cmd[5] += unwinding.turn_rad
+        return q_cmd
+
+    def _unwind(self, q_cmd: np.ndarray, unwinding: Unwinding, f0: np.ndarray) -> None:
+        """The plan's wrist unwinding: an asynchronous ``moveJ`` to ``q_cmd`` (the arm's
+        joints with wrist_3 a whole turn away) at the plan's speed, polled with the free
+        monitor (``f0``: its reference force) and ``move_timeout_s``; a stop is a
+        ``stopJ`` at ``stop_joint_decel_radps2`` (``stopL`` from the monitor).  Faults
+        (``ExecutionFault``) after it if wrist_3 did not arrive within 0.01 rad
+        (``unwind_failed``)."""
+        cfg, c = self.config, self.rtde_c
+        self._log(
+            f"unwinding wrist_3 from {q_cmd[5] - unwinding.turn_rad:.4f} to {q_cmd[5]:.4f} rad"
+        )
+        check = self._free_monitor(f0)
+        if not c.moveJ(q_cmd.tolist(), unwinding.speed_radps, cfg.unwind_accel_radps2, True):
             raise ExecutionFault(
                 "moveJ (wrist unwinding) was rejected by the controller", "command_rejected"
             )
@@ -391,16 +402,16 @@ class ServoLoop:
             progress = c.getAsyncOperationProgress()
             try:
                 check(self._clock())
+                q = np.asarray(self.rtde_r.getActualQ(), dtype=float)
             except RuntimeError:  # the receive side is lost: stop the move at once
-                c.stopJ(cfg.unwind_accel_radps2)
+                c.stopJ(cfg.stop_joint_decel_radps2)
                 raise
             started = started or progress >= 0
-            q = np.asarray(self.rtde_r.getActualQ(), dtype=float)
-            near = q.shape == (6,) and abs(float(q[5] - q_target[5])) < 0.01
+            near = q.shape == (6,) and abs(float(q[5] - q_cmd[5])) < 0.01
             if progress < 0 and (started or near):
                 break
             if self._clock() - t0 > cfg.move_timeout_s:
-                c.stopJ(cfg.unwind_accel_radps2)
+                c.stopJ(cfg.stop_joint_decel_radps2)
                 raise ExecutionFault(
                     f"moveJ (wrist unwinding) did not finish within {cfg.move_timeout_s} s",
                     "timeout",
@@ -408,7 +419,7 @@ class ServoLoop:
             self._sleep(cfg.period_s)
         if not near:
             raise ExecutionFault(
-                f"wrist_3 ended at {float(q[5]):.4f} rad, not the planned {q_target[5]:.4f} rad",
+                f"wrist_3 ended at {float(q[5]):.4f} rad, not the planned {q_cmd[5]:.4f} rad",
                 "unwind_failed",
             )
 
@@ -449,12 +460,13 @@ class ServoLoop:
         fault: str | None = None
         message = ""
         completed = False
+        q_unwind = None if plan.unwind is None else self._check_unwind_start(plan.unwind)
         self._interrupt_pending = False
         try:
             self._begin_motion()
             f_free = self._read_force_checked()  # free air, before the approach
-            if plan.unwind_q_rad is not None:
-                self._unwind(plan.unwind_q_rad, f_free)
+            if q_unwind is not None:
+                self._unwind(q_unwind, plan.unwind, f_free)
             self._move_to(ur_pose_to_transform(start), monitor="free", f0=f_free)
             self._wait(self.config.settle_s, monitor=True)
             self._check_no_preload(f_free)

@@ -19,11 +19,10 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from pushwiper.errors import TrajectoryRefused
+from pushwiper.executors import ur7e_unwind
 from pushwiper.executors.ur7e import UR7eConfig, UR7eExecutor
 from pushwiper.frames import ur_pose_to_transform
 from pushwiper.trajectory import PoseTrajectory
-
-pytest.importorskip("pinocchio")
 
 START = (0.40, 0.0, 0.05, math.pi, 0.0, 0.0)  # 5 cm above the table, tool down
 
@@ -40,6 +39,7 @@ def wind(yaw0: float, yaw1: float, duration_s: float = 8.0) -> PoseTrajectory:
 
 def make(faults=(), tcp_offset=(0.0, 0.0, 0.15, 0.0, 0.0, 0.0), **cfg):
     """The fake cell starting at START with the joints the model's IK gives there."""
+    pytest.importorskip("pinocchio")
     from pushwiper.executors.ur7e_fake import FAKE_Q
     from pushwiper.executors.ur7e_model import UR7eConfig as ModelConfig
     from pushwiper.executors.ur7e_model import UR7eModel
@@ -54,10 +54,11 @@ def make(faults=(), tcp_offset=(0.0, 0.0, 0.15, 0.0, 0.0, 0.0), **cfg):
 
 
 def wound(**cfg):
-    """An executor whose first push wound wrist_3 by +6 rad (to about 4.09 rad)."""
+    """An executor whose first push wound wrist_3 by +6 rad (to about 4.09 rad with the
+    TCP on the flange axis)."""
     ex, cell = make(**cfg)
     assert ex.execute(wind(0.0, 6.0)).ok
-    assert 3.9 < cell.q[5] < 4.3
+    assert 3.5 < cell.q[5] < 4.5  # 3 rad more cross 2 pi
     return ex, cell
 
 
@@ -75,9 +76,9 @@ def test_a_wound_wrist_unwinds_by_a_turn_at_its_pose_then_pushes(monkeypatch):
     q_before, pose_before = cell.q.copy(), cell.pose()
     n_calls = len(cell.motion_calls())
     plan = ex.plan_motion(wind(6.0, 9.0))
-    assert plan.unwind_q_rad is not None
+    assert plan.unwind is not None
     assert "moveJ unwinding" in plan.describe()
-    np.testing.assert_allclose(plan.unwind_q_rad - q_before, [0, 0, 0, 0, 0, -2 * math.pi])
+    np.testing.assert_allclose(plan.unwind.to_q_rad - q_before, [0, 0, 0, 0, 0, -2 * math.pi])
     at_free_move = []  # where the arm is when the free move is sent
     move_l = ex.rtde_c.moveL
 
@@ -91,10 +92,10 @@ def test_a_wound_wrist_unwinds_by_a_turn_at_its_pose_then_pushes(monkeypatch):
     motion = cell.motion_calls()[n_calls:]
     assert [m for m, _ in motion][:2] == ["moveJ", "moveL"]  # the unwinding, the free move
     q_cmd, speed, _accel, asynchronous = motion[0][1]
-    np.testing.assert_allclose(q_cmd, plan.unwind_q_rad)
+    np.testing.assert_allclose(q_cmd, plan.unwind.to_q_rad)
     assert speed == ex.config.max_tcp_angular_speed_radps and asynchronous
     pose_then, q_then = at_free_move[0]
-    np.testing.assert_allclose(q_then, plan.unwind_q_rad, atol=1e-9)
+    np.testing.assert_allclose(q_then, plan.unwind.to_q_rad, atol=1e-9)
     np.testing.assert_allclose(pose_then[:3], pose_before[:3], atol=1e-9)  # same TCP pose
     R_then, R_before = (ur_pose_to_transform(np.array(p))[:3, :3] for p in (pose_then, pose_before))
     np.testing.assert_allclose(R_then, R_before, atol=1e-9)
@@ -132,7 +133,7 @@ def test_no_unwinding_where_the_tcp_would_leave_the_box():
         ex.plan_motion(wind(6.0, 9.0))
     ex2, _ = make(tcp_offset=(0.03, 0.0, 0.15, 0.0, 0.0, 0.0))
     assert ex2.execute(wind(0.0, 6.0)).ok
-    assert ex2.plan_motion(wind(6.0, 9.0)).unwind_q_rad is not None
+    assert ex2.plan_motion(wind(6.0, 9.0)).unwind is not None
 
 
 def test_no_unwinding_for_a_motion_no_turn_makes_pass():
@@ -154,37 +155,173 @@ def test_a_fault_during_the_unwinding_runs_the_safety_path():
     assert report.times.size == 0
 
 
-def test_the_unwinding_is_not_sent_if_the_arm_moved_since_the_plan():
+def test_the_unwinding_is_refused_if_the_arm_moved_since_the_plan():
+    """Joints 1 mrad or more from the plan's: refused, nothing sent (not even the retract)."""
     ex, cell = wound()
     traj = wind(6.0, 9.0)
     plan = ex.plan_motion(traj)
     cell.q[0] += 0.05  # e.g. someone jogged the base
     n_calls = len(cell.motion_calls())
+    with pytest.raises(TrajectoryRefused, match="planned from") as info:
+        ex._run_contact(traj, plan)
+    assert info.value.reason == "unexpected_state"
+    assert cell.motion_calls()[n_calls:] == []
+    cell.q[0] -= 0.05
+    assert ex._run_contact(traj, plan).ok  # the same plan runs from the planned joints
+
+
+def test_the_movej_turns_wrist_3_alone_from_the_measured_joints():
+    """Within the 1 mrad tolerance the measured joints are sent, wrist_3 turned: the
+    moveJ moves no other joint (the fake refuses a moveJ that would)."""
+    ex, cell = wound()
+    traj = wind(6.0, 9.0)
+    plan = ex.plan_motion(traj)
+    cell.q[0] += 5e-4
+    n_calls = len(cell.motion_calls())
     report = ex._run_contact(traj, plan)
-    assert report.fault == "unexpected_state"
+    assert report.ok, report.message
+    q_cmd = np.array(cell.motion_calls()[n_calls][1][0])
+    np.testing.assert_array_equal(q_cmd[:5], cell.q[:5])
+    assert q_cmd[5] - plan.unwind.from_q_rad[5] == pytest.approx(-2 * math.pi, abs=1e-12)
+
+
+def test_an_unwinding_longer_than_the_move_timeout_is_refused_before_motion():
+    ex, _ = wound(move_timeout_s=5.0)  # the turn takes 2 pi / 1 rad/s + 1 s = 7.3 s
+    with pytest.raises(TrajectoryRefused, match="move_timeout_s"):
+        ex.plan_motion(wind(6.0, 9.0))
+    ex, _ = wound()
+    assert ex.plan_motion(wind(6.0, 9.0)).unwind.duration_s == pytest.approx(
+        2 * math.pi + 1.0, abs=1e-9
+    )
+
+
+def test_the_unwinding_holds_the_tcp_to_its_speed_limit_on_the_circle():
+    """A TCP 15 cm off the flange axis under a 2 rad/s turn-rate limit: the moveJ runs at
+    0.25 m/s / 0.15 m = 1.67 rad/s, and the fake's TCP never moves faster than 0.25 m/s."""
+    ex, cell = wound(
+        tcp_offset=(0.15, 0.0, 0.15, 0.0, 0.0, 0.0),
+        max_tcp_angular_speed_radps=2.0,
+        workspace_min_m=(0.15, -0.45, -0.02),
+    )
+    plan = ex.plan_motion(wind(6.0, 9.0))
+    assert plan.unwind.speed_radps == pytest.approx(0.25 / 0.15)
+    n_calls = len(cell.motion_calls())
+    p = []
+    advance = cell.advance
+
+    def sampled(dt):
+        advance(dt)
+        p.append((cell.t, cell.p.copy(), cell.mode))
+
+    cell.advance = sampled
+    assert ex.execute(wind(6.0, 9.0)).ok
+    assert cell.motion_calls()[n_calls][1][1] == pytest.approx(0.25 / 0.15)
+    t = np.array([x[0] for x in p if x[2] == "joint"])
+    pos = np.array([x[1] for x in p if x[2] == "joint"])
+    speed = np.linalg.norm(np.diff(pos, axis=0), axis=1) / np.diff(t)
+    assert 0.24 < speed.max() <= 0.25 * (1 + 1e-6)
+
+
+@pytest.mark.parametrize("refuse", ["joints", "pose"])
+def test_the_controllers_safety_limits_can_veto_the_unwinding(refuse):
+    """The fake's controller refuses the unwound joints, or the circle's far side."""
+
+    def limits(kind, value):
+        if kind != refuse:
+            return True
+        if kind == "joints":
+            return value[5] >= 0.0  # no wrist_3 below 0 (the unwound wrist is at -2.2 rad)
+        return value[1] > -0.02  # no TCP at y < -2 cm
+
+    ex, _ = wound(tcp_offset=(0.03, 0.0, 0.15, 0.0, 0.0, 0.0))
+    ex.cell.safety_limits = limits
+    with pytest.raises(TrajectoryRefused, match="safety limits"):
+        ex.plan_motion(wind(6.0, 9.0))
+    ex.cell.safety_limits = None
+    plan = ex.plan_motion(wind(6.0, 9.0))
+    assert plan.unwind is not None
+    assert plan.safety_limits_checked >= 2 * math.pi / math.radians(5.0)  # the circle
+
+
+def test_a_receive_loss_during_the_unwinding_stops_the_joint_move():
+    ex, cell = wound()
+    cell.faults.append(InjectedFault("connection_loss", at_s=cell.t + 2.0, interface="receive"))
+    n_calls = len(cell.motion_calls())
+    report = ex.execute(wind(6.0, 9.0))
+    assert report.fault == "connection_lost"
     names = [m for m, _ in cell.motion_calls()[n_calls:]]
-    assert "moveJ" not in names and names[-1] == "stopScript"
+    assert names[:2] == ["moveJ", "stopJ"]
+    assert cell.motion_calls()[n_calls + 1][1][0] == ex.config.stop_joint_decel_radps2
+    assert names[-1] == "stopScript"
+
+
+def test_an_unwinding_that_stops_short_or_runs_long_faults(monkeypatch):
+    ex, cell = wound()
+    move_j = ex.rtde_c.moveJ
+
+    def short(q, speed, accel, asynchronous):  # the controller stops 0.1 rad early
+        q = list(q)
+        q[5] += 0.1
+        return move_j(q, speed, accel, asynchronous)
+
+    monkeypatch.setattr(ex.rtde_c, "moveJ", short)
+    report = ex.execute(wind(6.0, 9.0))
+    assert report.fault == "unwind_failed"
+    assert [m for m, _ in cell.motion_calls()][-3:] == ["servoStop", "moveL", "stopScript"]
+
+    ex, cell = wound(move_timeout_s=8.0)
+    move_j = ex.rtde_c.moveJ
+    monkeypatch.setattr(
+        ex.rtde_c, "moveJ", lambda q, speed, accel, asyn: move_j(q, speed / 2, accel, asyn)
+    )
+    n_calls = len(cell.motion_calls())
+    report = ex.execute(wind(6.0, 9.0))
+    assert report.fault == "timeout"
+    names = [m for m, _ in cell.motion_calls()[n_calls:]]
+    assert names[:2] == ["moveJ", "stopJ"] and names[-1] == "stopScript"
+
+
+def test_a_primitive_whose_later_piece_needs_it_unwinds_before_the_first():
+    """Two pieces winding 6 -> 7 -> 9 rad from a wound wrist (4.09 rad): the second
+    crosses +2 pi; planned again with the first piece unwound by -2 pi, both pass."""
+    from types import SimpleNamespace
+
+    def prim(a: PoseTrajectory, b: PoseTrajectory) -> SimpleNamespace:
+        return SimpleNamespace(kind="wind", trajectory=a.then(b, gap_s=1.0), contact=(a, b))
+
+    ex, cell = wound(unwind_wrist=False)
+    with pytest.raises(TrajectoryRefused, match="wrist_3"):
+        ex.run_primitive(prim(wind(6.0, 7.0, 3.0), wind(7.0, 9.0, 4.0)))
+    ex, cell = wound()
+    n_calls = len(cell.motion_calls())
+    report = ex.run_primitive(prim(wind(6.0, 7.0, 3.0), wind(7.0, 9.0, 4.0)))
+    assert report.ok, report.message
+    names = [m for m, _ in cell.motion_calls()[n_calls:]]
+    assert names[:2] == ["moveJ", "moveL"] and names.count("moveJ") == 1
+    lo, hi = cell.wrist_range_rad
+    assert -2 * math.pi <= lo and hi <= 2 * math.pi
 
 
 def test_the_unwinding_calls_match_ur_rtde_signatures():
-    """moveJ, stopJ and getActualQ as the unwinding calls them exist in ur_rtde with
+    """moveJ, stopJ, getActualQ and isJointsWithinSafetyLimits as the unwinding calls
+    them exist in ur_rtde with
     those positional arities (runs when ur-rtde is installed)."""
     rtde_control = pytest.importorskip("rtde_control")
     rtde_receive = pytest.importorskip("rtde_receive")
     ex, cell = wound()
     ex.execute(wind(6.0, 9.0))
-    ex.rtde_c.stopJ(1.0)
+    ex.rtde_c.stopJ(1.0)  # as the unwinding's stop sends it
     real = {
         "control": rtde_control.RTDEControlInterface,
         "receive": rtde_receive.RTDEReceiveInterface,
     }
     seen = set()
     for iface, method, args in cell.calls:
-        if method in ("moveJ", "stopJ", "getActualQ"):
+        if method in ("moveJ", "stopJ", "getActualQ", "isJointsWithinSafetyLimits"):
             arities = ur_rtde_arities(getattr(real[iface], method), method)
             assert any(lo <= len(args) <= hi for lo, hi in arities), (method, args, arities)
             seen.add(method)
-    assert seen == {"moveJ", "stopJ", "getActualQ"}
+    assert seen == {"moveJ", "stopJ", "getActualQ", "isJointsWithinSafetyLimits"}
 
 
 @settings(max_examples=12)
@@ -220,3 +357,52 @@ def test_strokes_winding_either_way_run_or_are_refused_as_the_limits_say(turns):
         yaw += d
     lo, hi = cell.wrist_range_rad
     assert -two_pi <= lo and hi <= two_pi
+
+
+# -- the plan's arithmetic (no kinematic model) ----------------------------------------
+@given(st.floats(-7.0, 7.0), st.floats(-7.0, -0.5), st.floats(0.5, 7.0))
+def test_candidate_turns_are_the_in_range_turns_nearest_the_middle_first(q5, lo, hi):
+    turns = ur7e_unwind.candidate_turns(q5, lo, hi)
+    brute = [k for k in (-1, 1) if lo <= q5 + k * 2 * math.pi <= hi]
+    assert sorted(turns) == brute
+    mid = 0.5 * (lo + hi)
+    dist = [abs(q5 + k * 2 * math.pi - mid) for k in turns]
+    assert dist == sorted(dist)
+
+
+@given(st.floats(0.05, 10.0), st.floats(0.05, 5.0), st.floats(0.05, 5.0))
+def test_turn_duration_is_the_time_a_trapezoid_covers_the_turn_in(turn, speed, accel):
+    """The rest-to-rest profile of that duration, ramps at ``accel`` to the lower of
+    ``speed`` and the triangle's peak, covers exactly the turn (its area)."""
+    for d in (turn, -turn):
+        T = ur7e_unwind.turn_duration(d, speed, accel)
+        v_peak = min(speed, math.sqrt(turn * accel))
+        area = v_peak * (T - v_peak / accel)  # two ramps + the cruise between them
+        assert area == pytest.approx(turn, rel=1e-9)
+        assert T >= turn / speed
+
+
+@given(
+    st.floats(-0.2, 0.2),
+    st.floats(-0.2, 0.2),
+    st.floats(0.0, 0.3),
+    st.sampled_from([-2 * math.pi, 2 * math.pi, 1.0]),
+)
+def test_the_tcp_circle_keeps_its_radius_and_ends_where_it_starts(x, y, z, turn):
+    from pushwiper.frames import ur_pose_to_transform as to_T
+
+    T_ft = to_T(np.array([x, y, z, 0.1, -0.2, 0.3]))
+    T_start = to_T(np.array([0.45, 0.05, 0.3, math.pi, 0.1, 0.0]))
+    circle = ur7e_unwind.tcp_circle(T_start, T_ft, turn)
+    np.testing.assert_allclose(circle[0], T_start, atol=1e-12)
+    T_flange = T_start @ np.linalg.inv(T_ft)
+    axis, origin = T_flange[:3, 2], T_flange[:3, 3]
+    rel = circle[:, :3, 3] - origin
+    radial = rel - np.outer(rel @ axis, axis)
+    r = ur7e_unwind.tcp_radius_m(T_ft)
+    np.testing.assert_allclose(np.linalg.norm(radial, axis=1), r, atol=1e-12)
+    np.testing.assert_allclose(rel @ axis, z if abs(z) > 0 else 0.0, atol=1e-12)
+    if abs(turn) == 2 * math.pi:
+        np.testing.assert_allclose(circle[-1], T_start, atol=1e-12)
+    step = np.linalg.norm(np.diff(circle[:, :3, 3], axis=0), axis=1)
+    assert np.all(step <= r * ur7e_unwind.CIRCLE_STEP_RAD + 1e-12)
