@@ -228,6 +228,8 @@ class PreMotionChecks:
             raise InvalidInputError(f"wrist_turn must be None, -1, 0 or 1, got {wrist_turn!r}")
         if wrist_turn and (start_pose is not None or start_q is not None):
             raise InvalidInputError("wrist_turn needs the measured start (no start_pose/start_q)")
+        if wrist_turn and not cfg.unwind_wrist:
+            raise InvalidInputError("wrist_turn needs UR7eConfig.unwind_wrist=True")
         self._check_kinematics(
             T_start,
             T_app,

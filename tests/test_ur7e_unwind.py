@@ -18,7 +18,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from pushwiper.errors import TrajectoryRefused
+from pushwiper.errors import InvalidInputError, TrajectoryRefused
 from pushwiper.executors import ur7e_unwind
 from pushwiper.executors.ur7e import UR7eConfig, UR7eExecutor
 from pushwiper.frames import ur_pose_to_transform
@@ -406,3 +406,18 @@ def test_the_tcp_circle_keeps_its_radius_and_ends_where_it_starts(x, y, z, turn)
         np.testing.assert_allclose(circle[-1], T_start, atol=1e-12)
     step = np.linalg.norm(np.diff(circle[:, :3, 3], axis=0), axis=1)
     assert np.all(step <= r * ur7e_unwind.CIRCLE_STEP_RAD + 1e-12)
+
+
+def test_plan_motion_checks_its_wrist_turn_argument():
+    ex, _ = make()
+    for bad in (2, True, 0.5):
+        with pytest.raises(InvalidInputError, match="wrist_turn"):
+            ex.plan_motion(wind(0.0, 1.0), wrist_turn=bad)
+    with pytest.raises(InvalidInputError, match="measured start"):
+        ex.plan_motion(wind(0.0, 1.0), start_q=np.zeros(6), wrist_turn=1)
+    ex_off, _ = make(unwind_wrist=False)
+    with pytest.raises(InvalidInputError, match="unwind_wrist"):
+        ex_off.plan_motion(wind(0.0, 1.0), wrist_turn=1)
+    plan = ex.plan_motion(wind(0.0, 1.0), wrist_turn=1)  # -1.91 rad + 2 pi: allowed
+    assert plan.unwind.turn_rad == pytest.approx(2 * math.pi)
+    assert ex.plan_motion(wind(0.0, 1.0), wrist_turn=0).unwind is None
