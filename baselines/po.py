@@ -28,7 +28,7 @@ from pathlib import Path
 from pushwiper._validate import as_mask
 from pushwiper.baselines.po_synthesis import SweepConfig, synthesise_sweep
 from pushwiper.errors import CheckpointError, InvalidTypeError, NothingToClean
-from pushwiper.executor import Observation
+from pushwiper.executor import Observation, check_observation
 from pushwiper.planar import PlanarPath
 from pushwiper.stroke import Stroke
 
@@ -42,8 +42,7 @@ def po_checkpoint_dir() -> Path:
 
 
 def _check_obs(obs: object) -> Observation:
-    if not isinstance(obs, Observation):
-        raise InvalidTypeError(f"obs must be an Observation, got {type(obs).__name__}")
+    check_observation(obs, "POPlanner")
     mask = as_mask(obs.mask, "obs.mask")
     if not mask.any():
         raise NothingToClean("the observed mask holds no stain pixel")

@@ -2,9 +2,9 @@
 
 The same 16 capture-plane actions (what the policy outputs) become 6D tool trajectories
 on two surfaces; every sample lies on the surface and the tool z axis is -n there.
-Writes ``aspi_curved_surfaces.png`` (3D views with the surface normals drawn).
+Writes ``runs/examples/aspi_curved_surfaces.png`` (3D views with the surface normals drawn).
 
-    python examples/03_aspi_curved_surfaces.py [--out aspi_curved_surfaces.png]
+    python examples/03_aspi_curved_surfaces.py [--out runs/examples/aspi_curved_surfaces.png]
 """
 
 from __future__ import annotations
@@ -76,5 +76,5 @@ def main(out: Path) -> None:
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=Path("aspi_curved_surfaces.png"))
+    parser.add_argument("--out", type=Path, default=Path("runs/examples/aspi_curved_surfaces.png"))
     main(parser.parse_args().out)

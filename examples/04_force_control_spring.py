@@ -3,10 +3,10 @@
 A 10 cm stroke on the table plane, a contact spring of stiffness k_e under it (with
 0.5 N sensor noise) and a robot that reaches each command by the next cycle.  The
 controller approaches, finds contact, settles at F_des = 20 N, tracks the stroke and
-retracts, at 100 Hz and at 500 Hz.  Writes ``force_control_spring.png`` (raw and filtered
-force trace, admittance offset).
+retracts, at 100 Hz and at 500 Hz.  Writes ``runs/examples/force_control_spring.png``
+(raw and filtered force trace, admittance offset).
 
-    python examples/04_force_control_spring.py [--out force_control_spring.png] [--k 1e4]
+    python examples/04_force_control_spring.py [--out runs/examples/force_control_spring.png] [--k 1e4]
 """
 
 from __future__ import annotations
@@ -97,7 +97,7 @@ def main(out: Path, k_e: float) -> None:
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=Path("force_control_spring.png"))
+    parser.add_argument("--out", type=Path, default=Path("runs/examples/force_control_spring.png"))
     parser.add_argument("--k", type=float, default=1e4, help="spring stiffness [N/m]")
     args = parser.parse_args()
     main(args.out, args.k)

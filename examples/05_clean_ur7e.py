@@ -127,7 +127,7 @@ def main() -> int:
 
     with executor:
         state = executor.read_state()
-        print("connected:", config.host, "(dry run)" if args.dry_run else "")
+        print(f"connected: {config.host}" + (" (dry run)" if args.dry_run else ""))
         for k, v in state.items():
             print(f"  {k:16s} {v}")
         if args.planner == "policy":
@@ -161,6 +161,12 @@ def main() -> int:
         )
         print(
             f"strokes {result.n_strokes}, stop: {result.stop_reason}, CS {result.cs_before_post:.1f}"
+            + (
+                " (the fake camera shows the same still picture after every stroke, so the "
+                "stain never shrinks: CS 0 is expected; the strokes below are what it checks)"
+                if args.fake
+                else ""
+            )
         )
         for i, rep in enumerate(result.reports):
             track = [p == "TRACK" for p in rep.extra.get("phase", [])]

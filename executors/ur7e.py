@@ -94,6 +94,8 @@ class UR7eExecutor(PreMotionChecks, ServoLoop):
     name = "ur7e"
     #: the stain lies on the plane facing the camera (ASPI's default surface)
     surface = None
+    #: imported only to drive a real arm (``pushwiper executors --check`` reports them)
+    RUNTIME_REQUIRES = ("rtde_control", "rtde_receive")
 
     @property
     def aspi_config(self):

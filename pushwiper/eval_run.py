@@ -373,7 +373,7 @@ def run_cases(
             on_result(i, results[i])
 
     bar = None
-    if progress and is_available("tqdm"):
+    if progress and cases and is_available("tqdm"):
         from tqdm import tqdm
 
         bar = tqdm(total=len(cases), desc="eval", unit="case", file=sys.stderr)

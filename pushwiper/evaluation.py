@@ -27,6 +27,7 @@ plots); this module runs the whole evaluation and re-exports their public API.
 
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -65,6 +66,8 @@ from pushwiper.eval_run import (
 from pushwiper.eval_stats import summarise
 from pushwiper.paper import PAPER
 
+logger = logging.getLogger(__name__)
+
 
 def evaluate(
     config: EvalConfig,
@@ -102,6 +105,7 @@ def evaluate(
     if "curved" in config.tables:
         from pushwiper.curved_eval import curved_table
 
+        bar = _curved_bar(config) if progress else None
         table = curved_table(
             trials=max(1, config.trials // 2),  # paper: 10 per surface, 5 per material
             seed=config.seed,
@@ -111,7 +115,10 @@ def evaluate(
             q_th_px=config.q_th_px,
             q_th_shape=config.q_th_shape,
             jobs=config.jobs,
+            progress=None if bar is None else (lambda *_: bar.update(1)),
         )
+        if bar is not None:
+            bar.close()
         curved = {**table.to_dict(), "text": table.format()}
     summary = summarise(results)
     md = markdown_tables(summary, config, curved)
@@ -123,8 +130,12 @@ def evaluate(
     }
     n_curved = 0 if curved is None else sum(len(c["cs"]) for c in curved["cells"])
     timing["curved_trials"] = n_curved
+    resumed = timing["resumed_cases"]
+    case_work = f"{len(cases)} cases"
+    if resumed:
+        case_work = f"{len(todo)} new cases ({resumed} of {len(cases)} resumed from the store)"
     work = " and ".join(
-        [f"{len(cases)} cases"] * bool(cases or not n_curved)
+        [case_work] * bool(cases or not n_curved)
         + [f"{n_curved} curved-surface trials"] * bool(n_curved)
     )
     md += f"\nHarness wall time: {timing['wall_s']:.1f} s for {work}, jobs={config.jobs}.\n"
@@ -156,8 +167,43 @@ def evaluate(
         if p:
             files["mask_strip"] = p
         report["files"] = {k: str(v) for k, v in files.items()}
+        _remove_stale_outputs(out, {Path(v).name for v in files.values()})
     report["results_full"] = results
     return report
+
+
+def _curved_bar(config: EvalConfig):
+    """A progress bar over the curved table's trials (None without tqdm)."""
+    from pushwiper._deps import is_available
+
+    if not is_available("tqdm"):
+        return None
+    import sys
+
+    from tqdm import tqdm
+
+    from pushwiper.curved_eval import SURFACE_KINDS
+
+    # the curved table's cells: both surfaces x its default materials (the two pastes)
+    total = len(SURFACE_KINDS) * len(TRAINING_MATERIALS) * max(1, config.trials // 2)
+    return tqdm(total=total, desc="curved", unit="trial", file=sys.stderr)
+
+
+#: Files an evaluation may write to its output folder; any of them this run did not
+#: write is an earlier run's and is removed, so the folder holds one run's results.
+_OUTPUT_FILES = (
+    *(f"{t}.csv" for t in TABLES if t != "curved"),
+    "cs_vs_time.png",
+    "mask_strip.png",
+)
+
+
+def _remove_stale_outputs(out: Path, written: set[str]) -> None:
+    for name in _OUTPUT_FILES:
+        p = out / name
+        if name not in written and p.is_file():
+            p.unlink()
+            logger.info("removed %s, an earlier evaluation's output", p)
 
 
 __all__ = [

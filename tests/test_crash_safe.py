@@ -84,6 +84,11 @@ def test_eval_killed_mid_run_resumes_to_the_same_results(tmp_path, capsys):
     assert main([*EVAL, "--output_dir", str(out), "--resume"]) == 0
     timing = json.loads((out / "results.json").read_text())["timing"]
     assert timing["resumed_cases"] == len(finished)
+    new = n_cases - len(finished)
+    assert (
+        f"for {new} new cases ({len(finished)} of {n_cases} resumed"
+        in (out / "tables.md").read_text()
+    )
     assert _scores(out / "results.json") == _scores(ref / "results.json")
 
 

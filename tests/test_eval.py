@@ -371,6 +371,26 @@ def test_evaluate_writes_all_outputs(tmp_path):
     assert "Table I" in rep["markdown"]
 
 
+def test_evaluate_removes_an_earlier_runs_tables_it_did_not_write(tmp_path):
+    """A folder that held an earlier run's unseen.csv / post.csv keeps none of them after
+    a run of Table I alone; other files are left alone."""
+    pytest.importorskip("pymunk")
+    for name in ("unseen.csv", "post.csv", "notes.txt"):
+        (tmp_path / name).write_text("earlier\n")
+    cfg = EvalConfig.quick(
+        tables=("main",),
+        trials=1,
+        push_wiper="expert",
+        po="po_synth",
+        max_strokes=2,
+        max_baseline_trajectories=2,
+    )
+    evaluate(cfg, tmp_path, progress=False)
+    assert (tmp_path / "main.csv").is_file()
+    assert not (tmp_path / "unseen.csv").exists() and not (tmp_path / "post.csv").exists()
+    assert (tmp_path / "notes.txt").read_text() == "earlier\n"
+
+
 def test_eval_command_quick(tmp_path, capsys):
     pytest.importorskip("pymunk")
     from pushwiper.cli import main

@@ -26,3 +26,18 @@ def test_table_is_lazy_module_factory_strings():
     assert planner_names() == sorted(PLANNERS)
     assert PLANNERS["policy"] == "pushwiper.policy.planner:Planner"
     assert all(":" in v for v in PLANNERS.values())
+
+
+@pytest.mark.parametrize("name", sorted(set(PLANNERS) - {"teacher"}))
+def test_a_bare_mask_is_refused_with_a_pointer_to_the_mask_entry_points(name):
+    """plan() takes an Observation; a bare (H, W) mask gets a clear type error (it used
+    to fail deep inside with AttributeError).  The teacher plans from its own proxy."""
+    import numpy as np
+
+    from pushwiper.errors import InvalidTypeError
+
+    kw = {"material": "ketchup"} if name in ("policy_proxy", "policy_guard") else {}
+    mask = np.zeros((96, 96), bool)
+    mask[40:50, 40:50] = True
+    with pytest.raises(InvalidTypeError, match=r"plan takes an Observation.*plan_stroke\(mask\)"):
+        make_planner(name, **kw).plan(mask)

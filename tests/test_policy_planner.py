@@ -173,3 +173,24 @@ def test_responds_to_the_capture_pose_each_stroke_correct_in_its_frame(planner):
             *_, info = env.step(s)
             assert info["stain_pixels"] < m.sum()  # and it gathers
         assert np.abs(pixels[0] - pixels[1]).max() > 2.0, f"seed {seed}: p_cap ignored"
+
+
+def test_an_out_of_range_capture_pose_is_warned_about_once_per_process(caplog, monkeypatch):
+    """Twenty planners of one checkpoint (the curved table builds one a trial) at a p_cap
+    beyond the demonstrations: one warning, the rest at debug level."""
+    import logging
+
+    from pushwiper.frames import default_capture_pose
+    from pushwiper.policy import planner as planner_mod
+
+    monkeypatch.setattr(planner_mod, "_P_CAP_WARNED", set())
+    p_cap = default_capture_pose().copy()
+    p_cap[0, 3] += 0.15  # 15 cm beyond the default, demonstrated 0.40..0.50 m
+    mask = np.zeros((96, 96), bool)
+    mask[30:60, 20:70] = True
+    with caplog.at_level(logging.DEBUG, logger="pushwiper.policy.planner"):
+        for _ in range(3):
+            planner_mod.Planner().plan_mask(mask, p_cap, seed=0)
+    recs = [r for r in caplog.records if "p_cap lies outside" in r.getMessage()]
+    assert [r.levelno for r in recs] == [logging.WARNING, logging.DEBUG, logging.DEBUG]
+    assert "x = " in recs[0].getMessage()

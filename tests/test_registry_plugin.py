@@ -171,3 +171,21 @@ def test_every_registered_executor_that_can_be_built_here_conforms(name):
         assert check_executor(ex) == ["protocol", "observe", "execute", "refuse", "primitive"]
     finally:
         ex.close()
+
+
+def test_executors_check_names_the_runtime_dependency_an_import_does_not_need(capsys, monkeypatch):
+    """`pushwiper executors --check`: the UR7e executor imports without ur_rtde (its fake
+    runs), but its hardware needs it, which the check must say instead of "ok"."""
+    from pushwiper import _deps
+    from pushwiper.cli import main
+
+    real = _deps.is_available
+    monkeypatch.setattr(_deps, "is_available", lambda m: m not in ("rtde_control",) and real(m))
+    assert main(["executors", "--check"]) == 0
+    lines = dict(line.split("\t", 1) for line in capsys.readouterr().out.splitlines())
+    assert lines["ur7e"].startswith("imports, but its hardware needs rtde_control")
+    assert "pushwiper[ur]" in lines["ur7e"]
+    monkeypatch.setattr(_deps, "is_available", lambda m: True)
+    assert main(["executors", "--check"]) == 0
+    lines = dict(line.split("\t", 1) for line in capsys.readouterr().out.splitlines())
+    assert lines["ur7e"] == "ok"

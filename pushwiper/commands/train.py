@@ -7,6 +7,8 @@ Every field of the two configs is a flag: ``--policy.<field>`` (PolicyConfig, e.
 ``--policy.down_dims 64,128``) and ``--train.<field>`` (TrainConfig, e.g.
 ``--train.warmup_steps 50``); ``--config FILE`` starts from a saved config (a
 checkpoint's config.json: its "policy" and "train" objects) and flags override it.
+A new step count (``--steps``) drops the saved ``warmup_steps``, so that the default
+warm-up (``min(200, steps // 10)``) follows it; give ``--train.warmup_steps`` to keep one.
 The short LeRobot-style flags (``--steps``, ``--batch_size``, ``--lr``, ...) set the
 same fields; defaults live in the dataclasses only.
 """
@@ -14,6 +16,7 @@ same fields; defaults live in the dataclasses only.
 from __future__ import annotations
 
 import argparse
+import logging
 
 from pushwiper.commands import _args
 
@@ -98,7 +101,13 @@ def run(args: argparse.Namespace) -> int:
         and "warmup_steps" in train_base
         and any(k in vars(args) for k in ("steps", "train__steps"))
     ):
-        train_base.pop("warmup_steps")  # a new step count: the default warm-up follows it
+        dropped = train_base.pop("warmup_steps")  # the default warm-up follows the new count
+        logging.getLogger("pushwiper.train").info(
+            "--config %s with a new step count: its warmup_steps %s is replaced by the "
+            "default for the new count (give --train.warmup_steps to keep it)",
+            args.config,
+            dropped,
+        )
     train_base.update(
         {field: getattr(args, dest) for dest, field in SHORT_FLAGS.items() if dest in args}
     )

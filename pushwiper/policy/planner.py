@@ -31,6 +31,7 @@ import numpy as np
 
 from pushwiper._validate import as_array, as_mask, seed_value
 from pushwiper.errors import InvalidInputError, NothingToClean
+from pushwiper.executor import check_observation
 from pushwiper.frames import (
     DEFAULT_WORK_AREA_M,
     CaptureFrame,
@@ -176,6 +177,7 @@ class Planner:
 
         A checkpoint with ``n_obs_steps > 1`` also sees the masks of this planner's
         earlier :meth:`plan` calls since the last :meth:`reset` (one episode)."""
+        check_observation(obs, "Planner")
         history = self._history if self.config.n_obs_steps > 1 else None
         stroke = self.plan_mask(
             obs.mask, obs.T_base_cap, obs.frame, num_samples=self.num_samples, history=history
@@ -409,13 +411,21 @@ class Planner:
             far = _outside_demonstrations(state, self.meta.state_normalizer)
             if far:
                 self._warned_p_cap = True
-                _LOG.warning(
+                key = (str(self.checkpoint_dir), tuple(f.split(" ", 1)[0] for f in far))
+                first = key not in _P_CAP_WARNED
+                _P_CAP_WARNED.add(key)
+                _LOG.log(
+                    logging.WARNING if first else logging.DEBUG,
                     "p_cap lies outside the capture poses this checkpoint was trained on "
-                    "(%s); the policy extrapolates (warned once per planner)",
+                    "(%s); the policy extrapolates (warned once per checkpoint and "
+                    "dimension in this process)",
                     "; ".join(far),
                 )
         return state
 
+
+#: (checkpoint folder, dimensions) whose out-of-range p_cap was warned about.
+_P_CAP_WARNED: set[tuple[str, tuple[str, ...]]] = set()
 
 #: Names of the (7,) p_cap condition's dimensions.
 STATE_NAMES = ("x", "y", "z", "qx", "qy", "qz", "qw")
