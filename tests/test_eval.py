@@ -337,18 +337,22 @@ def test_jobs_1_and_2_give_identical_results():
     assert {m for r in a for m in r["episodes"]} == {"push_wiper", "fc", "po"}
 
 
-def test_evaluate_writes_all_outputs(tmp_path):
-    pytest.importorskip("pymunk")
-    cfg = _tiny(1)
-    cfg = EvalConfig.quick(
+def _one_expert_trial(**kw) -> EvalConfig:
+    """Table I, one trial a cell, the expert as Push-Wiper, two pushes: seconds."""
+    return EvalConfig.quick(
         tables=("main",),
         trials=1,
         push_wiper="expert",
         po="po_synth",
         max_strokes=2,
         max_baseline_trajectories=2,
-        strip_case=("ketchup", "simple", 0),
+        **kw,
     )
+
+
+def test_evaluate_writes_all_outputs(tmp_path):
+    pytest.importorskip("pymunk")
+    cfg = _one_expert_trial(strip_case=("ketchup", "simple", 0))
     rep = evaluate(cfg, tmp_path, progress=False)
     for name in (
         "results.json",
@@ -377,15 +381,7 @@ def test_evaluate_removes_an_earlier_runs_tables_it_did_not_write(tmp_path):
     pytest.importorskip("pymunk")
     for name in ("unseen.csv", "post.csv", "notes.txt"):
         (tmp_path / name).write_text("earlier\n")
-    cfg = EvalConfig.quick(
-        tables=("main",),
-        trials=1,
-        push_wiper="expert",
-        po="po_synth",
-        max_strokes=2,
-        max_baseline_trajectories=2,
-    )
-    evaluate(cfg, tmp_path, progress=False)
+    evaluate(_one_expert_trial(), tmp_path, progress=False)
     assert (tmp_path / "main.csv").is_file()
     assert not (tmp_path / "unseen.csv").exists() and not (tmp_path / "post.csv").exists()
     assert (tmp_path / "notes.txt").read_text() == "earlier\n"
