@@ -293,18 +293,6 @@ def test_summary_statistics_and_markdown_labels_paper_numbers():
 
 
 # -- end to end on the proxy ----------------------------------------------------------------
-def _tiny(jobs: int) -> EvalConfig:
-    return EvalConfig.quick(
-        tables=("main",),
-        trials=1,
-        jobs=jobs,
-        push_wiper="expert",
-        po="po_synth",
-        max_strokes=2,
-        max_baseline_trajectories=2,
-    )
-
-
 def _strip_wall(results):
     out = []
     for r in results:
