@@ -23,9 +23,8 @@ import math
 
 import numpy as np
 
-from pushwiper._validate import as_mask, positive
+from pushwiper._validate import as_mask, positive, require_observation
 from pushwiper.errors import InvalidInputError, NothingToClean
-from pushwiper.executor import check_observation
 from pushwiper.frames import CaptureFrame
 from pushwiper.stroke import SPONGE, SpongeSize, Stroke
 
@@ -188,7 +187,7 @@ class FullCoverPlanner:
         self._cache: dict[tuple, Stroke] = {}
 
     def plan(self, obs) -> Stroke:
-        check_observation(obs, "FullCoverPlanner")
+        require_observation(obs, "FullCoverPlanner")
         mask = as_mask(obs.mask, "obs.mask")
         frame = obs.frame
         if mask.shape != tuple(frame.image_shape):

@@ -25,10 +25,10 @@ from dataclasses import replace
 from importlib.resources import files
 from pathlib import Path
 
-from pushwiper._validate import as_mask
+from pushwiper._validate import as_mask, require_observation
 from pushwiper.baselines.po_synthesis import SweepConfig, synthesise_sweep
 from pushwiper.errors import CheckpointError, InvalidTypeError, NothingToClean
-from pushwiper.executor import Observation, check_observation
+from pushwiper.executor import Observation
 from pushwiper.planar import PlanarPath
 from pushwiper.stroke import Stroke
 
@@ -42,7 +42,7 @@ def po_checkpoint_dir() -> Path:
 
 
 def _check_obs(obs: object) -> Observation:
-    check_observation(obs, "POPlanner")
+    require_observation(obs, "POPlanner")
     mask = as_mask(obs.mask, "obs.mask")
     if not mask.any():
         raise NothingToClean("the observed mask holds no stain pixel")

@@ -191,3 +191,22 @@ def hw_shape(value: object, name: str = "shape", *, allow_none: bool = False):
             f"{MAX_SHAPE_PX} px in all"
         )
     return (int(h), int(w))
+
+
+def require_observation(obs: object, planner: str) -> None:
+    """Raise :class:`~pushwiper.errors.InvalidTypeError` unless ``obs`` has a
+    :class:`~pushwiper.executor.Observation`'s ``mask``, ``T_base_cap`` and ``frame``;
+    ``planner`` names the caller.  A bare mask gets a pointer to the mask-level entry
+    points."""
+    if all(hasattr(obs, a) for a in ("mask", "T_base_cap", "frame")):
+        return
+    hint = ""
+    if isinstance(obs, np.ndarray):
+        hint = (
+            "; for a bare mask use plan_mask(mask, ...) where the planner has it, or "
+            "pushwiper.plan_stroke(mask)"
+        )
+    raise InvalidTypeError(
+        f"{planner}.plan(obs): obs must be an Observation (mask, T_base_cap, frame), got "
+        f"{type(obs).__name__}{hint}"
+    )

@@ -13,7 +13,6 @@ from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
 
-from pushwiper.errors import InvalidTypeError
 from pushwiper.frames import CaptureFrame
 from pushwiper.trajectory import PoseTrajectory
 
@@ -39,24 +38,6 @@ class Observation:
     frame: CaptureFrame
     time_s: float = 0.0
     image_bgr: np.ndarray | None = None
-
-
-def check_observation(obs: object, planner: str) -> None:
-    """Raise :class:`~pushwiper.errors.InvalidTypeError` unless ``obs`` has an
-    Observation's ``mask``, ``T_base_cap`` and ``frame``; ``planner`` names the caller.
-    A bare mask gets a pointer to the mask-level entry points."""
-    if all(hasattr(obs, a) for a in ("mask", "T_base_cap", "frame")):
-        return
-    hint = ""
-    if isinstance(obs, np.ndarray):
-        hint = (
-            "; for a bare mask use plan_mask(mask, ...) where the planner has it, or "
-            "pushwiper.plan_stroke(mask)"
-        )
-    raise InvalidTypeError(
-        f"{planner}.plan takes an Observation (mask, T_base_cap, frame), got "
-        f"{type(obs).__name__}{hint}"
-    )
 
 
 @dataclass

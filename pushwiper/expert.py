@@ -31,9 +31,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pushwiper._validate import as_mask, in_range, positive, seed_value
+from pushwiper._validate import as_mask, in_range, positive, require_observation, seed_value
 from pushwiper.errors import InvalidInputError, InvalidTypeError, NoPushFound, NothingToClean
-from pushwiper.executor import check_observation
 from pushwiper.frames import CaptureFrame
 from pushwiper.maskops import _predict, _resize, _start_overlap
 from pushwiper.objective import _cost
@@ -135,7 +134,7 @@ class ExpertPlanner:
     # -- public -------------------------------------------------------------------------
     def plan(self, obs) -> Stroke:
         """Plan from an :class:`~pushwiper.executor.Observation` (mask + frame)."""
-        check_observation(obs, "ExpertPlanner")
+        require_observation(obs, "ExpertPlanner")
         return self.plan_mask(obs.mask, obs.frame)
 
     def plan_mask(self, mask: np.ndarray, frame: CaptureFrame | None = None) -> Stroke:

@@ -30,8 +30,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pushwiper._validate import in_range
-from pushwiper.executor import check_observation
+from pushwiper._validate import in_range, require_observation
 from pushwiper.frames import map_actions
 from pushwiper.maskops import close_gaps
 from pushwiper.proxy_scored import ProxyScoredPolicy
@@ -82,7 +81,7 @@ class GuardedPolicy(ProxyScoredPolicy):
     def plan(self, obs) -> Stroke:
         """The first policy sample that does not end the gathering early; for solid
         pieces the first that gathers them (see the module)."""
-        check_observation(obs, "GuardedPolicy")
+        require_observation(obs, "GuardedPolicy")
         mask = self._stain_mask(obs)
         base = self._rebuild(obs)
         view = base.frame

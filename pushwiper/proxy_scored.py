@@ -37,9 +37,8 @@ import logging
 
 import numpy as np
 
-from pushwiper._validate import as_mask, seed_value
+from pushwiper._validate import as_mask, require_observation, seed_value
 from pushwiper.errors import InvalidInputError, InvalidTypeError, NothingToClean, UnknownNameError
-from pushwiper.executor import check_observation
 from pushwiper.frames import map_actions
 from pushwiper.objective import _cost
 from pushwiper.sim.config import TIMING_FIELDS
@@ -160,7 +159,7 @@ class ProxyScoredPolicy:
     # -- the planner protocol ----------------------------------------------------------
     def plan(self, obs) -> Stroke:
         """The policy sample whose simulated line scores lowest (see the module)."""
-        check_observation(obs, "ProxyScoredPolicy")
+        require_observation(obs, "ProxyScoredPolicy")
         mask = self._stain_mask(obs)
         base = self._rebuild(obs)
         view = base.frame  # the proxy's view: the same pixels as obs.frame

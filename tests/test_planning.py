@@ -39,5 +39,7 @@ def test_a_bare_mask_is_refused_with_a_pointer_to_the_mask_entry_points(name):
     kw = {"material": "ketchup"} if name in ("policy_proxy", "policy_guard") else {}
     mask = np.zeros((96, 96), bool)
     mask[40:50, 40:50] = True
-    with pytest.raises(InvalidTypeError, match=r"plan takes an Observation.*plan_stroke\(mask\)"):
+    with pytest.raises(
+        InvalidTypeError, match=r"plan\(obs\): obs must be an Observation.*plan_stroke\(mask\)"
+    ):
         make_planner(name, **kw).plan(mask)

@@ -29,9 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pushwiper._validate import as_array, as_mask, seed_value
+from pushwiper._validate import as_array, as_mask, require_observation, seed_value
 from pushwiper.errors import InvalidInputError, NothingToClean
-from pushwiper.executor import check_observation
 from pushwiper.frames import (
     DEFAULT_WORK_AREA_M,
     CaptureFrame,
@@ -177,7 +176,7 @@ class Planner:
 
         A checkpoint with ``n_obs_steps > 1`` also sees the masks of this planner's
         earlier :meth:`plan` calls since the last :meth:`reset` (one episode)."""
-        check_observation(obs, "Planner")
+        require_observation(obs, "Planner")
         history = self._history if self.config.n_obs_steps > 1 else None
         stroke = self.plan_mask(
             obs.mask, obs.T_base_cap, obs.frame, num_samples=self.num_samples, history=history
