@@ -83,7 +83,8 @@ class InjectedFault:
         kind: ``"force_spike"`` (``magnitude_n`` added along base +z for ``duration_s``),
             ``"connection_loss"`` (calls on ``interface`` raise ``RuntimeError``; the next
             ``calls`` calls, or all of them if None), ``"nan_pose"`` (``getActualTCPPose``
-            returns NaN from then on), ``"stale"`` (timestamp, pose and force freeze),
+            and ``getActualQ`` return NaN from then on), ``"stale"`` (timestamp, pose,
+            joints and force freeze),
             ``"protective_stop"`` / ``"emergency_stop"`` (the controller halts the arm and
             stops the script; ``getSafetyMode`` reports 3 / 7, motion commands and
             ``reuploadScript`` return False), ``"reject_motion"`` (``moveL`` and
@@ -357,6 +358,7 @@ class FakeUR7e:
                 "ts": self._timestamp_now(),
                 "pose": self._pose_now(),
                 "force": self._force_now(),
+                "q": self._q_now(),
             }
         return self._frozen
 
@@ -367,6 +369,11 @@ class FakeUR7e:
         if self._active("nan_pose") is not None:
             return [math.nan] * 6
         return [*self.p.tolist(), *_rotvec(self.R).tolist()]
+
+    def _q_now(self) -> list[float]:
+        if self._active("nan_pose") is not None:  # the same corrupted receive packet
+            return [math.nan] * 6
+        return self.q.tolist()
 
     def _force_now(self) -> list[float]:
         f = self.contact_force_base()
@@ -668,7 +675,9 @@ class FakeRTDEReceive:
         return list(frozen["force"]) if frozen else c._force_now()
 
     def getActualQ(self) -> list[float]:
-        return list(self._rec("getActualQ").q)
+        c = self._rec("getActualQ")
+        frozen = c._stale()
+        return list(frozen["q"]) if frozen else c._q_now()
 
     def getRobotMode(self) -> int:
         self._rec("getRobotMode")

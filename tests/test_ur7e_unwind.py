@@ -421,3 +421,20 @@ def test_plan_motion_checks_its_wrist_turn_argument():
     plan = ex.plan_motion(wind(0.0, 1.0), wrist_turn=1)  # -1.91 rad + 2 pi: allowed
     assert plan.unwind.turn_rad == pytest.approx(2 * math.pi)
     assert ex.plan_motion(wind(0.0, 1.0), wrist_turn=0).unwind is None
+
+
+@pytest.mark.parametrize("kind", ["nan_pose", "stale"])
+def test_corrupt_or_frozen_receive_data_during_the_unwinding_stops_it(kind):
+    """NaN or frozen receive data (pose and joints alike) during the moveJ: the free
+    monitor stops it and the safety path runs."""
+    ex, cell = wound()
+    cell.faults.append(InjectedFault(kind, at_s=cell.t + 2.0))
+    q5_before = float(cell.q[5])
+    n_calls = len(cell.motion_calls())
+    report = ex.execute(wind(6.0, 9.0))
+    assert report.fault == {"nan_pose": "nan_input", "stale": "stale_measurement"}[kind]
+    names = [m for m, _ in cell.motion_calls()[n_calls:]]
+    assert names[0] == "moveJ" and names[1] in ("stopL", "stopJ")
+    assert names[-1] == "stopScript"
+    turned = q5_before - float(cell.q[5])  # the unwinding turns wrist_3 by -2 pi
+    assert 0.3 < turned < 2 * math.pi - 1.0  # stopped a fraction of the way
