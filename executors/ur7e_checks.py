@@ -19,8 +19,8 @@ import numpy as np
 from pushwiper._validate import as_array
 from pushwiper.errors import InvalidInputError, InvalidTypeError, TrajectoryRefused
 from pushwiper.executors.ur7e_config import UR7eConfig
+from pushwiper.executors.ur7e_model import TWO_PI
 from pushwiper.executors.ur7e_unwind import (
-    TWO_PI,
     Unwinding,
     candidate_turns,
     tcp_circle,
@@ -303,42 +303,43 @@ class PreMotionChecks:
             q_seed = np.asarray(self.rtde_r.getActualQ(), dtype=float)
         else:
             q_seed = as_array(start_q, "start_q", shape=(6,))
-        if wrist_turn:  # the caller asks for this unwinding
-            unwinding, res, why = self._unwound_solve(
-                model, T_start, T_targets, times, q_seed, [wrist_turn], plan
-            )
-            if unwinding is None:
-                err = TrajectoryRefused(
-                    f"trajectory refused (joint_limit): unwinding wrist_3 by {wrist_turn:+d} "
-                    f"turn first does not help: {why}"
-                )
-                err.reason = "joint_limit"  # type: ignore[attr-defined]
-                raise err
-        else:
-            unwinding = None
+        # the motion as it stands, unless the caller asks for an unwinding (wrist_turn)
+        res = refused = None
+        if not wrist_turn:
             try:
                 res = model.solve_checked(T_targets, times, q_seed)
             except TrajectoryRefused as exc:
-                why = ""
-                if (
-                    wrist_turn is None
-                    and allow_unwind
-                    and self.config.unwind_wrist
-                    and exc.reason == "joint_limit"
-                ):
-                    turns = candidate_turns(q_seed[5], float(model.q_min[5]), float(model.q_max[5]))
-                    unwinding, res, why = self._unwound_solve(
-                        model, T_start, T_targets, times, q_seed, turns, plan
+                refused = exc
+        unwinding, why = None, ""
+        if res is None:
+            turns = [wrist_turn] if wrist_turn else []
+            if (
+                refused is not None
+                and wrist_turn is None
+                and allow_unwind
+                and self.config.unwind_wrist
+                and refused.reason == "joint_limit"
+            ):
+                turns = candidate_turns(q_seed[5], float(model.q_min[5]), float(model.q_max[5]))
+            if turns:
+                unwinding, res, why = self._unwound_solve(
+                    model, T_start, T_targets, times, q_seed, turns, plan
+                )
+            if unwinding is None:
+                if refused is None:  # the asked-for unwinding
+                    raise TrajectoryRefused(
+                        f"trajectory refused (joint_limit): unwinding wrist_3 by {wrist_turn:+d} "
+                        f"turn first does not help: {why}",
+                        reason="joint_limit",
                     )
-                if unwinding is None:
-                    err = self._located(exc, n_move)
-                    if why:
-                        err = TrajectoryRefused(
-                            f"{err}; unwinding wrist_3 by a whole turn first does not help: {why}",
-                            index=err.index,
-                        )
-                        err.reason = "joint_limit"  # type: ignore[attr-defined]
-                    raise err from exc
+                err = self._located(refused, n_move)
+                if why:
+                    err = TrajectoryRefused(
+                        f"{err}; unwinding wrist_3 by a whole turn first does not help: {why}",
+                        err.index,
+                        "joint_limit",
+                    )
+                raise err from refused
         if unwinding is not None:
             plan.unwind = unwinding
             plan.notes.append(
@@ -357,11 +358,11 @@ class PreMotionChecks:
             if k is not None and k < n_move
             else f"trajectory sample {None if k is None else k - n_move}"
         )
-        err = TrajectoryRefused(
-            f"{exc} (in {where})", index=None if k is None else max(k - n_move, 0)
+        return TrajectoryRefused(
+            f"{exc} (in {where})",
+            None if k is None else max(k - n_move, 0),
+            exc.reason,
         )
-        err.reason = getattr(exc, "reason", "kinematics")  # type: ignore[attr-defined]
-        return err
 
     def _unwound_solve(
         self,

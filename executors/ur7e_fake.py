@@ -328,6 +328,18 @@ class FakeUR7e:
         pen = self.table_z_m - self.p[2]
         self.max_penetration_m = max(self.max_penetration_m, pen)
 
+    def _start_move(self, mode: str, move: dict, duration: float, asynchronous: bool) -> bool:
+        """Start a ``moveL`` (``mode`` "move") or ``moveJ`` ("joint") of ``duration`` [s]
+        from now; a blocking one runs to its end.  Returns what ur_rtde returns."""
+        self.servo_target = None
+        self._move = {**move, "t0": self.t, "duration": duration}
+        self.mode = mode
+        if asynchronous:
+            self.async_progress = 0
+            return True
+        self.advance(duration + self.substep_s)
+        return self.script_running
+
     # -- measurements ---------------------------------------------------------------------
     def contact_force_base(self) -> np.ndarray:
         """(3,) force of the table on the tool [N], base frame (no bias, no noise)."""
@@ -533,15 +545,8 @@ class FakeRTDEControl:
         dist = float(np.linalg.norm(p1 - c.p))
         ang = float(np.linalg.norm(_rotvec(c.R.T @ R1)))
         duration = max(dist / speed, ang / 1.0, 1e-3)
-        c.servo_target = None
-        c._move = {"p0": c.p.copy(), "p1": p1, "R0": c.R.copy(), "t0": c.t}
-        c._move.update(rv01=_rotvec(c.R.T @ R1), duration=duration)
-        c.mode = "move"
-        if asynchronous:
-            c.async_progress = 0
-            return True
-        c.advance(duration + c.substep_s)
-        return c.script_running
+        move = {"p0": c.p.copy(), "p1": p1, "R0": c.R.copy(), "rv01": _rotvec(c.R.T @ R1)}
+        return c._start_move("move", move, duration, asynchronous)
 
     def moveJ(
         self,
@@ -551,7 +556,7 @@ class FakeRTDEControl:
         asynchronous: bool = False,
     ) -> bool:
         """A joint move.  The fake models the wrist_3 turn only (every other joint of
-        ``q`` must equal the reported one): the tool turns about its own z axis by the
+        ``q`` must equal the reported one): the TCP turns about the flange axis by the
         wrist_3 difference at ``speed`` [rad/s] (``acceleration`` is recorded only)."""
         c = self._rec("moveJ", list(q), speed, acceleration, asynchronous)
         if not c.script_running or c._active("reject_motion") is not None:
@@ -562,15 +567,8 @@ class FakeRTDEControl:
         if np.any(np.abs(target[:5] - c.q[:5]) > 1e-9):
             raise RuntimeError("fake RTDE: moveJ models a wrist_3 turn only")
         dq = float(target[5] - c.q[5])
-        c.servo_target = None
-        c._move = {"p0": c.p.copy(), "R0": c.R.copy(), "t0": c.t, "dq": dq}
-        c._move["duration"] = max(abs(dq) / speed, 1e-3)
-        c.mode = "joint"
-        if asynchronous:
-            c.async_progress = 0
-            return True
-        c.advance(c._move["duration"] + c.substep_s)
-        return c.script_running
+        move = {"p0": c.p.copy(), "R0": c.R.copy(), "dq": dq}
+        return c._start_move("joint", move, max(abs(dq) / speed, 1e-3), asynchronous)
 
     def servoL(
         self,

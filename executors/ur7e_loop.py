@@ -368,13 +368,12 @@ class ServoLoop:
             or not np.all(np.isfinite(q_now))
             or np.any(np.abs(q_now - unwinding.from_q_rad) > 1e-3)
         ):
-            err = TrajectoryRefused(
+            raise TrajectoryRefused(
                 f"the arm's joints {np.round(q_now, 4).tolist()} rad are not the "
                 f"{np.round(unwinding.from_q_rad, 4).tolist()} rad the wrist unwinding was "
-                "planned from: plan the motion again"
+                "planned from: plan the motion again",
+                reason="unexpected_state",
             )
-            err.reason = "unexpected_state"  # type: ignore[attr-defined]
-            raise err
         q_cmd = q_now.copy()
         q_cmd[5] += unwinding.turn_rad
         return q_cmd

@@ -18,7 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-TWO_PI = 2.0 * math.pi
+from pushwiper.executors.ur7e_model import TWO_PI
+
 #: Angular step [rad] at which the TCP's circle is checked against the box and the
 #: controller's safety limits.
 CIRCLE_STEP_RAD = math.radians(5.0)

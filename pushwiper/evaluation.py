@@ -103,11 +103,16 @@ def evaluate(
     wall = time.perf_counter() - t0
     curved = None
     if "curved" in config.tables:
-        from pushwiper.curved_eval import curved_table
+        from pushwiper.curved_eval import SURFACE_KINDS, curved_table
 
-        bar = _curved_bar(config) if progress else None
+        trials = max(1, config.trials // 2)  # paper: 10 per surface, 5 per material
+        bar = (
+            _curved_bar(len(SURFACE_KINDS) * len(TRAINING_MATERIALS) * trials) if progress else None
+        )
         table = curved_table(
-            trials=max(1, config.trials // 2),  # paper: 10 per surface, 5 per material
+            surfaces=SURFACE_KINDS,
+            materials=TRAINING_MATERIALS,
+            trials=trials,
             seed=config.seed,
             planner=config.push_wiper,
             planner_kwargs=policy_kwargs(config),
@@ -172,8 +177,8 @@ def evaluate(
     return report
 
 
-def _curved_bar(config: EvalConfig):
-    """A progress bar over the curved table's trials (None without tqdm)."""
+def _curved_bar(total: int):
+    """A progress bar over the curved table's ``total`` trials (None without tqdm)."""
     from pushwiper._deps import is_available
 
     if not is_available("tqdm"):
@@ -182,10 +187,6 @@ def _curved_bar(config: EvalConfig):
 
     from tqdm import tqdm
 
-    from pushwiper.curved_eval import SURFACE_KINDS
-
-    # the curved table's cells: both surfaces x its default materials (the two pastes)
-    total = len(SURFACE_KINDS) * len(TRAINING_MATERIALS) * max(1, config.trials // 2)
     return tqdm(total=total, desc="curved", unit="trial", file=sys.stderr)
 
 
