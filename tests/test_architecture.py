@@ -185,6 +185,7 @@ def _reachable(module: str) -> set[str]:
         "pushwiper.policy.dataset",
         "pushwiper.policy.train",
         "pushwiper.policy.augment",
+        "pushwiper.policy.capture_augment",
         "pushwiper.stop_rule",
         "pushwiper.objective",
         "pushwiper.maskops",

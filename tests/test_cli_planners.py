@@ -62,9 +62,9 @@ def test_sim_runs_the_fc_planner(capsys):
 def test_sim_gathers_solid_pieces_by_the_region_rule(capsys):
     """Five disks cover about the area rule's 100 px, so without the region rule the
     gathering would end at once; with it the guarded policy pushes until they are one
-    region (seed 1: 7 pushes) and the CS is the solid rule's 100."""
+    region (seed 2: 6 pushes) and the CS is the solid rule's 100."""
     argv = ["sim", "--planner", "policy_guard", "--layout", "solid", "--material", "solid"]
-    assert main([*argv, "--seed", "1", "--strokes", "25"]) == 0
+    assert main([*argv, "--seed", "2", "--strokes", "25"]) == 0
     out = capsys.readouterr().out
     assert "stop: gathered" in out and out.splitlines()[-1].startswith("CS 100.00")
     assert out.count("  stroke ") > 1

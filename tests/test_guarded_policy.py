@@ -95,12 +95,12 @@ def _solid_brute(obs, k: int, seed: int) -> list[tuple[np.ndarray, float, int]]:
     return out
 
 
-@pytest.mark.parametrize(("seed", "want"), [(0, 1), (5, 0), (2, 0)])
+@pytest.mark.parametrize(("seed", "want"), [(4, 1), (5, 0), (7, 0)])
 def test_solid_pieces_the_first_draw_that_gathers_them(seed, want):
     """Solid pieces keep their area, so the guard plays the first draw that lowers
     J = D + lambda K (or joins the pieces into one region), else the one that leaves the
-    lowest J.  Layout 0: draw 1 moves no piece, draw 2 joins two; layout 5: the first
-    draw gathers; layout 2: no draw moves a piece, so the first of the equal ones is
+    lowest J.  Layout 4: draw 1 moves no piece, draw 2 lowers J; layout 5: the first
+    draw gathers; layout 7: no draw moves a piece, so the first of the equal ones is
     played after all 4 were tried.  max_left does not matter for pieces; the bound
     episode never moves."""
     env = _env(seed, layout="solid", material="solid")

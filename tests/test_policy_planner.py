@@ -175,6 +175,36 @@ def test_responds_to_the_capture_pose_each_stroke_correct_in_its_frame(planner):
         assert np.abs(pixels[0] - pixels[1]).max() > 2.0, f"seed {seed}: p_cap ignored"
 
 
+#: Capture (x [m], y [m], yaw [rad]) at the default 0.45 m height, besides the default
+#: (0.45, 0, 0): inside the demonstrated range, the Pinocchio cell's x, beyond both.
+MOVED_CAPTURES = ((0.40, 0.0, 0.0), (0.55, 0.0, 0.0), (0.45, 0.10, 0.0), (0.45, 0.0, 0.3),
+                  (0.45, -0.08, 1.5), (0.62, 0.05, -2.5))  # fmt: skip
+
+
+def test_the_capture_position_and_yaw_do_not_move_the_stroke(planner):
+    """Looking straight down at a plane, the camera sees the same mask wherever it is
+    moved parallel to the table and however it is turned about its axis, so the right
+    stroke in its frame is the same (the proxy's physics does not see x, y or yaw; the
+    training draws them, pushwiper.policy.capture_augment).  The same mask and noise
+    plan nearly the same stroke from each pose: the sponge paths' mean distance to the
+    default pose's has a median under 4 mm and a mean under 8 mm over 8 masks x 6 poses
+    (measured 1.0 and 2.6 mm; the 15 Dec checkpoint, trained on the demonstrated poses
+    alone, 15.7 and 25.5 mm).  A sample that takes another mode costs the mean ~2 mm."""
+    from pushwiper.frames import capture_pose
+
+    dist = []
+    for seed in range(8):
+        m = layout(seed)
+        ref = planner.plan_mask(m, capture_pose(), FRAME, seed=seed).actions[:, :2]
+        for x, y, yaw in MOVED_CAPTURES:
+            a = planner.plan_mask(m, capture_pose(x, y, 0.45, yaw), FRAME, seed=seed).actions
+            dist.append(np.linalg.norm(a[:, :2] - ref, axis=1).mean())
+    mm = 1000 * np.asarray(dist)
+    assert np.median(mm) < 4.0 and mm.mean() < 8.0, (
+        f"median {np.median(mm):.1f}, mean {mm.mean():.1f} mm"
+    )
+
+
 def test_an_out_of_range_capture_pose_is_warned_about_once_per_process(caplog, monkeypatch):
     """Twenty planners of one checkpoint (the curved table builds one a trial) at a p_cap
     beyond the demonstrations: one warning, the rest at debug level."""
@@ -185,7 +215,7 @@ def test_an_out_of_range_capture_pose_is_warned_about_once_per_process(caplog, m
 
     monkeypatch.setattr(planner_mod, "_P_CAP_WARNED", set())
     p_cap = default_capture_pose().copy()
-    p_cap[0, 3] += 0.15  # 15 cm beyond the default, demonstrated 0.40..0.50 m
+    p_cap[0, 3] += 0.40  # 40 cm beyond the default; training draws x in 0.30..0.70 m
     mask = np.zeros((96, 96), bool)
     mask[30:60, 20:70] = True
     with caplog.at_level(logging.DEBUG, logger="pushwiper.policy.planner"):

@@ -81,10 +81,10 @@ def test_two_epoch_smoke_run_end_to_end(tmp_path):
     # nothing of the training machine: no absolute path anywhere in the config
     text = (ckpt / "config.json").read_text()
     assert str(tmp_path) not in text and meta["training"]["dataset"] == "demos"
-    assert (
-        meta["normalizer"]["observation.state"]["min"]
-        == meta["normalizer"]["observation.state"]["max"]
-    )
+    # one capture height: constant; x, y and the yaw span the ranges training draws from
+    lo, hi = (meta["normalizer"]["observation.state"][k] for k in ("min", "max"))
+    assert lo[2] == hi[2] and lo[5:] == hi[5:] == [0.0, 0.0]
+    assert (lo[0], hi[0], lo[1], hi[1]) == pytest.approx((0.30, 0.70, -0.20, 0.20))
     planner = Planner(tmp_path / "run", seed=0)  # a training folder resolves to its checkpoint
     m = np.zeros((120, 160), bool)
     m[40:60, 50:90] = True

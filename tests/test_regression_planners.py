@@ -30,24 +30,27 @@ SEEDS = (0, 1)
 MAX_STROKES = 12
 MAX_BASELINE_TRAJECTORIES = 8
 
-# Measured 2026-12-15 12:50 UTC (proxy materials.json with the sponge-paste contact laws
-# of pushwiper.sim.contact, layouts one sponge width inside the border, stop rule counted
-# on the 96 x 96 map; pushwiper_dp retrained on the look-ahead teacher's 150-task
-# demonstrations, po_dp trained 2000 steps on their PO sweeps), mean CS over the 4 cases
-# per material:
+# Measured 2026-12-25 (proxy materials.json with the sponge-paste contact laws of
+# pushwiper.sim.contact, layouts one sponge width inside the border, stop rule counted on
+# the 96 x 96 map; pushwiper_dp and po_dp of 25 Dec: the look-ahead teacher's 150-task
+# demonstrations, 2000 steps each, the capture x, y and yaw drawn in training), mean CS
+# over the 4 cases per material (``python tests/test_regression_planners.py``):
 #
 #                   policy   expert      FC      PO
-#   ketchup           62.8     64.1   -11.3    64.3
-#   peanut_butter     87.4     93.9   -33.6    21.3
-
+#   ketchup           68.4     64.1     4.9    61.0
+#   peanut_butter     88.2     93.9   -33.6    59.6
 #
 # The guarded policy (policy_guard) runs in a table of its own, so that its completion
-# times do not change the baselines' budgets above.  Measured 2026-12-23 (same proxy and
-# checkpoints; ``python tests/test_regression_planners.py policy_guard``):
+# times do not change the baselines' budgets above (same day and checkpoints;
+# ``python tests/test_regression_planners.py policy_guard``):
 #
 #                   policy_guard      FC      PO
-#   ketchup                 67.6     4.9    62.9
-#   peanut_butter           88.2   -29.7    41.6
+#   ketchup                 67.9     4.9    61.0
+#   peanut_butter           87.4   -29.7    70.1
+#
+# With the 15 Dec checkpoints (the same recipe without the capture draws) the table read
+# policy 62.8 / 87.4, expert 64.1 / 93.9, FC -11.3 / -33.6, PO 64.3 / 21.3 and
+# policy_guard 67.6 / 88.2 (FC 4.9 / -29.7, PO 62.9 / 41.6): PO moved most, on 4 cases.
 
 #: The groups of Push-Wiper planners measured together (they share the baselines' budget).
 GROUPS: tuple[tuple[str, ...], ...] = (("policy", "expert"), ("policy_guard",))
@@ -60,12 +63,12 @@ pytestmark = pytest.mark.slow
 
 #: Mean CS floor [%] per (Push-Wiper planner, material): measured value minus ~12-15.
 FLOORS: dict[tuple[str, str], float] = {
-    ("policy", "ketchup"): 50.0,  # measured 62.8
-    ("policy", "peanut_butter"): 75.0,  # measured 87.4
+    ("policy", "ketchup"): 50.0,  # measured 68.4 (15 Dec checkpoint: 62.8)
+    ("policy", "peanut_butter"): 75.0,  # measured 88.2 (87.4)
     ("expert", "ketchup"): 50.0,  # measured 64.1
     ("expert", "peanut_butter"): 80.0,  # measured 93.9
-    ("policy_guard", "ketchup"): 55.0,  # measured 67.6
-    ("policy_guard", "peanut_butter"): 75.0,  # measured 88.2
+    ("policy_guard", "ketchup"): 55.0,  # measured 67.9 (67.6)
+    ("policy_guard", "peanut_butter"): 75.0,  # measured 87.4 (88.2)
 }
 #: Points by which Push-Wiper's mean CS must lead a baseline's, per material.
 MARGIN = 5.0
@@ -73,19 +76,18 @@ MARGIN = 5.0
 #: library build moves these means by about a point (docs/evaluation.md), so a strict
 #: xfail or a 5-point test would flip between machines.  They assert a lead >= 0.
 CLOSE_TO_MARGIN: dict[tuple[str, str, str], str] = {
-    ("policy_guard", "ketchup", "po"): "policy_guard 67.6 vs PO 62.9 on ketchup (lead 4.7)",
+    ("policy_guard", "ketchup", "po"): "policy_guard 67.9 vs PO 61.0 on ketchup (lead 6.9)",
+    ("expert", "ketchup", "po"): "expert 64.1 vs PO 61.0 on ketchup (lead 3.1)",
 }
 #: (planner, material, baseline) where the proxy does NOT show that lead when measured:
 #: kept as strict xfails with the measured numbers, so a change that makes Push-Wiper
-#: lead there is noticed (XPASS fails: move the case out of this table then).  On these
-#: 4 ketchup cases PO's global sweeps are level with both Push-Wiper planners (the
-#: matched budget is short: 11-114 s); Table I's 20 ketchup trials show a lead of 7.3.
-NOT_AHEAD: dict[tuple[str, str, str], str] = {
-    ("policy", "ketchup", "po"): "proxy: policy 62.8 vs PO 64.3 on ketchup (lead -1.5)",
-    ("expert", "ketchup", "po"): "proxy: expert 64.1 vs PO 64.3 on ketchup (lead -0.2)",
-}
-# Where the lead holds (a regression guard): both planners vs FC on both pastes (+74 and
-# more) and vs PO on peanut butter (+66).
+#: lead there is noticed (XPASS fails: move the case out of this table then).  None
+#: since 25 Dec: with the 15 Dec checkpoints PO was level with the policy (62.8 vs 64.3)
+#: and the expert (64.1 vs 64.3) on these 4 ketchup cases; with the 25 Dec ones the
+#: policy leads by 7.4 and the expert by 3.1 (CLOSE_TO_MARGIN above).
+NOT_AHEAD: dict[tuple[str, str, str], str] = {}
+# Where the lead holds (a regression guard): every planner vs FC on both pastes (+59 and
+# more), vs PO on peanut butter (+17 and more) and the policy vs PO on ketchup (+7.4).
 
 
 def _run(material: str, layout: str, seed: int, planners=("policy", "expert"), po="po") -> dict:

@@ -185,6 +185,10 @@ class TrainConfig:
         ema_power: exponent of the EMA warm-up.
         augment_factor: each demonstration appears this many times (itself plus
             ``augment_factor - 1`` random rigid transforms); the paper's 6x.
+        capture_augment: draw every sample's capture x, y and yaw afresh in each batch
+            (:mod:`pushwiper.policy.capture_augment`; the height stays): for
+            demonstrations looking straight down at a plane, where neither changes the
+            view.  Runs stored before it existed resume with it off.
         val_fraction: fraction of episodes held out for the validation loss.
         val_every: steps between validation losses (and checkpoints).
         seed: seeds numpy and torch (data split, augmentation, noise, init).
@@ -200,6 +204,7 @@ class TrainConfig:
     ema_max_decay: float = 0.999
     ema_power: float = 0.75
     augment_factor: int = 6
+    capture_augment: bool = True
     val_fraction: float = 0.05
     val_every: int = 500
     seed: int = 0
@@ -209,6 +214,8 @@ class TrainConfig:
     def __post_init__(self) -> None:
         for name in ("steps", "batch_size", "augment_factor", "val_every"):
             _pos_int(getattr(self, name), name)
+        if not isinstance(self.capture_augment, bool):
+            raise InvalidInputError(f"capture_augment must be a bool, got {self.capture_augment!r}")
         if self.warmup_steps is None:
             object.__setattr__(self, "warmup_steps", min(200, self.steps // 10))
         if isinstance(self.warmup_steps, bool) or not isinstance(self.warmup_steps, int):

@@ -445,7 +445,7 @@ def _outside_demonstrations(state: np.ndarray, normalizer) -> list[str]:
     slack = np.where(const, STATE_CONSTANT_TOL, STATE_RANGE_SLACK * span)
     out = (state < lo - slack) | (state > hi + slack)
     return [
-        f"{STATE_NAMES[i]} = {state[i]:.4g} (demonstrated {lo[i]:.4g}..{hi[i]:.4g})"
+        f"{STATE_NAMES[i]} = {state[i]:.4g} (trained on {lo[i]:.4g}..{hi[i]:.4g})"
         for i in np.nonzero(out)[0].tolist()
     ]
 

@@ -206,7 +206,8 @@ def train(
         except (OSError, EOFError, RuntimeError, ValueError, pickle.UnpicklingError) as exc:
             raise CheckpointError(f"cannot resume: {src} is unreadable or corrupt: {exc}") from exc
         policy = PolicyConfig.from_dict(saved["policy"])
-        old = TrainConfig.from_dict(saved["train"])
+        # a run stored before capture_augment existed trained without it
+        old = TrainConfig.from_dict({"capture_augment": False, **saved["train"]})
         new_steps = config.steps if config is not None else old.steps
         config = TrainConfig.from_dict({**old.to_dict(), "steps": new_steps})
     policy = policy or PolicyConfig()
@@ -223,7 +224,19 @@ def train(
         arrays.subset(tr), ds.frame, policy, config.augment_factor, rng
     )
     act_norm = MinMaxNormalizer.fit(a_tr)
-    state_norm = MinMaxNormalizer.fit(s_tr)
+    H = None  # the samples' capture heights, when x, y and yaw are drawn per batch
+    if config.capture_augment:
+        from pushwiper.policy.capture_augment import (
+            draw_states,
+            range_states,
+            straight_down_heights,
+        )
+
+        heights = straight_down_heights(s_tr, "the demonstrations' p_cap")
+        state_norm = MinMaxNormalizer.fit(np.vstack([s_tr, range_states(heights)]))
+        H = torch.as_tensor(heights, dtype=torch.float32, device=device)
+    else:
+        state_norm = MinMaxNormalizer.fit(s_tr)
 
     def tensors(m, s, a):
         return (
@@ -233,6 +246,21 @@ def train(
         )
 
     M, S, A = tensors(m_tr, s_tr, a_tr)
+    s_lo = torch.as_tensor(np.array(state_norm.min), dtype=torch.float32, device=device)
+    s_const = torch.as_tensor(np.array(state_norm.constant), device=device)
+    s_scale = torch.as_tensor(
+        np.where(state_norm.constant, 1.0, state_norm.max - state_norm.min),
+        dtype=torch.float32,
+        device=device,
+    )
+
+    def batch_states(idx):
+        """The batch's normalised p_cap: as demonstrated, or with x, y, yaw drawn."""
+        if H is None:
+            return S[idx]
+        s = draw_states(H[idx], gen)
+        return torch.where(s_const, 0.0, 2.0 * (s - s_lo) / s_scale - 1.0)
+
     if va.any():
         m_va, s_va, a_va = prepare_arrays(arrays.subset(va), ds.frame, policy, 1, rng)
         VM, VS, VA = tensors(m_va, s_va, a_va)
@@ -338,8 +366,9 @@ def train(
         return ckpt
 
     report(
-        f"training on {n} samples ({len(arrays)} pushes x{config.augment_factor} augmentation), "
-        f"device {device}, steps {step}->{config.steps}",
+        f"training on {n} samples ({len(arrays)} pushes x{config.augment_factor} augmentation"
+        + (", capture x, y and yaw drawn per sample" if config.capture_augment else "")
+        + f"), device {device}, steps {step}->{config.steps}",
         samples=int(n),
         pushes=len(arrays),
         device=device,
@@ -358,7 +387,7 @@ def train(
     model.train()
     while step < config.steps:
         idx = torch.randint(0, n, (min(config.batch_size, n),), device=device, generator=gen)
-        loss = loss_on(model, M[idx], S[idx], A[idx], gen)
+        loss = loss_on(model, M[idx], batch_states(idx), A[idx], gen)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
