@@ -27,6 +27,7 @@ POSES: tuple[tuple[str, float, float, float], ...] = (
     ("y 0.10 m", 0.45, 0.10, 0.0),
     ("yaw 0.3 rad", 0.45, 0.0, 0.3),
     ("yaw 1.5 rad", 0.45, 0.0, 1.5),
+    ("yaw 3.13 rad (qy near its jump at pi)", 0.45, 0.0, 3.13),
 )
 
 

@@ -140,12 +140,38 @@ def test_training_with_it_cannot_see_the_demonstrated_x_y_or_yaw(tmp_path):
     off = dataclasses.replace(cfg, capture_augment=False)
     assert weights(a, "off_a", off) != weights(b, "off_b", off)
 
+    # a camera tilted within STRAIGHT_DOWN_TOL (0.03 deg) is taken as looking straight
+    # down: qz, qw stay constant dimensions and the weights are again the same
+    tiny = _demo_set(
+        tmp_path / "tiny",
+        lambda i: capture_pose(0.45, 0.0, heights[i % 4]) @ _rot_y(5e-4 * (i == 5)),
+    )
+    assert weights(tiny, "aug_tiny", cfg) == weights(a, "aug_a2", cfg)
+    # one further tilted push (1.1 deg) is refused before any step, named by its episode,
+    # wherever the split puts it
     tilted = _demo_set(
         tmp_path / "t", lambda i: capture_pose(0.45, 0.0, 0.45) @ _rot_y(0.02 * (i == 5))
     )
-    with pytest.raises(InvalidInputError, match="straight down"):
-        train(tilted, tmp_path / "t_run", config=cfg, **quiet)
+    for val in (0.0, 0.5):
+        with pytest.raises(InvalidInputError, match=r"1 of 8 .*push 1 of episode synthetic/1"):
+            train(
+                tilted,
+                tmp_path / f"t_run{val}",
+                config=dataclasses.replace(cfg, val_fraction=val),
+                **quiet,
+            )
     assert weights(tilted, "t_off", off)  # trains without it
+
+
+def test_drawn_states_are_normalised_as_the_planner_normalises():
+    torch = pytest.importorskip("torch")
+    from pushwiper.policy.capture_augment import draw_states, torch_normalize
+
+    norm = MinMaxNormalizer.fit(range_states(np.array([0.41, 0.49])))
+    drawn = draw_states(torch.full((500,), 0.45), torch.Generator().manual_seed(1))
+    np.testing.assert_allclose(
+        torch_normalize(norm, "cpu")(drawn).numpy(), norm.normalize(drawn.numpy()), atol=1e-5
+    )
 
 
 def test_a_run_stored_before_the_option_resumes_without_it(tmp_path):
@@ -179,6 +205,25 @@ def test_a_run_stored_before_the_option_resumes_without_it(tmp_path):
     meta = json.loads((res.checkpoint_dir / "config.json").read_text())
     assert meta["train"]["capture_augment"] is False
     assert meta["normalizer"]["observation.state"]["max"][0] == pytest.approx(0.45)
+    # a fresh run from that checkpoint's config with the key removed (as one written
+    # before it existed) trains without the draws too
+    from pushwiper.cli import main
+
+    old_cfg = {**meta, "train": {k: v for k, v in meta["train"].items() if k != "capture_augment"}}
+    cfg_file = tmp_path / "old_config.json"
+    cfg_file.write_text(json.dumps(old_cfg))
+    argv = ["train", "--dataset.root", str(ds), "--output_dir", str(tmp_path / "again")]
+    assert main([*argv, "--config", str(cfg_file), "--steps", "2", "--no_progress"]) == 0
+    again = json.loads((tmp_path / "again/last/pretrained_model/config.json").read_text())
+    assert again["train"]["capture_augment"] is False
+    # a state whose train config is not a dict is a corrupt checkpoint, not a TypeError
+    from pushwiper.errors import CheckpointError
+
+    saved = torch.load(state, weights_only=True)
+    saved["train"] = [1, 2]
+    torch.save(saved, state)
+    with pytest.raises(CheckpointError, match="no train config"):
+        train(ds, tmp_path / "run", resume=True, **quiet)
 
 
 def test_the_invariance_script_measures_a_known_shift(load_script):
@@ -195,12 +240,15 @@ def test_the_invariance_script_measures_a_known_shift(load_script):
             self.gain = gain
 
         def plan_mask(self, mask, p_cap, seed=None):
+            yaw = math.atan2(p_cap[1, 0], p_cap[0, 0])  # capture x = base (cos, sin)
             a = base.copy()
             a[:, 0] += self.gain * (p_cap[0, 3] - 0.45) + 0.01 * mask.sum()
+            a[:, 1] += self.gain * (p_cap[1, 3] + yaw)
             return SimpleNamespace(actions=a)
 
     masks = [np.ones((4, 4), bool), np.eye(4, dtype=bool)]
     assert all(np.all(d == 0) for d in ci.path_shifts(Shifting(0.0), masks).values())
     shifts = ci.path_shifts(Shifting(0.1), masks)
-    for name, x, _, _ in ci.POSES:
-        assert shifts[name] == pytest.approx([0.1 * abs(x - 0.45)] * 2, abs=1e-12)
+    for name, x, y, yaw in ci.POSES:
+        want = 0.1 * math.hypot(x - 0.45, y + yaw)
+        assert shifts[name] == pytest.approx([want] * 2, abs=1e-9), name

@@ -178,7 +178,8 @@ def test_responds_to_the_capture_pose_each_stroke_correct_in_its_frame(planner):
 #: Capture (x [m], y [m], yaw [rad]) at the default 0.45 m height, besides the default
 #: (0.45, 0, 0): inside the demonstrated range, the Pinocchio cell's x, beyond both.
 MOVED_CAPTURES = ((0.40, 0.0, 0.0), (0.55, 0.0, 0.0), (0.45, 0.10, 0.0), (0.45, 0.0, 0.3),
-                  (0.45, -0.08, 1.5), (0.62, 0.05, -2.5))  # fmt: skip
+                  (0.45, -0.08, 1.5), (0.62, 0.05, -2.5), (0.50, 0.0, 3.13),
+                  (0.50, 0.0, -3.13))  # fmt: skip
 
 
 def test_the_capture_position_and_yaw_do_not_move_the_stroke(planner):
@@ -187,9 +188,11 @@ def test_the_capture_position_and_yaw_do_not_move_the_stroke(planner):
     stroke in its frame is the same (the proxy's physics does not see x, y or yaw; the
     training draws them, pushwiper.policy.capture_augment).  The same mask and noise
     plan nearly the same stroke from each pose: the sponge paths' mean distance to the
-    default pose's has a median under 4 mm and a mean under 8 mm over 8 masks x 6 poses
-    (measured 1.0 and 2.6 mm; the 15 Dec checkpoint, trained on the demonstrated poses
-    alone, 15.7 and 25.5 mm).  A sample that takes another mode costs the mean ~2 mm."""
+    default pose's has a median under 5 mm and a mean under 12 mm over 8 masks x 8 poses
+    (measured 1.6 and 4.9 mm; the 15 Dec checkpoint, trained on the demonstrated poses
+    alone, 17.0 and 32.4 mm).  A sample that takes another mode costs the mean ~2 mm;
+    the yaws near +-pi, where the condition's qy jumps from +1 to -1, move most (4.6
+    and 18.8 mm)."""
     from pushwiper.frames import capture_pose
 
     dist = []
@@ -200,7 +203,7 @@ def test_the_capture_position_and_yaw_do_not_move_the_stroke(planner):
             a = planner.plan_mask(m, capture_pose(x, y, 0.45, yaw), FRAME, seed=seed).actions
             dist.append(np.linalg.norm(a[:, :2] - ref, axis=1).mean())
     mm = 1000 * np.asarray(dist)
-    assert np.median(mm) < 4.0 and mm.mean() < 8.0, (
+    assert np.median(mm) < 5.0 and mm.mean() < 12.0, (
         f"median {np.median(mm):.1f}, mean {mm.mean():.1f} mm"
     )
 

@@ -9,6 +9,8 @@ Every field of the two configs is a flag: ``--policy.<field>`` (PolicyConfig, e.
 checkpoint's config.json: its "policy" and "train" objects) and flags override it.
 A new step count (``--steps``) drops the saved ``warmup_steps``, so that the default
 warm-up (``min(200, steps // 10)``) follows it; give ``--train.warmup_steps`` to keep one.
+A saved train config without ``capture_augment`` (written before it existed) trains
+without the capture-pose draws, as its run did.
 The short LeRobot-style flags (``--steps``, ``--batch_size``, ``--lr``, ...) set the
 same fields; defaults live in the dataclasses only.
 """
@@ -107,6 +109,14 @@ def run(args: argparse.Namespace) -> int:
             "default for the new count (give --train.warmup_steps to keep it)",
             args.config,
             dropped,
+        )
+    if args.config and train_base and "capture_augment" not in train_base:
+        # a config saved before the option existed: its run trained without the draws
+        train_base["capture_augment"] = False
+        logging.getLogger("pushwiper.train").info(
+            "--config %s predates capture_augment: training without the capture-pose "
+            "draws, as its run did (give --train.capture_augment true to draw them)",
+            args.config,
         )
     train_base.update(
         {field: getattr(args, dest) for dest, field in SHORT_FLAGS.items() if dest in args}

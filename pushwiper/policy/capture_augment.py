@@ -22,6 +22,7 @@ Demonstrations from a tilted camera cannot be augmented this way and are refused
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -41,22 +42,28 @@ CAPTURE_AUGMENT_RANGES: dict[str, tuple[float, float]] = {
 STRAIGHT_DOWN_TOL = 1e-3
 
 
-def straight_down_heights(states: object, name: str = "states") -> np.ndarray:
+def straight_down_heights(
+    states: object, name: str = "states", row_name: Callable[[int], str] | None = None
+) -> np.ndarray:
     """(N,) heights [m] of ``states`` (N, 7) p_cap vectors, each checked to look straight
-    down (|qz|, |qw| <= :data:`STRAIGHT_DOWN_TOL`) from above the plane (z > 0)."""
+    down (|qz|, |qw| <= :data:`STRAIGHT_DOWN_TOL`) from above the plane (z > 0).
+    ``row_name(i)`` names row i in the error (default: "row i")."""
     s = as_array(states, name, shape=(None, 7))
+    label = row_name or (lambda i: f"row {i}")
     tilted = np.flatnonzero(np.abs(s[:, 5:7]).max(axis=1) > STRAIGHT_DOWN_TOL)
     if tilted.size:
+        i = int(tilted[0])
         raise InvalidInputError(
             f"{name}: {tilted.size} of {len(s)} capture poses do not look straight down "
-            f"(first: row {tilted[0]}, qz, qw = {s[tilted[0], 5]:.4g}, {s[tilted[0], 6]:.4g}); "
+            f"(first: {label(i)}, qz, qw = {s[i, 5]:.4g}, {s[i, 6]:.4g}); "
             "capture-pose augmentation assumes a camera looking down at a plane: train "
             "with capture_augment off (--train.capture_augment false)"
         )
     low = np.flatnonzero(s[:, 2] <= 0.0)
     if low.size:
+        i = int(low[0])
         raise InvalidInputError(
-            f"{name}: capture height must be > 0 m, got {s[low[0], 2]:.4g} in row {low[0]}"
+            f"{name}: capture height must be > 0 m, got {s[i, 2]:.4g} in {label(i)}"
         )
     return s[:, 2].copy()
 
@@ -74,8 +81,11 @@ def capture_states(x_m: object, y_m: object, height_m: object, yaw_rad: object) 
 
 def range_states(heights: object) -> np.ndarray:
     """p_cap vectors spanning the augmentation's ranges at the ``heights`` given (their
-    min and max): the rows a normaliser is fitted on so that every drawn p_cap lies
-    inside its range.  The yaw is sampled every 0.5 deg, with 0 (where qx peaks)."""
+    min and max): the rows the normaliser is fitted on, alone, so that every drawn p_cap
+    lies inside its range and qz = qw = 0 stay constant dimensions (a demonstration
+    tilted by up to :data:`STRAIGHT_DOWN_TOL` then maps to the same condition).  The yaw
+    is sampled every 0.5 deg with both ends, and 0 where qx peaks (the extremes of
+    cos(yaw / 2) and sin(yaw / 2) on any range within [-pi, pi])."""
     h = as_array(heights, "heights", shape=(None,))
     if h.size == 0:
         raise InvalidInputError("heights must not be empty")
@@ -85,6 +95,25 @@ def range_states(heights: object) -> np.ndarray:
         yaw = np.append(yaw, 0.0)
     X, Y, H, A = np.meshgrid([x0, x1], [y0, y1], [h.min(), h.max()], yaw, indexing="ij")
     return capture_states(X, Y, H, A)
+
+
+def torch_normalize(normalizer, device):
+    """Torch version of ``normalizer.normalize`` (a :class:`MinMaxNormalizer`), on
+    ``device``, for states drawn in the training loop: float32, constant dimensions 0."""
+    import torch
+
+    lo = torch.as_tensor(np.array(normalizer.min), dtype=torch.float32, device=device)
+    const = torch.as_tensor(np.array(normalizer.constant), device=device)
+    scale = torch.as_tensor(
+        np.where(normalizer.constant, 1.0, normalizer.max - normalizer.min),
+        dtype=torch.float32,
+        device=device,
+    )
+
+    def normalize(s):
+        return torch.where(const, 0.0, 2.0 * (s - lo) / scale - 1.0)
+
+    return normalize
 
 
 def draw_states(heights, generator):

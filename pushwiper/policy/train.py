@@ -206,6 +206,8 @@ def train(
         except (OSError, EOFError, RuntimeError, ValueError, pickle.UnpicklingError) as exc:
             raise CheckpointError(f"cannot resume: {src} is unreadable or corrupt: {exc}") from exc
         policy = PolicyConfig.from_dict(saved["policy"])
+        if not isinstance(saved["train"], dict):
+            raise CheckpointError(f"cannot resume: {src} holds no train config (a dict)")
         # a run stored before capture_augment existed trained without it
         old = TrainConfig.from_dict({"capture_augment": False, **saved["train"]})
         new_steps = config.steps if config is not None else old.steps
@@ -219,6 +221,18 @@ def train(
     # -- data (deterministic for the seed) ----------------------------------------------
     rng = np.random.default_rng(config.seed)
     arrays = ds.arrays()
+    if config.capture_augment:  # every push, before the split, named by its episode
+        from pushwiper.policy.capture_augment import straight_down_heights
+
+        keys = {int(e["episode_index"]): e.get("key", "?") for e in ds.episodes}
+        straight_down_heights(
+            arrays.states,
+            "the dataset's p_cap (observation.state)",
+            lambda i: (
+                f"push {int(arrays.frame_index[i])} of episode "
+                f"{keys.get(int(arrays.episode_index[i]), int(arrays.episode_index[i]))}"
+            ),
+        )
     tr, va = split_episodes(arrays.episode_index, config.val_fraction, rng)
     m_tr, s_tr, a_tr = prepare_arrays(
         arrays.subset(tr), ds.frame, policy, config.augment_factor, rng
@@ -229,12 +243,13 @@ def train(
         from pushwiper.policy.capture_augment import (
             draw_states,
             range_states,
-            straight_down_heights,
+            torch_normalize,
         )
 
-        heights = straight_down_heights(s_tr, "the demonstrations' p_cap")
-        state_norm = MinMaxNormalizer.fit(np.vstack([s_tr, range_states(heights)]))
+        heights = s_tr[:, 2].copy()  # checked above: straight down, above the plane
+        state_norm = MinMaxNormalizer.fit(range_states(heights))  # the drawn states alone
         H = torch.as_tensor(heights, dtype=torch.float32, device=device)
+        normalize_drawn = torch_normalize(state_norm, device)
     else:
         state_norm = MinMaxNormalizer.fit(s_tr)
 
@@ -246,20 +261,10 @@ def train(
         )
 
     M, S, A = tensors(m_tr, s_tr, a_tr)
-    s_lo = torch.as_tensor(np.array(state_norm.min), dtype=torch.float32, device=device)
-    s_const = torch.as_tensor(np.array(state_norm.constant), device=device)
-    s_scale = torch.as_tensor(
-        np.where(state_norm.constant, 1.0, state_norm.max - state_norm.min),
-        dtype=torch.float32,
-        device=device,
-    )
 
     def batch_states(idx):
         """The batch's normalised p_cap: as demonstrated, or with x, y, yaw drawn."""
-        if H is None:
-            return S[idx]
-        s = draw_states(H[idx], gen)
-        return torch.where(s_const, 0.0, 2.0 * (s - s_lo) / s_scale - 1.0)
+        return S[idx] if H is None else normalize_drawn(draw_states(H[idx], gen))
 
     if va.any():
         m_va, s_va, a_va = prepare_arrays(arrays.subset(va), ds.frame, policy, 1, rng)
