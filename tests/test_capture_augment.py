@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from policy_helpers import SMALL
 
 from pushwiper.errors import InvalidInputError
 from pushwiper.frames import capture_pose, capture_state
@@ -19,7 +20,15 @@ from pushwiper.policy.capture_augment import (
     range_states,
     straight_down_heights,
 )
+from pushwiper.policy.config import TrainConfig
 from pushwiper.policy.normalizer import MinMaxNormalizer
+
+
+def _train_config(steps: int, augment_factor: int) -> TrainConfig:
+    return TrainConfig(
+        steps=steps, batch_size=8, warmup_steps=1, val_every=steps, device="cpu",
+        val_fraction=0.0, num_threads=1, augment_factor=augment_factor,
+    )  # fmt: skip
 
 
 @settings(max_examples=200, deadline=None)
@@ -110,7 +119,6 @@ def test_training_with_it_cannot_see_the_demonstrated_x_y_or_yaw(tmp_path):
     very same weights with the augmentation, and to different ones without it (so the
     check can fail); a dataset from a tilted camera is refused before any step."""
     pytest.importorskip("torch")
-    from pushwiper.policy.config import PolicyConfig, TrainConfig
     from pushwiper.policy.train import train
 
     heights = [0.41, 0.45, 0.49, 0.43]
@@ -119,18 +127,8 @@ def test_training_with_it_cannot_see_the_demonstrated_x_y_or_yaw(tmp_path):
         tmp_path / "b",
         lambda i: capture_pose(0.40 + 0.02 * i, 0.05 - 0.01 * i, heights[i % 4], 0.3 - 0.1 * i),
     )
-    small = PolicyConfig(
-        down_dims=(16, 32),
-        encoder_channels=(8, 8),
-        diffusion_step_embed_dim=16,
-        num_keypoints=8,
-        obs_feature_dim=16,
-    )
-    cfg = TrainConfig(
-        steps=4, batch_size=8, warmup_steps=1, val_every=4, device="cpu",
-        val_fraction=0.0, num_threads=1, augment_factor=2,
-    )  # fmt: skip
-    quiet = {"policy": small, "progress": False, "log": lambda *_: None}
+    cfg = _train_config(steps=4, augment_factor=2)
+    quiet = {"policy": SMALL, "progress": False, "log": lambda *_: None}
 
     def weights(ds, out, config):
         res = train(ds, tmp_path / out, config=config, **quiet)
@@ -178,23 +176,12 @@ def test_a_run_stored_before_the_option_resumes_without_it(tmp_path):
     torch = pytest.importorskip("torch")
     import json
 
-    from pushwiper.policy.config import PolicyConfig, TrainConfig
     from pushwiper.policy.train import train
 
     ds = _demo_set(tmp_path / "d", lambda i: capture_pose(0.45, 0.0, 0.45))
-    small = PolicyConfig(
-        down_dims=(16, 32),
-        encoder_channels=(8, 8),
-        diffusion_step_embed_dim=16,
-        num_keypoints=8,
-        obs_feature_dim=16,
-    )
-    cfg = TrainConfig(
-        steps=2, batch_size=8, warmup_steps=1, val_every=2, device="cpu",
-        val_fraction=0.0, num_threads=1, augment_factor=1,
-    )  # fmt: skip
+    cfg = _train_config(steps=2, augment_factor=1)
     quiet = {"progress": False, "log": lambda *_: None}
-    train(ds, tmp_path / "run", policy=small, config=cfg, **quiet)
+    train(ds, tmp_path / "run", policy=SMALL, config=cfg, **quiet)
     state = tmp_path / "run" / "last" / "training_state" / "state.pt"
     saved = torch.load(state, weights_only=True)
     del saved["train"]["capture_augment"]

@@ -12,21 +12,16 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
+from policy_helpers import SMALL  # noqa: E402
+
 from pushwiper.errors import CheckpointError  # noqa: E402
 from pushwiper.expert import ExpertPlanner  # noqa: E402
 from pushwiper.frames import CaptureFrame, default_capture_pose  # noqa: E402
-from pushwiper.policy.config import PolicyConfig, TrainConfig  # noqa: E402
+from pushwiper.policy.config import TrainConfig  # noqa: E402
 from pushwiper.policy.dataset import DemoWriter  # noqa: E402
 from pushwiper.policy.train import ema_decay, lr_factor, train  # noqa: E402
 
 FRAME = CaptureFrame.orthographic((120, 160))
-SMALL = PolicyConfig(
-    down_dims=(16, 32),
-    encoder_channels=(8, 8),
-    diffusion_step_embed_dim=16,
-    num_keypoints=8,
-    obs_feature_dim=16,
-)
 
 
 def _demos(root, n=20):
