@@ -19,7 +19,8 @@ MATERIALS = ("ketchup", "peanut_butter")
 #: Ranges the capture pose is drawn from with ``vary_capture``: base x [m], base y [m],
 #: height above the table [m], yaw about base z [rad].  Inside the UR7e cell the
 #: Pinocchio executor's reach study covers (docs/executors.md); the height moves the
-#: view +-9 % around the default 0.45 m.
+#: view +-9 % around the default 0.45 m.  Training draws x, y and yaw again, wider
+#: (:data:`pushwiper.policy.capture_augment.CAPTURE_AUGMENT_RANGES`).
 CAPTURE_RANGES: dict[str, tuple[float, float]] = {
     "x_m": (0.40, 0.50),
     "y_m": (-0.05, 0.05),

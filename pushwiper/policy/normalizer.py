@@ -1,7 +1,7 @@
 """Min-max normalisation to [-1, 1], per feature dimension (numpy; no torch).
 
 ``normalize(x) = 2 (x - min) / (max - min) - 1``.  A *constant* dimension
-(``max - min <= eps``; p_cap is constant in the demonstrations) has no scale; it is
+(``max - min <= eps``; qz, qw of a camera looking straight down) has no scale; it is
 mapped to 0, as in Diffusion Policy (LeRobot maps it to -1 instead).  Mapping to the
 middle of the range keeps a constant input at the centre of the network's input range,
 and ``unnormalize`` returns the stored constant for it whatever the network outputs,
