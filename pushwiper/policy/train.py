@@ -222,7 +222,12 @@ def train(
     rng = np.random.default_rng(config.seed)
     arrays = ds.arrays()
     if config.capture_augment:  # every push, before the split, named by its episode
-        from pushwiper.policy.capture_augment import straight_down_heights
+        from pushwiper.policy.capture_augment import (
+            draw_states,
+            range_states,
+            straight_down_heights,
+            torch_normalize,
+        )
 
         keys = {int(e["episode_index"]): e.get("key", "?") for e in ds.episodes}
         straight_down_heights(
@@ -240,12 +245,6 @@ def train(
     act_norm = MinMaxNormalizer.fit(a_tr)
     H = None  # the samples' capture heights, when x, y and yaw are drawn per batch
     if config.capture_augment:
-        from pushwiper.policy.capture_augment import (
-            draw_states,
-            range_states,
-            torch_normalize,
-        )
-
         heights = s_tr[:, 2].copy()  # checked above: straight down, above the plane
         state_norm = MinMaxNormalizer.fit(range_states(heights))  # the drawn states alone
         H = torch.as_tensor(heights, dtype=torch.float32, device=device)
