@@ -12,13 +12,18 @@ Table I (main, fixed seeds, the same cases for every variant) is re-run for each
 * ``face_carry`` off (no paste leaves on the faces at lift-off).
 
 Nothing is refitted per variant: the verdict is published as a function of each
-parameter.  Writes ``sensitivity.md`` and ``sensitivity.json`` (atomically) to
-``--output_dir``.
+parameter.  Writes ``sensitivity.md``, ``sensitivity.json`` and, where matplotlib is
+installed (the ``plot`` extra), ``sensitivity.png`` (atomically) to ``--output_dir``.
+
+Push-Wiper is the shipped policy unless ``--push_wiper`` names another planner
+(``policy_guard``, ``policy_proxy``, ``teacher``, ...), so the sweep also asks whether a
+planner's lead rests on a contact law.
 
 Usage::
 
     python scripts/sensitivity.py --output_dir outputs/sensitivity           # 3 trials
     python scripts/sensitivity.py --trials 10 --jobs 2 --output_dir outputs/sensitivity
+    python scripts/sensitivity.py --trials 10 --push_wiper policy_guard --output_dir DIR
 """
 
 from __future__ import annotations
@@ -27,6 +32,8 @@ import argparse
 import logging
 import sys
 import time
+
+from pushwiper.planning import PUSH_WIPER_PLANNERS
 
 log = logging.getLogger("pushwiper.sensitivity")
 
@@ -45,7 +52,15 @@ METHODS = ("fc", "po", "push_wiper")
 COLUMNS = (("ketchup", "avg"), ("peanut_butter", "avg"), ("overall", "avg"))
 
 
-def run(trials: int, jobs: int, seed: int, variants=VARIANTS) -> list[dict]:
+def run(
+    trials: int,
+    jobs: int,
+    seed: int,
+    variants=VARIANTS,
+    push_wiper: str = "policy",
+    checkpoint: str | None = None,
+) -> list[dict]:
+    """Table I (main) per variant; one row dict per variant, in the order given."""
     from pushwiper.evaluation import EvalConfig, evaluate
 
     rows = []
@@ -57,6 +72,8 @@ def run(trials: int, jobs: int, seed: int, variants=VARIANTS) -> list[dict]:
             seed=seed,
             sim_overrides=sim,
             material_scales=mats,
+            push_wiper=push_wiper,
+            checkpoint=checkpoint,
         )
         t0 = time.perf_counter()
         rep = evaluate(cfg, None, progress=False)
@@ -82,7 +99,10 @@ def run(trials: int, jobs: int, seed: int, variants=VARIANTS) -> list[dict]:
     return rows
 
 
-def markdown(rows: list[dict], trials: int, seed: int) -> str:
+def markdown(rows: list[dict], trials: int, seed: int, push_wiper: str = "policy") -> str:
+    """The sweep as a markdown table: matched-budget CS and, in brackets, CS at 130 s."""
+    planner = "the shipped policy" if push_wiper == "policy" else f"the `{push_wiper}` planner"
+
     def f(v):
         return "-" if v is None else f"{v:.1f}"
 
@@ -90,7 +110,7 @@ def markdown(rows: list[dict], trials: int, seed: int) -> str:
         f"Table I (main) in the proxy per contact-law variant: mean CS over {trials} trials per "
         f"cell (seed {seed}, the same layouts for every variant); the matched budget (the "
         "paper's protocol) and, in brackets, CS at 130 simulated seconds. PW = Push-Wiper "
-        "(the shipped policy). Nothing is refitted per variant.",
+        f"({planner}). Nothing is refitted per variant.",
         "",
         "| Variant | FC ketchup | PO ketchup | PW ketchup | FC PB | PO PB | PW PB | FC overall "
         "| PO overall | PW overall | PW > PO > FC |",
@@ -109,6 +129,47 @@ def markdown(rows: list[dict], trials: int, seed: int) -> str:
     return "\n".join(lines) + "\n"
 
 
+def plot(rows: list[dict], path, push_wiper: str = "policy"):
+    """Overall CS per variant and method as grouped bars (matched budget; the dots: CS at
+    130 simulated seconds), written atomically as PNG.  None without matplotlib."""
+    try:
+        import matplotlib
+    except ImportError:
+        log.info("matplotlib not installed (the plot extra): no sensitivity.png")
+        return None
+    import io
+
+    import numpy as np
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from pushwiper._io import atomic_write_bytes
+
+    names = {"fc": "FC", "po": "PO", "push_wiper": f"Push-Wiper ({push_wiper})"}
+    colors = {"fc": "tab:orange", "po": "tab:purple", "push_wiper": "tab:blue"}
+    x = np.arange(len(rows))
+    width = 0.27
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.1 * len(rows) + 2.0), 3.8))
+    for i, m in enumerate(METHODS):
+        cells = [r["cells"][f"{m}/overall"] for r in rows]
+        cs = [np.nan if c["cs"] is None else c["cs"] for c in cells]
+        cs_130 = [np.nan if c["cs_130"] is None else c["cs_130"] for c in cells]
+        ax.bar(x + (i - 1) * width, cs, width, color=colors[m], label=names[m])
+        ax.plot(x + (i - 1) * width, cs_130, "o", color="black", ms=3)
+    ax.axhline(0.0, color="grey", lw=0.8)
+    ax.set_xticks(x, [r["variant"] for r in rows], rotation=30, ha="right")
+    ax.set_ylabel("overall CS [%]")
+    ax.set_title("Table I per contact-law variant (bars: matched budget; dots: at 130 s)")
+    ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.0, 0.5))
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    return atomic_write_bytes(path, buf.getvalue())
+
+
 def main(argv: list[str] | None = None) -> int:
     from pushwiper._io import atomic_write_json, atomic_write_text
 
@@ -118,6 +179,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--jobs", type=int, default=2, help="worker processes")
     ap.add_argument("--seed", type=int, default=7301, help="base seed of the layouts")
     ap.add_argument("--only", nargs="*", default=None, help="variant labels to run")
+    ap.add_argument(
+        "--push_wiper",
+        default="policy",
+        choices=PUSH_WIPER_PLANNERS,
+        help="Push-Wiper planner (default: the shipped policy)",
+    )
+    ap.add_argument(
+        "--checkpoint", default=None, help="policy checkpoint folder (default: the shipped one)"
+    )
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     variants = VARIANTS
@@ -125,15 +195,16 @@ def main(argv: list[str] | None = None) -> int:
         variants = tuple(v for v in VARIANTS if v[0] in set(args.only))
         if not variants:
             ap.error(f"--only: no such variant; known: {[v[0] for v in VARIANTS]}")
-    rows = run(args.trials, args.jobs, args.seed, variants)
+    rows = run(args.trials, args.jobs, args.seed, variants, args.push_wiper, args.checkpoint)
     from pathlib import Path
 
     out = Path(args.output_dir)
-    md = markdown(rows, args.trials, args.seed)
+    md = markdown(rows, args.trials, args.seed, args.push_wiper)
     atomic_write_text(out / "sensitivity.md", md)
-    atomic_write_json(
-        out / "sensitivity.json", {"trials": args.trials, "seed": args.seed, "rows": rows}
-    )
+    meta = {"trials": args.trials, "seed": args.seed, "push_wiper": args.push_wiper}
+    meta["checkpoint"] = args.checkpoint
+    atomic_write_json(out / "sensitivity.json", {**meta, "rows": rows})
+    plot(rows, out / "sensitivity.png", args.push_wiper)
     sys.stdout.write(md)
     return 0
 
