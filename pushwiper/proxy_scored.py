@@ -27,7 +27,7 @@ Cost per plan: one rebuild plus ``num_samples x (1 + child_samples)`` simulated 
 at depth 2 (40 at the defaults; median 1.7 s for the first plan of 6 complex layouts on
 the idle 2-core machine), ``num_samples`` at depth 1 (0.42 s), against ~10 ms for one
 policy sample.  ``width=W`` expands only the W first strokes whose own state scores best
-(``num_samples + W x child_samples`` pushes; ``width=3``: 0.52x the default's plan time
+(``num_samples + W x child_samples`` pushes; ``width=3``: 0.52-0.69x the default's plan time
 in ``benchmarks/bench_policy_proxy.py``, within noise of its cleaning scores).
 """
 
