@@ -63,6 +63,9 @@ class EvalConfig:
             best of K by the mask-space predicted J, :meth:`Planner.plan_mask`;
             ``policy_proxy``: K first strokes; ``policy_guard``: at most K draws); None =
             each planner's default (1, 8 and 4).
+        width: ``policy_proxy`` only: at depth 2, expand only this many of its first
+            strokes, those whose own simulated state scores best (a beam,
+            :class:`pushwiper.proxy_scored.ProxyScoredPolicy`); None = all of them.
         po: ``"po"`` (the PO checkpoint) or ``"po_synth"`` (the synthesis tool directly).
         fc: planner name of the Full-Cover baseline.
         strip_case: (material, layout, trial) whose masks per step are kept for the strip.
@@ -85,6 +88,7 @@ class EvalConfig:
     push_wiper: str = "policy"
     checkpoint: str | None = None
     num_samples: int | None = None
+    width: int | None = None
     po: str = "po"
     fc: str = "fc"
     strip_case: tuple[str, str, int] = ("peanut_butter", "complex", 0)
@@ -176,6 +180,19 @@ class EvalConfig:
             if self.push_wiper not in CHECKPOINT_PLANNERS:
                 raise InvalidInputError(
                     f"num_samples is read by the push_wiper planners {CHECKPOINT_PLANNERS}, "
+                    f"not by {self.push_wiper!r}"
+                )
+        if self.width is not None:
+            from pushwiper.policy.planner import MAX_SAMPLES
+
+            w = self.width
+            if isinstance(w, bool) or not isinstance(w, int) or not 1 <= w <= MAX_SAMPLES:
+                raise InvalidInputError(
+                    f"width must be None or an integer in [1, {MAX_SAMPLES}], got {w!r}"
+                )
+            if self.push_wiper != "policy_proxy":
+                raise InvalidInputError(
+                    f"width is read by the push_wiper planner 'policy_proxy', "
                     f"not by {self.push_wiper!r}"
                 )
         if self.po not in ("po", "po_synth"):

@@ -37,6 +37,8 @@ def _checkpoint_note(config: EvalConfig) -> str:
         parts.append(f"checkpoint `{config.checkpoint}`")
     if config.num_samples is not None:
         parts.append(f"{config.num_samples} samples per plan")
+    if config.width is not None:
+        parts.append(f"a beam of {config.width}")
     return f" ({', '.join(parts)})" if parts else ""
 
 

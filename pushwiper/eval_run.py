@@ -59,12 +59,15 @@ def _score(before: np.ndarray, after: np.ndarray, material: str) -> float:
 
 def policy_kwargs(config: EvalConfig) -> dict:
     """The keyword arguments the configuration gives the policy planners (``Planner``,
-    ``ProxyScoredPolicy``, ``GuardedPolicy``): its checkpoint and sample count, when set."""
+    ``ProxyScoredPolicy``, ``GuardedPolicy``): its checkpoint, sample count and (for
+    ``policy_proxy``, the one planner it validates for) beam width, when set."""
     kw: dict = {}
     if config.checkpoint is not None:
         kw["checkpoint_dir"] = config.checkpoint
     if config.num_samples is not None:
         kw["num_samples"] = config.num_samples
+    if config.width is not None:
+        kw["width"] = config.width
     return kw
 
 

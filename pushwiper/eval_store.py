@@ -34,7 +34,7 @@ def case_key(case) -> str:
 
 
 #: Configuration fields added later, left out of the fingerprint while unset (None).
-_UNSET_OPTIONAL = ("checkpoint", "num_samples")
+_UNSET_OPTIONAL = ("checkpoint", "num_samples", "width")
 
 
 def fingerprint(config) -> str:

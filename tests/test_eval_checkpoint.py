@@ -80,6 +80,39 @@ def test_num_samples_reaches_the_policy_planners_and_is_validated():
         EvalConfig(push_wiper="expert", num_samples=2)
 
 
+def test_width_reaches_policy_proxy_alone_and_is_validated():
+    plain = make_method_planner("push_wiper", EvalConfig(push_wiper="policy_proxy"), seed=0)
+    assert plain.width is None
+    cfg = EvalConfig(push_wiper="policy_proxy", width=3, num_samples=6)
+    planner = make_method_planner("push_wiper", cfg, seed=0)
+    assert (planner.width, planner.num_samples) == (3, 6)
+    assert "a beam of 3" in markdown_tables({}, cfg)
+    assert "beam" not in markdown_tables({}, EvalConfig(push_wiper="policy_proxy"))
+    for bad in (0, 257, 3.0, True):
+        with pytest.raises(InvalidInputError, match="width"):
+            EvalConfig(push_wiper="policy_proxy", width=bad)
+    for name in ("policy", "policy_guard", "teacher"):
+        with pytest.raises(InvalidInputError, match=f"not by '{name}'"):
+            EvalConfig(push_wiper=name, width=3)
+    assert fingerprint(cfg) != fingerprint(EvalConfig(push_wiper="policy_proxy", num_samples=6))
+
+
+def test_eval_cli_passes_width(monkeypatch, tmp_path):
+    import pushwiper.evaluation as evaluation
+    from pushwiper.cli import main
+
+    seen = []
+
+    def fake_evaluate(cfg, output_dir, progress, resume):
+        seen.append(cfg)
+        return {"markdown": "", "files": {}}
+
+    monkeypatch.setattr(evaluation, "evaluate", fake_evaluate)
+    argv = ["eval", "--push_wiper", "policy_proxy", "--width", "3", "--table", "main"]
+    assert main([*argv, "--output_dir", str(tmp_path / "e"), "--no_progress"]) == 0
+    assert [(c.push_wiper, c.width, c.tables) for c in seen] == [("policy_proxy", 3, ("main",))]
+
+
 def test_unset_new_options_keep_the_fingerprints_of_earlier_runs():
     """The fingerprints pushwiper 63056d3 (before ``checkpoint`` and ``num_samples``)
     wrote, so an older output folder still resumes."""

@@ -75,6 +75,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "and policy_guard planners (default: theirs, 1, 8 and 4)",
     )
     parser.add_argument(
+        "--width",
+        type=_args.int_in(1, 256),
+        default=None,
+        help="policy_proxy only: expand only this many of its first strokes two pushes deep, "
+        "those whose own simulated state scores best (a beam; 3: about 0.5-0.7x the plan "
+        "time at the same scores; default: all)",
+    )
+    parser.add_argument(
         "--po",
         choices=("po", "po_synth"),
         default="po",
@@ -107,6 +115,7 @@ def run(args: argparse.Namespace) -> int:
         "push_wiper": args.push_wiper,
         "checkpoint": args.checkpoint,
         "num_samples": args.num_samples,
+        "width": args.width,
         "po": args.po,
         "q_th_shape": args.q_th_shape,
     }
