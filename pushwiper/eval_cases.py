@@ -183,13 +183,9 @@ class EvalConfig:
                     f"not by {self.push_wiper!r}"
                 )
         if self.width is not None:
-            from pushwiper.policy.planner import MAX_SAMPLES
+            from pushwiper.policy.planner import _check_num_samples
 
-            w = self.width
-            if isinstance(w, bool) or not isinstance(w, int) or not 1 <= w <= MAX_SAMPLES:
-                raise InvalidInputError(
-                    f"width must be None or an integer in [1, {MAX_SAMPLES}], got {w!r}"
-                )
+            _check_num_samples(self.width, "width")  # the check ProxyScoredPolicy makes
             if self.push_wiper != "policy_proxy":
                 raise InvalidInputError(
                     f"width is read by the push_wiper planner 'policy_proxy', "

@@ -201,8 +201,12 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.output_dir)
     md = markdown(rows, args.trials, args.seed, args.push_wiper)
     atomic_write_text(out / "sensitivity.md", md)
-    meta = {"trials": args.trials, "seed": args.seed, "push_wiper": args.push_wiper}
-    meta["checkpoint"] = args.checkpoint
+    meta = {
+        "trials": args.trials,
+        "seed": args.seed,
+        "push_wiper": args.push_wiper,
+        "checkpoint": args.checkpoint,
+    }
     atomic_write_json(out / "sensitivity.json", {**meta, "rows": rows})
     plot(rows, out / "sensitivity.png", args.push_wiper)
     sys.stdout.write(md)
