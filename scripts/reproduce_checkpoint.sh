@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Rebuild the shipped diffusion-policy checkpoint from nothing (CPU, 2 cores):
 #   1. collect the look-ahead teacher's demonstrations in the stain proxy (150 tasks of
-#      the paper's mix, each from its own capture pose; ~20 min at --jobs 2 on a loaded machine)
-#   2. train the policy (6x augmentation, EMA weights; ~12 min at one thread)
+#      the paper's mix, each from its own capture pose; ~15-25 min at --jobs 2)
+#   2. train the policy (6x augmentation, EMA weights; 2,000 steps at one thread, 141-185 s
+#      on 2-core machines, 726 s on a slower loaded one)
 #   3. copy the checkpoint into the package
 # Usage: scripts/reproduce_checkpoint.sh [WORK_DIR]   (default: outputs/pushwiper_dp)
 # The PO checkpoint is built from the same demonstrations: scripts/build_po_checkpoint.sh
