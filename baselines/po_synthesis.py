@@ -40,6 +40,7 @@ import numpy as np
 from pushwiper._validate import as_mask, in_range, positive
 from pushwiper.errors import InvalidInputError, InvalidTypeError, NothingToClean
 from pushwiper.frames import CaptureFrame
+from pushwiper.maskops import MAX_KERNEL_PX
 from pushwiper.stroke import (
     N_ACTIONS,
     ROTATION_ARM_M,
@@ -57,6 +58,11 @@ COLOR_ACTION = (60, 60, 60)
 COLOR_START = (30, 90, 230)
 COLOR_END = (20, 170, 60)
 COLOR_GHOST = (120, 120, 120)
+
+
+#: Most boustrophedon lanes one region may get (a 0.11 m sponge needs about 10 across the
+#: whole proxy image; a spacing of a few nanometres asked for tens of millions).
+MAX_LANES = 1000
 
 
 @dataclass(frozen=True)
@@ -121,7 +127,14 @@ def stain_regions(
     import cv2
 
     mask = as_mask(mask)
-    r_px = round(merge_radius_m / min(frame.sx, frame.sy))
+    r_px = round(
+        positive(merge_radius_m, "merge_radius_m", allow_zero=True) / min(frame.sx, frame.sy)
+    )
+    if 2 * r_px + 1 > MAX_KERNEL_PX:
+        raise InvalidInputError(
+            f"merge_radius_m = {merge_radius_m} m is {r_px} px at this frame's scale: the "
+            f"dilation kernel would be {2 * r_px + 1} px, more than MAX_KERNEL_PX = {MAX_KERNEL_PX}"
+        )
     grown = mask.astype(np.uint8)
     if r_px > 0:
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r_px + 1, 2 * r_px + 1))
@@ -151,6 +164,12 @@ def _region_lanes(points_m: np.ndarray, config: SweepConfig) -> tuple[list[np.nd
     across = 1 - along
     span = ext[across]
     n_lanes = max(1, math.ceil(span / config.lane_spacing_m - 1e-9))
+    if n_lanes > MAX_LANES:
+        raise InvalidInputError(
+            f"lane_spacing_m = {config.lane_spacing_m} m gives {n_lanes} lanes across a "
+            f"region {span:.4g} m wide; at most {MAX_LANES} (the stroke has "
+            f"{config.n_actions} actions)"
+        )
     band = max(span / n_lanes, 1e-12)
     idx = np.minimum(((points_m[:, across] - lo[across]) / band).astype(int), n_lanes - 1)
     lanes = []
@@ -194,13 +213,13 @@ def synthesise_sweep_path(
     config = config or SweepConfig()
     if not mask.any():
         raise NothingToClean("the mask holds no stain pixel: there is no sweep to synthesise")
-    regions = stain_regions(mask, frame, merge_radius_m=config.merge_radius_m)
     x0, x1, y0, y1 = frame.bounds_m
     m = config.margin_m
     if not (x0 + m < x1 - m and y0 + m < y1 - m):
         raise InvalidInputError(
             f"margin_m {m} leaves no room inside the frame footprint {frame.bounds_m}"
         )
+    regions = stain_regions(mask, frame, merge_radius_m=config.merge_radius_m)
     # Greedy nearest-neighbour tour, starting from the top-left corner of the stain's box.
     all_pts = np.vstack(regions)
     position = all_pts.min(axis=0)

@@ -110,6 +110,9 @@ def main() -> int:
             log=print,
         )
     else:
+        from pushwiper._deps import require
+
+        require("rtde_receive", extra="ur")  # before the camera opens: a missing extra first
         if args.camera == "realsense":
             camera = RealSenseCamera(640, 480)
             intr = camera.intrinsics
@@ -180,5 +183,22 @@ def main() -> int:
     return 0
 
 
+def _main_with_one_line_errors() -> int:
+    """``main()``, with a fault the user can fix (no camera, no ``ur_rtde``, a refused
+    trajectory, a connection error) as one line on stderr and exit status 2, as the
+    ``pushwiper`` command line reports them."""
+    import sys
+
+    from pushwiper._deps import missing_optional
+    from pushwiper.errors import PushWiperError
+
+    try:
+        return main()
+    except (PushWiperError, ImportError, OSError, RuntimeError) as exc:
+        msg = missing_optional(exc) or " ".join(str(exc).split()) or type(exc).__name__
+        print(f"05_clean_ur7e.py: error: {msg}", file=sys.stderr)
+        return 2
+
+
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(_main_with_one_line_errors())

@@ -26,6 +26,26 @@ if TYPE_CHECKING:  # pragma: no cover
 FREQUENCIES_HZ = (100.0, 500.0)
 #: Where the F/T wrench comes from.
 FT_SOURCES = ("rtde", "external")
+
+#: Sanity maxima of the limits (SI units): the widest a UR e-series safety configuration
+#: allows for the tool (5 m/s, 250 N) and far above any cleaning setting, so a mistyped
+#: exponent is refused instead of silently lifting a limit.
+LIMIT_MAX = {
+    "max_tcp_speed_mps": 5.0,
+    "max_tcp_angular_speed_radps": 2 * math.pi,
+    "move_speed_mps": 5.0,
+    "move_accel_mps2": 15.0,
+    "max_force_n": 250.0,
+    "max_torque_nm": 50.0,
+    "max_command_step_m": 0.1,
+    "max_zero_offset_n": 250.0,
+    "approach_clearance_m": 1.0,
+    "retract_m": 1.0,
+    "retract_speed_mps": 1.0,
+    "stop_decel_mps2": 15.0,
+    "unwind_accel_radps2": 40.0,
+    "stop_joint_decel_radps2": 40.0,
+}
 #: ``getSafetyMode`` values in which the arm may move (NORMAL, REDUCED); any other mode
 #: (protective stop 3, recovery 4, safeguard stop 5, emergency stops 6/7, violation 8,
 #: fault 9, three-position-enabling stops ...) ends a motion as a fault.
@@ -185,7 +205,11 @@ class UR7eConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.host, str) or not self.host.strip():
             raise InvalidInputError(f"host must be a non-empty string, got {self.host!r}")
-        if float(self.frequency_hz) not in FREQUENCIES_HZ:
+        if (
+            isinstance(self.frequency_hz, bool)
+            or not isinstance(self.frequency_hz, (int, float, np.integer, np.floating))
+            or float(self.frequency_hz) not in FREQUENCIES_HZ
+        ):
             raise InvalidInputError(
                 f"frequency_hz must be one of {FREQUENCIES_HZ}, got {self.frequency_hz}"
             )
@@ -219,6 +243,9 @@ class UR7eConfig:
             "stop_joint_decel_radps2",
         ):
             positive(getattr(self, name), name)
+        for name, top in LIMIT_MAX.items():
+            if getattr(self, name) > top:
+                raise InvalidInputError(f"{name} must be <= {top}, got {getattr(self, name)}")
         positive(self.settle_s, "settle_s", allow_zero=True)
         if self.move_speed_mps > self.max_tcp_speed_mps:
             raise InvalidInputError(

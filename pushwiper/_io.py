@@ -104,3 +104,29 @@ def read_json_object(path: str | os.PathLike, error: type[Exception], what: str 
     if not isinstance(data, dict):
         raise error(f"{what}{p} must hold a JSON object, got {type(data).__name__}")
     return data
+
+
+def refuse_overwriting_inputs(
+    output: str | os.PathLike, flag: str, inputs: dict[str, str | os.PathLike | None]
+) -> Path:
+    """``output`` as a Path, or InvalidInputError naming ``flag`` when it is one of the
+    ``inputs`` (``{flag or argument name: path}``; None entries skipped): a command must
+    not replace the file it reads."""
+    from pushwiper.errors import InvalidInputError
+
+    out = Path(output)
+    for name, src in inputs.items():
+        if src is None:
+            continue
+        same = out.resolve() == Path(src).resolve()
+        if not same and out.exists():
+            try:
+                same = out.samefile(src)
+            except OSError:
+                same = False
+        if same:
+            raise InvalidInputError(
+                f"{flag} {str(output)!r} is the {name} file itself; writing it would replace "
+                "the input: give another path"
+            )
+    return out

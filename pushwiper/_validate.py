@@ -27,6 +27,11 @@ def as_mask(mask: object, name: str = "mask", *, allow_empty: bool = True) -> np
         raise InvalidInputError(f"{name} must be 2-D (H, W), got shape {mask.shape}")
     if mask.shape[0] < 1 or mask.shape[1] < 1:
         raise InvalidInputError(f"{name} must be non-empty, got shape {mask.shape}")
+    if max(mask.shape) > MAX_SIDE_PX or mask.size > MAX_SHAPE_PX:
+        raise InvalidInputError(
+            f"{name} of shape {mask.shape} is too large: at most {MAX_SIDE_PX} px a side and "
+            f"{MAX_SHAPE_PX} px in all"
+        )
     if mask.dtype == np.bool_:
         out = mask
     elif mask.dtype == np.uint8:
@@ -116,6 +121,16 @@ def positive(value: float, name: str, *, allow_zero: bool = False) -> float:
     if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
         want = ">= 0" if allow_zero else "> 0"
         raise InvalidInputError(f"{name} must be finite and {want}, got {value}")
+    return v
+
+
+def finite(value: float, name: str) -> float:
+    """Check a finite scalar (any sign)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise InvalidTypeError(f"{name} must be a number, got {type(value).__name__}")
+    v = _as_float(value, name)
+    if not math.isfinite(v):
+        raise InvalidInputError(f"{name} must be finite, got {value}")
     return v
 
 

@@ -74,7 +74,7 @@ from pushwiper.rotations import (
     slerp,
 )
 from pushwiper.stroke import Stroke
-from pushwiper.surfaces import Plane, Surface, _default_surface
+from pushwiper.surfaces import Plane, Surface, _default_surface, check_surface
 from pushwiper.trajectory import PoseTrajectory
 
 #: Consecutive waypoints closer than this [m] are merged before the spline fit.
@@ -454,6 +454,8 @@ def sample_times(duration_s: float, rate_hz: float) -> np.ndarray:
     A last interval shorter than 1 us is absorbed (the previous sample moves to the end).
     Raises InvalidInputError beyond :data:`MAX_SAMPLES` samples.
     """
+    duration_s = positive(duration_s, "duration_s", allow_zero=True)
+    rate_hz = positive(rate_hz, "rate_hz")
     check_sample_count(duration_s, rate_hz, "duration_s")
     dt = 1.0 / rate_hz
     n = math.floor(duration_s * rate_hz + 1e-9)
@@ -488,6 +490,13 @@ def frames_from_normals(
     Raises InvalidInputError naming the first index where ``x_ref`` is (nearly) parallel
     to the normal (the yaw is undefined there).
     """
+    norms = np.linalg.norm(normals, axis=1)
+    off = ~(np.abs(norms - 1.0) <= 1e-6)  # NaN counts as off
+    if np.any(off):
+        i = int(np.nonzero(off)[0][0])
+        raise InvalidInputError(
+            f"normals[{i}] must be a unit vector, got norm {norms[i]:.6g} ({name}[{i}])"
+        )
     z = -normals
     x = x_ref - np.einsum("ij,ij->i", x_ref, z)[:, None] * z
     nx = np.linalg.norm(x, axis=1)
@@ -514,7 +523,7 @@ def poses_from_actions(
     """
     a = as_array(actions, "actions", shape=(None, 3))
     T = as_transform(T_base_cap, "T_base_cap")
-    return _poses(a, T, _default_surface(T) if surface is None else surface)
+    return _poses(a, T, _default_surface(T) if surface is None else check_surface(surface))
 
 
 def _poses(a: np.ndarray, T: np.ndarray, surf: Surface) -> np.ndarray:
@@ -613,6 +622,10 @@ def straight_segment(
     b = as_array(p_to, "p_to", shape=(3,))
     R = as_rotation(rotation, "rotation")
     v = positive(cfg.approach_speed_mps if v_max_mps is None else v_max_mps, "v_max_mps")
+    if v > CONFIG_MAX["approach_speed_mps"]:
+        raise InvalidInputError(
+            f"v_max_mps must be <= {CONFIG_MAX['approach_speed_mps']} m/s, got {v_max_mps}"
+        )
     d = b - a
     L = float(np.linalg.norm(d))
     if L < DUPLICATE_TOL_M:
@@ -652,8 +665,16 @@ def concatenate(parts: list[PoseTrajectory], tol_m: float = 1e-6) -> PoseTraject
     for parts in different frames (as :meth:`PoseTrajectory.then`); the result is in the
     parts' frame.
     """
+    tol_m = positive(tol_m, "tol_m", allow_zero=True)
+    if isinstance(parts, (str, bytes)) or not hasattr(parts, "__len__"):
+        raise InvalidTypeError(
+            f"parts must be a list of PoseTrajectory, got {type(parts).__name__}"
+        )
     if not parts:
         raise InvalidInputError("parts must hold at least one trajectory")
+    for i, p in enumerate(parts):
+        if not isinstance(p, PoseTrajectory):
+            raise InvalidTypeError(f"parts[{i}] must be a PoseTrajectory, got {type(p).__name__}")
     frame = parts[0].frame
     for i, p in enumerate(parts[1:], start=1):
         if p.frame != frame:
@@ -1343,7 +1364,7 @@ def interpolate(
     if not isinstance(cfg, ASPIConfig):
         raise InvalidTypeError(f"config must be an ASPIConfig, got {type(cfg).__name__}")
     T, T_key = _capture_pose(T_base_cap)
-    surf = _default_plane(T, T_key) if surface is None else surface
+    surf = _default_plane(T, T_key) if surface is None else check_surface(surface)
     actions = _actions_of(stroke)
     fast = type(surf) is Plane and _FAST[0] and not _timing_limited(cfg)
     out = _planar_fast(actions, T, surf, cfg, T_key) if fast else None

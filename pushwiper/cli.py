@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import os
 import pickle
 import sys
 import zipfile
@@ -41,7 +42,12 @@ COMMANDS: dict[str, tuple[str, str]] = {
 
 
 class _Parser(argparse.ArgumentParser):
-    """An ArgumentParser whose usage errors are one line (and exit status 2)."""
+    """An ArgumentParser whose usage errors are one line (and exit status 2), and which
+    takes no abbreviated flag: ``--policy.devic`` is an error, not ``--policy.device``."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str) -> NoReturn:  # type: ignore[override]
         self.exit(2, f"{self.prog}: error: {_one_line(message)} (see {self.prog} --help)\n")
@@ -145,6 +151,12 @@ def main(argv: list[str] | None = None) -> int:
     prog = f"pushwiper {args.command}"
     try:
         return int(args._run(args) or 0)
+    except BrokenPipeError:
+        # the reader went away (``pushwiper report RUN | head -1``): not an error of the
+        # command; stdout goes to devnull so the interpreter's final flush stays quiet
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141  # 128 + SIGPIPE, as a shell tool killed by the closed pipe
     except KeyboardInterrupt:
         if args.debug:
             raise

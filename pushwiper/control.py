@@ -118,6 +118,30 @@ _ST_WORKING, _ST_FINISHED = ControlStatus.WORKING, ControlStatus.FINISHED
 _ST_FAULT = ControlStatus.FAULT
 
 
+#: Sanity maxima of :class:`ControllerConfig`'s physical settings (SI units): far above
+#: any sponge-cleaning setting, low enough that a mistyped exponent is refused.
+CONTROLLER_MAX = {
+    "force_setpoint_n": 500.0,
+    "max_force_n": 1000.0,
+    "contact_threshold_n": 500.0,
+    "settle_tolerance_n": 500.0,
+    "mass_kg": 1e3,
+    "damping_nspm": 1e6,
+    "stiffness_npm": 1e7,
+    "max_adm_disp_m": 0.5,
+    "max_adm_vel_mps": 2.0,
+    "approach_speed_mps": 1.0,
+    "retract_speed_mps": 1.0,
+    "max_start_offset_m": 1.0,
+    "retract_height_m": 1.0,
+    "fault_backoff_m": 0.1,
+    "contact_lost_after_s": 3600.0,
+    "stale_after_s": 3600.0,
+    "settle_time_s": 3600.0,
+    "contact_timeout_s": 3600.0,
+}
+
+
 @dataclass(frozen=True)
 class ControllerConfig:
     """Hybrid controller settings (SI units).
@@ -127,7 +151,8 @@ class ControllerConfig:
         rate_hz: control rate [Hz] (paper: 100 Hz; a UR e-series allows 500 Hz).
         mass_kg, damping_nspm, stiffness_npm: admittance m [kg], b [N s/m], k [N/m].
         force_filter_hz: cutoff of the first-order force low-pass [Hz]; None = off.
-        max_force_n: raw contact force that aborts at once ("over_force") [N].
+        max_force_n: raw contact force that aborts at once ("over_force") [N]: the
+            measured F_z, and the magnitude of the whole force vector.
         max_adm_disp_m: bound on |x|, the admittance displacement from the reference [m].
         max_adm_vel_mps: bound on |x'| [m/s].
         contact_threshold_n: filtered force that counts as contact [N].
@@ -190,6 +215,9 @@ class ControllerConfig:
             positive(getattr(self, name), name)
         for name in ("stiffness_npm", "settle_time_s", "fault_backoff_m"):
             positive(getattr(self, name), name, allow_zero=True)
+        for name, hi in CONTROLLER_MAX.items():
+            if getattr(self, name) > hi:
+                raise InvalidInputError(f"{name} must be <= {hi}, got {getattr(self, name)}")
         rate = positive(self.rate_hz, "rate_hz")
         if rate > 1000.0:
             raise InvalidInputError(f"rate_hz must be <= 1000 Hz, got {self.rate_hz}")
@@ -208,6 +236,15 @@ class ControllerConfig:
             raise InvalidInputError(
                 f"stale_after_s must be at least one cycle (1 / rate_hz = {1.0 / rate} s), "
                 f"got {self.stale_after_s}"
+            )
+        # checked here, before any robot moves: an admittance whose one-cycle map is not
+        # finite would first show as a non-finite command in contact
+        A, B = self.discrete_admittance()
+        if not (np.isfinite(A).all() and np.isfinite(B).all()):
+            raise InvalidInputError(
+                "mass_kg, damping_nspm and stiffness_npm give an admittance whose one-cycle "
+                f"map is not finite (m {self.mass_kg}, b {self.damping_nspm}, "
+                f"k {self.stiffness_npm}, dt {self.dt_s} s)"
             )
 
     @property
@@ -280,6 +317,7 @@ class HybridController:
         self._seg: list[tuple[float, ...]] = []
         self._last: tuple[float, ...] = ()
         # step() reads these as attributes / one tuple (cheaper than the config's fields)
+        self._fmax2 = cfg.max_force_n * cfg.max_force_n
         self._params = (
             cfg.force_setpoint_n,
             cfg.max_force_n,
@@ -414,6 +452,9 @@ class HybridController:
             if not _isfinite(px + py + pz + (w0 + w1 + w2 + w3 + w4 + w5) + t + tw):
                 return self._fault("nan_input", "NaN or inf in the measured pose, wrench or time")
             fz = -w2
+            # |F|^2 against max_force_n^2: a collision across tool z aborts too (a bool,
+            # so no float is held; the magnitude is computed again only for the message)
+            over = w0 * w0 + w1 * w1 + w2 * w2 > self._fmax2
             del w0, w1, w2, w3, w4, w5
             # rigid pose: x, y orthonormal, z = x cross y (so det = +1), last row (0, 0, 0, 1);
             # a NaN anywhere in the rotation fails the comparison too
@@ -444,6 +485,11 @@ class HybridController:
                     )
             if t - tw > stale:
                 return self._fault("stale_measurement", f"wrench sample is {t - tw:.4f} s old")
+            if tw - t > stale:
+                return self._fault(
+                    "stale_measurement",
+                    f"wrench sample is stamped {tw - t:.4f} s after t (clocks out of step)",
+                )
             self.time_s = t
             self.force_z_n = fz
             ff = self.force_z_filtered_n
@@ -451,6 +497,9 @@ class HybridController:
             self.force_z_filtered_n = ff
             if fz > fmax:
                 return self._fault("over_force", f"contact force {fz:.1f} N > {fmax} N")
+            if over:
+                mag = math.hypot(*wrench_tool[:3].tolist())  # no overflow warning
+                return self._fault("over_force", f"contact force magnitude {mag:.1f} N > {fmax} N")
 
             x = self.adm_offset_m
             v = self.adm_velocity_mps

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pushwiper._validate import MAX_SHAPE_PX, count, finite
 from pushwiper.errors import InvalidInputError
 from pushwiper.paper import Q_TH_PX
 from pushwiper.planning import PUSH_WIPER_PLANNERS
@@ -102,7 +103,7 @@ class EvalConfig:
         from pushwiper.sim.materials import Material
 
         sim_names = {f.name for f in dc_fields(SimConfig)}
-        overrides = tuple((str(k), v) for k, v in self.sim_overrides)
+        overrides = _pairs(self.sim_overrides, "sim_overrides")
         bad = [k for k, _ in overrides if k not in sim_names]
         if bad:
             raise InvalidInputError(f"sim_overrides: unknown SimConfig field(s) {bad}")
@@ -115,7 +116,10 @@ class EvalConfig:
         SimConfig(**dict(overrides))  # validates the values
         object.__setattr__(self, "sim_overrides", overrides)
         mat_names = {f.name for f in dc_fields(Material) if f.type == "float"}
-        scales = tuple((str(k), float(v)) for k, v in self.material_scales)
+        scales = tuple(
+            (k, finite(v, f"material_scales[{k!r}]"))
+            for k, v in _pairs(self.material_scales, "material_scales")
+        )
         bad = [k for k, _ in scales if k not in mat_names]
         if bad:
             raise InvalidInputError(
@@ -130,20 +134,20 @@ class EvalConfig:
         if bad or not tables:
             raise InvalidInputError(f"tables must be a non-empty subset of {TABLES}, got {tables}")
         object.__setattr__(self, "tables", tables)
-        for name in ("trials", "jobs", "max_strokes", "max_baseline_trajectories", "q_th_px"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise InvalidInputError(f"{name} must be an integer >= 1, got {v!r}")
-        if self.post_trials is not None and (
-            isinstance(self.post_trials, bool)
-            or not isinstance(self.post_trials, int)
-            or self.post_trials < 1
+        # the bounds of `pushwiper eval`'s flags
+        for name, hi in (
+            ("trials", 10_000),
+            ("jobs", 256),
+            ("max_strokes", 10_000),
+            ("max_baseline_trajectories", 10_000),
+            ("q_th_px", MAX_SHAPE_PX),
         ):
-            raise InvalidInputError(
-                f"post_trials must be None or an integer >= 1, got {self.post_trials!r}"
+            object.__setattr__(self, name, count(getattr(self, name), name, 1, hi))
+        if self.post_trials is not None:
+            object.__setattr__(
+                self, "post_trials", count(self.post_trials, "post_trials", 1, 10_000)
             )
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise InvalidInputError(f"seed must be an integer >= 0, got {self.seed!r}")
+        object.__setattr__(self, "seed", count(self.seed, "seed", 0, 2**63 - 1))
         if self.push_wiper not in PUSH_WIPER_PLANNERS:
             raise InvalidInputError(
                 f"push_wiper must be one of {PUSH_WIPER_PLANNERS}, got {self.push_wiper!r}"
@@ -184,6 +188,7 @@ class EvalConfig:
                 )
         if self.width is not None:
             from pushwiper.policy.planner import _check_num_samples
+            from pushwiper.proxy_scored import NUM_SAMPLES
 
             _check_num_samples(self.width, "width")  # the check ProxyScoredPolicy makes
             if self.push_wiper != "policy_proxy":
@@ -191,8 +196,35 @@ class EvalConfig:
                     f"width is read by the push_wiper planner 'policy_proxy', "
                     f"not by {self.push_wiper!r}"
                 )
+            k = NUM_SAMPLES if self.num_samples is None else self.num_samples
+            if self.width > k:
+                raise InvalidInputError(
+                    f"width {self.width} is more than the num_samples {k} first strokes "
+                    "policy_proxy draws; a beam as wide as all of them is no beam"
+                )
         if self.po not in ("po", "po_synth"):
             raise InvalidInputError(f"po must be 'po' or 'po_synth', got {self.po!r}")
+        from pushwiper.planning import planner_names
+
+        names = planner_names()
+        if not isinstance(self.fc, str) or self.fc not in names:
+            raise InvalidInputError(
+                f"fc must be a planner name ({', '.join(names)}), got {self.fc!r}"
+            )
+        strip = self.strip_case
+        if (
+            isinstance(strip, (str, bytes))
+            or not hasattr(strip, "__len__")
+            or len(strip) != 3
+            or strip[0] not in TRAINING_MATERIALS
+            or strip[1] not in LAYOUTS
+        ):
+            raise InvalidInputError(
+                f"strip_case must be (material, layout, trial) with a material of "
+                f"{TRAINING_MATERIALS} and a layout of {LAYOUTS}, got {strip!r}"
+            )
+        trial = count(strip[2], "strip_case trial", 0, self.trials - 1)
+        object.__setattr__(self, "strip_case", (str(strip[0]), str(strip[1]), trial))
 
     @property
     def n_post_trials(self) -> int:
@@ -224,6 +256,24 @@ class Case:
     config: EvalConfig
     keep_masks: bool = False
     post: bool = False
+
+
+def _pairs(value: object, name: str) -> tuple[tuple[str, object], ...]:
+    """``value`` as a tuple of ``(str name, value)`` pairs, or InvalidInputError naming
+    ``name`` and the first entry that is not a pair."""
+    if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
+        raise InvalidInputError(f"{name} must be a sequence of (name, value) pairs, got {value!r}")
+    out = []
+    for i, item in enumerate(value):
+        if (
+            isinstance(item, (str, bytes))
+            or not hasattr(item, "__len__")
+            or len(item) != 2
+            or not isinstance(item[0], str)
+        ):
+            raise InvalidInputError(f"{name}[{i}] must be a (name, value) pair, got {item!r}")
+        out.append((item[0], item[1]))
+    return tuple(out)
 
 
 def build_cases(config: EvalConfig) -> list[Case]:

@@ -47,7 +47,8 @@ def markdown_tables(summary: dict, config: EvalConfig, curved: dict | None = Non
     lines = [
         "# pushwiper eval: the paper's tables in the proxy",
         "",
-        f"Proxy results (this run: seed {config.seed}, {config.trials} trials per cell, "
+        f"Proxy results (this run: seed {config.seed}, {config.trials} "
+        f"trial{'s' if config.trials != 1 else ''} per cell, "
         f"Push-Wiper = `{config.push_wiper}`{_checkpoint_note(config)}, PO = `{config.po}`, "
         f"stop rule < {config.q_th_px} "
         f"px on {describe(config.q_th_shape)}). Rows marked *paper* are the "

@@ -192,6 +192,11 @@ class StationConfig:
             "transit_speed_mps",
         ):
             positive(getattr(self, name), name)
+        if self.transit_speed_mps > aspi.CONFIG_MAX["approach_speed_mps"]:
+            raise InvalidInputError(
+                f"transit_speed_mps must be <= {aspi.CONFIG_MAX['approach_speed_mps']} m/s, "
+                f"got {self.transit_speed_mps}"
+            )
         positive(self.scrape_overtravel_m, "scrape_overtravel_m", allow_zero=True)
         positive(self.wipe_margin_m, "wipe_margin_m", allow_zero=True)
         in_range(self.wipe_overlap, "wipe_overlap", 0.0, 0.9)

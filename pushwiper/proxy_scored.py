@@ -49,6 +49,8 @@ log = logging.getLogger(__name__)
 
 #: Regions below this [px] do not count in K (the detector's minimum, as the teacher).
 MIN_REGION_PX = 40
+#: First strokes a plan draws by default (``num_samples``).
+NUM_SAMPLES = 8
 #: Relative weight of J in the score (the teacher's default).
 J_WEIGHT = 0.25
 #: The SimConfig fields :meth:`ProxyScoredPolicy.bind` takes from the episode: what a
@@ -88,7 +90,7 @@ class ProxyScoredPolicy:
         self,
         checkpoint_dir=None,
         *,
-        num_samples: int = 8,
+        num_samples: int = NUM_SAMPLES,
         depth: int = 2,
         child_samples: int = 4,
         width: int | None = None,
@@ -109,6 +111,11 @@ class ProxyScoredPolicy:
         self.child_samples = int(child_samples)
         if width is not None:
             _check_num_samples(width, "width")
+            if width > num_samples:
+                raise InvalidInputError(
+                    f"width {width} is more than the num_samples {num_samples} first strokes; "
+                    "a beam as wide as all of them is no beam: leave width None"
+                )
         self.width = None if width is None else int(width)
         if material is not None:
             from pushwiper.sim import get_material

@@ -151,6 +151,8 @@ def slerp(t_key: np.ndarray, q_key: np.ndarray, t: np.ndarray) -> np.ndarray:
     ``t`` is clamped to the span.  The same as scipy's ``Slerp`` (its sign included when
     the keys are already sign-continuous).
     """
+    if not np.isfinite(t).all():
+        raise InvalidInputError("t must hold finite times [s] (a NaN or inf cannot be clamped)")
     q = q_key.copy()
     for i in range(1, q.shape[0]):
         if np.dot(q[i], q[i - 1]) < 0:

@@ -34,7 +34,7 @@ from __future__ import annotations
 import numpy as np
 
 from pushwiper import paper
-from pushwiper._validate import as_mask, hw_shape
+from pushwiper._validate import MAX_SHAPE_PX, as_mask, count, hw_shape
 from pushwiper.errors import InvalidTypeError
 from pushwiper.maskops import _resize, close_gaps
 
@@ -65,9 +65,11 @@ def gathered(
     (solids)."""
     from pushwiper.objective import _components
 
+    max_regions = count(max_regions, "max_regions", 1, MAX_SHAPE_PX)
+    min_area = count(min_area, "min_area", 1, MAX_SHAPE_PX)
     m = close_gaps(as_mask(mask), close_px, name="close_px")
-    k = _components(m, min_area=int(min_area))
-    return 1 <= k <= int(max_regions)
+    k = _components(m, min_area=min_area)
+    return 1 <= k <= max_regions
 
 
 def solid_score(before: np.ndarray, after: np.ndarray) -> float:

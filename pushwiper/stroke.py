@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pushwiper._io import json_default
-from pushwiper._validate import as_array, count, positive, wrap_angle
+from pushwiper._validate import as_array, count, finite, positive, wrap_angle
 from pushwiper.errors import InvalidInputError, InvalidTypeError
 from pushwiper.paper import N_ACTIONS, SPONGE_LENGTH_M, SPONGE_WIDTH_M  # n: actions per stroke
 
@@ -318,6 +318,8 @@ def straight_stroke(
     d = e - s
     if yaw is None:
         yaw = canonical_yaw(math.atan2(d[1], d[0]) - math.pi / 2.0)
+    else:
+        yaw = finite(yaw, "yaw")
     w = np.linspace(0.0, 1.0, int(n))[:, None]
     xy = s + w * d
     return Stroke(np.column_stack((xy, np.full(int(n), yaw))), bounds_m)

@@ -33,8 +33,8 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from pushwiper._validate import as_array, positive
-from pushwiper.errors import InvalidInputError, SurfaceMissError
+from pushwiper._validate import as_array, hw_shape, positive
+from pushwiper.errors import InvalidInputError, InvalidTypeError, SurfaceMissError
 
 _EPS = 1e-12
 
@@ -234,6 +234,20 @@ def default_surface(T_base_cap: np.ndarray) -> Plane:
     from pushwiper.frames import as_transform
 
     return _default_surface(as_transform(T_base_cap, "T_base_cap"))
+
+
+def check_surface(surface: object, name: str = "surface") -> Surface:
+    """``surface`` if it has what ASPI calls (``ray_intersect``, ``surface_coords``), else
+    InvalidTypeError naming ``name`` (a string such as ``"plane"`` is not a surface)."""
+    if not (
+        callable(getattr(surface, "ray_intersect", None))
+        and callable(getattr(surface, "surface_coords", None))
+    ):
+        raise InvalidTypeError(
+            f"{name} must be a Surface (Plane, Cylinder, Sphere, HeightField or an object "
+            f"with ray_intersect and surface_coords), got {type(surface).__name__}"
+        )
+    return surface  # type: ignore[return-value]
 
 
 def _default_surface(T: np.ndarray) -> Plane:
@@ -569,7 +583,9 @@ class HeightField(_SurfaceBase):
         """Sample ``fn(x, y) -> z`` (vectorised, grid frame, metres) on a (rows, cols) grid."""
         x_range = _range(x_range, "x_range", "x")
         y_range = _range(y_range, "y_range", "y")
-        ny, nx = (int(v) for v in shape)
+        ny, nx = hw_shape(shape, "shape")
+        if min(ny, nx) < 2:
+            raise InvalidInputError(f"shape must be at least (2, 2) grid points, got {shape!r}")
         xs = np.linspace(x_range[0], x_range[1], nx)
         ys = np.linspace(y_range[0], y_range[1], ny)
         X, Y = np.meshgrid(xs, ys)

@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pushwiper._validate import as_array, positive
-from pushwiper.errors import InvalidInputError
+from pushwiper._validate import as_array, finite, positive
+from pushwiper.errors import InvalidInputError, InvalidTypeError
 from pushwiper.frames import as_transform
 from pushwiper.rotations import slerp
 
@@ -42,6 +42,8 @@ class PoseTrajectory:
     frame: str = "base"
 
     def __post_init__(self) -> None:
+        if not isinstance(self.frame, str) or not self.frame:
+            raise InvalidTypeError(f"frame must be a non-empty frame name, got {self.frame!r}")
         t = as_array(self.times, "times", shape=(None,))
         n = t.shape[0]
         if n < 1:
@@ -146,7 +148,8 @@ class PoseTrajectory:
 
     # -- value operations ---------------------------------------------------------------
     def shifted(self, dt: float) -> PoseTrajectory:
-        """The same trajectory with every time shifted by ``dt`` seconds."""
+        """The same trajectory with every time shifted by ``dt`` seconds (finite)."""
+        finite(dt, "dt")
         return PoseTrajectory(
             self.times + dt, self.positions, self.quaternions, self.velocities, self.frame
         )
@@ -162,6 +165,8 @@ class PoseTrajectory:
                 times stay strictly increasing.  Negative or non-finite values raise
                 InvalidInputError naming ``gap_s``.
         """
+        if not isinstance(other, PoseTrajectory):
+            raise InvalidTypeError(f"other must be a PoseTrajectory, got {type(other).__name__}")
         if other.frame != self.frame:
             raise InvalidInputError(
                 f"cannot join trajectories in frames {self.frame!r} and {other.frame!r}"
@@ -201,9 +206,22 @@ class PoseTrajectory:
 
     @classmethod
     def from_matrices(cls, times: np.ndarray, T: np.ndarray, frame: str = "base") -> PoseTrajectory:
-        """Build from (N,) times and (N, 4, 4) transforms."""
+        """Build from (N,) times [s] and (N, 4, 4) rigid transforms (pose -> ``frame``).
+
+        Each ``T[k]`` must be rigid (orthonormal rotation with det +1, last row 0 0 0 1)
+        and there must be one per time; anything else raises InvalidInputError naming
+        ``T[k]`` or ``T``.
+        """
         from scipy.spatial.transform import Rotation
 
         T = as_array(T, "T", shape=(None, 4, 4))
+        n_times = np.shape(times)
+        if n_times != (T.shape[0],):
+            raise InvalidInputError(
+                f"T must hold one transform per time: times has shape {n_times}, "
+                f"T has {T.shape[0]} transforms"
+            )
+        for k in range(T.shape[0]):
+            as_transform(T[k], f"T[{k}]")
         # scipy's quaternion sign is kept (rotations.matrix_to_quat would make w >= 0)
         return cls(times, T[:, :3, 3], Rotation.from_matrix(T[:, :3, :3]).as_quat(), frame=frame)

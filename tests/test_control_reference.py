@@ -62,7 +62,7 @@ class ReferenceController:
         c = self.cfg
         fz = -wrench[2]
         self.ff += self.alpha * (fz - self.ff)
-        if fz > c.max_force_n:
+        if fz > c.max_force_n or float(np.linalg.norm(wrench[:3])) > c.max_force_n:
             self.phase, self.fault = Phase.FAULT, "over_force"
             return
         if not self.started:

@@ -522,9 +522,11 @@ def test_conformance_suite_on_the_fake_arm():
 )
 def test_workspace_refusal_names_the_first_sample_outside(pts):
     """Brute force: the refusal index is the first sample outside the box, or none."""
-    cfg = UR7eConfig(host="x", max_tcp_speed_mps=1e6, max_tcp_angular_speed_radps=1e6)
+    cfg = UR7eConfig(host="x")
     p = np.array(pts)
-    traj = PoseTrajectory(np.arange(len(p)) * 0.01, p, np.tile(DOWN_QUAT, (len(p), 1)))
+    # 100 s between samples: at most 1.8 m / 100 s, far below the speed limits, so only
+    # the workspace box can refuse (the limits themselves are capped, LIMIT_MAX)
+    traj = PoseTrajectory(np.arange(len(p)) * 100.0, p, np.tile(DOWN_QUAT, (len(p), 1)))
     lo, hi = np.array(cfg.workspace_min_m), np.array(cfg.workspace_max_m)
     outside = [i for i, q in enumerate(p) if np.any(q < lo) or np.any(q > hi)]
     if outside:

@@ -163,8 +163,12 @@ def _check_settings(output_dir, run_key: str, settings: dict) -> dict:
     runs = read_json_object(path, InvalidInputError) if path.exists() else {}
     old = runs.get(run_key)
     if old is not None and old != settings:
+
+        def flag(k: str, v: object) -> str:
+            return f"without --{k}" if v is None else f"--{k} {v!r}"
+
         diff = ", ".join(
-            f"--{k} {old.get(k)!r} (now {settings[k]!r})"
+            f"{flag(k, old.get(k))} (now {flag(k, settings[k])})"
             for k in settings
             if old.get(k) != settings[k]
         )

@@ -100,7 +100,7 @@ def _load_config(text: str):
 
 
 def run(args: argparse.Namespace) -> int:
-    from pushwiper._io import atomic_write_text, write_png
+    from pushwiper._io import atomic_write_text, refuse_overwriting_inputs, write_png
     from pushwiper._validate import positive
     from pushwiper.errors import InvalidInputError
     from pushwiper.frames import CaptureFrame
@@ -128,6 +128,16 @@ def run(args: argparse.Namespace) -> int:
 
     src = Path(args.image)
     out = Path(args.output) if args.output else src.with_name(f"{src.stem}_mask.png")
+    if out.suffix.lower() != ".png":
+        raise InvalidInputError(
+            f"--output {str(out)!r}: the mask is written as PNG; end it in .png"
+        )
+    inputs = {"IMAGE": args.image, "--clean": args.clean}
+    if args.config is not None and not args.config.lstrip().startswith("{"):
+        inputs["--config"] = args.config
+    refuse_overwriting_inputs(out, "--output", inputs)
+    if args.save_config:
+        refuse_overwriting_inputs(args.save_config, "--save_config", {**inputs, "--output": out})
     write_png(out, mask)
     if args.save_config:
         from pushwiper.mask import default_detector_config

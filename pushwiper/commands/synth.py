@@ -69,7 +69,7 @@ def headless_reason(environ=None, platform: str | None = None) -> str | None:
 def run(args: argparse.Namespace) -> int:
     import json
 
-    from pushwiper._io import atomic_write_json
+    from pushwiper._io import atomic_write_json, refuse_overwriting_inputs
     from pushwiper.baselines.po_synthesis import (
         SweepConfig,
         label_interactively,
@@ -83,6 +83,14 @@ def run(args: argparse.Namespace) -> int:
 
     mask = read_mask_png(args.mask)
     frame = CaptureFrame.orthographic(mask.shape, tuple(args.work_area))
+    if args.interactive:
+        refuse_overwriting_inputs(args.strokes, "--strokes", {"MASK": args.mask})
+    else:
+        if not str(args.output).lower().endswith(".png"):
+            raise InvalidInputError(
+                f"--output {args.output!r}: the plan is written as PNG; end it in .png"
+            )
+        refuse_overwriting_inputs(args.output, "--output", {"MASK": args.mask})
     if args.interactive:
         reason = headless_reason()
         if reason is not None:  # the window would be invisible and wait for ever

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from pushwiper._validate import as_array, as_mask, require_observation, seed_value
-from pushwiper.errors import InvalidInputError, NothingToClean
+from pushwiper.errors import InvalidInputError, InvalidTypeError, NothingToClean
 from pushwiper.frames import (
     DEFAULT_WORK_AREA_M,
     CaptureFrame,
@@ -58,6 +58,11 @@ def _resolve(checkpoint_dir: str | os.PathLike | None) -> Path:
     """Accept a pretrained_model dir, a training output dir, or None (shipped default)."""
     if checkpoint_dir is None:
         return DEFAULT_CHECKPOINT
+    if not isinstance(checkpoint_dir, (str, os.PathLike)):
+        raise InvalidTypeError(
+            f"the checkpoint must be a folder path (str or os.PathLike), got "
+            f"{type(checkpoint_dir).__name__}"
+        )
     p = Path(checkpoint_dir)
     for cand in (p, p / "pretrained_model", p / "last" / "pretrained_model"):
         if (cand / "config.json").exists():

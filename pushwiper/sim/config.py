@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from pushwiper._validate import positive
+from pushwiper._validate import MAX_SHAPE_PX, count, hw_shape, in_range, positive
 from pushwiper.errors import InvalidInputError, InvalidTypeError
 from pushwiper.frames import DEFAULT_IMAGE_SHAPE, DEFAULT_WORK_AREA_M, CaptureFrame
 from pushwiper.stroke import SPONGE, SpongeSize
@@ -130,16 +130,13 @@ class SimConfig:
     squeeze_time_s: float = 4.0
 
     def __post_init__(self) -> None:
-        if len(self.image_shape) != 2 or any(
-            isinstance(s, bool) or int(s) != s or s < 8 for s in self.image_shape
-        ):
+        shape = hw_shape(self.image_shape, "image_shape")
+        if min(shape) < 8:
             raise InvalidInputError(
                 f"image_shape must be two integers >= 8 (H, W), got {self.image_shape}"
             )
-        object.__setattr__(
-            self, "image_shape", (int(self.image_shape[0]), int(self.image_shape[1]))
-        )
-        if len(self.work_area_m) != 2:
+        object.__setattr__(self, "image_shape", shape)
+        if isinstance(self.work_area_m, (str, bytes)) or len(self.work_area_m) != 2:
             raise InvalidInputError(
                 f"work_area_m must be (width, height) [m], got {self.work_area_m}"
             )
@@ -159,10 +156,10 @@ class SimConfig:
             )
         if positive(self.physics_dt_s, "physics_dt_s") > 0.05:
             raise InvalidInputError(f"physics_dt_s must be <= 0.05 s, got {self.physics_dt_s}")
-        for name in ("solver_iterations", "blob_cell_px", "film_cell_px", "q_th_px"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise InvalidInputError(f"{name} must be an integer >= 1, got {v!r}")
+        count(self.solver_iterations, "solver_iterations", 1, 1000)
+        for name in ("blob_cell_px", "film_cell_px"):
+            count(getattr(self, name), name, 1, min(self.image_shape))
+        count(self.q_th_px, "q_th_px", 1, MAX_SHAPE_PX)
         for name in ("blob_cell_px", "film_cell_px"):
             v = getattr(self, name)
             if self.image_shape[0] % v or self.image_shape[1] % v:
@@ -176,10 +173,7 @@ class SimConfig:
             )
         positive(self.film_visible_m, "film_visible_m")
         positive(self.sleep_time_s, "sleep_time_s")
-        if not 0.3 <= float(self.collision_radius_factor) <= 1.0:
-            raise InvalidInputError(
-                f"collision_radius_factor must be in [0.3, 1], got {self.collision_radius_factor}"
-            )
+        in_range(self.collision_radius_factor, "collision_radius_factor", 0.3, 1.0)
         positive(self.min_blob_volume_m3, "min_blob_volume_m3")
         positive(self.wall_margin_m, "wall_margin_m", allow_zero=True)
         if not 0 < positive(self.material_tick_m, "material_tick_m") <= 0.02:
@@ -201,7 +195,7 @@ class SimConfig:
                 f"{self.work_area_m} m"
             )
         positive(self.sponge_height_m, "sponge_height_m")
-        if not 0 < float(self.sponge_porosity) < 1:
+        if not 0 < in_range(self.sponge_porosity, "sponge_porosity", 0.0, 1.0) < 1:
             raise InvalidInputError(
                 f"sponge_porosity must be in (0, 1), got {self.sponge_porosity}"
             )
@@ -214,16 +208,9 @@ class SimConfig:
             raise InvalidTypeError(
                 f"face_carry must be a bool, got {type(self.face_carry).__name__}"
             )
-        if self.q_th_shape is not None:
-            if len(self.q_th_shape) != 2 or any(
-                isinstance(s, bool) or int(s) != s or s < 1 for s in self.q_th_shape
-            ):
-                raise InvalidInputError(
-                    f"q_th_shape must be None or two integers >= 1 (H, W), got {self.q_th_shape}"
-                )
-            object.__setattr__(
-                self, "q_th_shape", (int(self.q_th_shape[0]), int(self.q_th_shape[1]))
-            )
+        object.__setattr__(
+            self, "q_th_shape", hw_shape(self.q_th_shape, "q_th_shape", allow_none=True)
+        )
         if not isinstance(self.scrape_after_step, bool):
             raise InvalidTypeError(
                 f"scrape_after_step must be a bool, got {type(self.scrape_after_step).__name__}"

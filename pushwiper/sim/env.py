@@ -108,8 +108,9 @@ class StainEnv:
         """
         from pushwiper.sim.world import World
 
-        if seed is not None:
-            self.np_random = np.random.default_rng(seed_value(seed))
+        # everything is resolved into locals first and assigned once it all holds, so a
+        # refused reset leaves the episode (view, capture pose, world, RNG) as it was
+        rng = self.np_random if seed is None else np.random.default_rng(seed_value(seed))
         if options is not None and not isinstance(options, dict):
             raise InvalidTypeError(
                 f"options must be a dict (e.g. {{'layout': 'simple'}}) or None, "
@@ -123,24 +124,28 @@ class StainEnv:
             )
         T_cap = options.get("capture_pose")
         T_cap = default_capture_pose() if T_cap is None else as_transform(T_cap, "capture_pose")
-        self.config = _view_from(self.base_config, capture_height(T_cap, "capture_pose"))
-        self.frame = self.config.frame
-        self.T_base_cap = T_cap.copy()
+        config = _view_from(self.base_config, capture_height(T_cap, "capture_pose"))
+        frame = config.frame
         material = get_material(options.get("material", "ketchup"))
         layout = options.get("layout", "simple")
         if material.rigid and isinstance(layout, str) and layout in ("simple", "complex"):
             layout = "solid"
-        border_m = self.config.layout_border_m
+        border_m = config.layout_border_m
         border_px = (
-            math.ceil(border_m / self.frame.sy - 1e-9),
-            math.ceil(border_m / self.frame.sx - 1e-9),
+            math.ceil(border_m / frame.sy - 1e-9),
+            math.ceil(border_m / frame.sx - 1e-9),
         )
-        mask = resolve_layout(layout, self.np_random, self.config.image_shape, border_px=border_px)
+        mask = resolve_layout(layout, rng, config.image_shape, border_px=border_px)
         if not mask.any():
             raise InvalidInputError("layout holds no stain pixel")
+        world = World(config, material, mask)
+        self.np_random = rng
+        self.config = config
+        self.frame = frame
+        self.T_base_cap = T_cap.copy()
         self.material = material
         self.layout_mask = mask
-        self.world = World(self.config, material, mask)
+        self.world = world
         self.sim_time_s = 0.0
         self.time_log = {}
         self.strokes_done = 0
