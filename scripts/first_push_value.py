@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import statistics
+import sys
 import time
 
 
@@ -127,16 +128,20 @@ def main() -> None:
             for i in range(args.per_cell):
                 seed = args.seed * 100_000 + 1000 * (cell[material] + c) + i
                 jobs.append((material, layout, seed, args))
+    from pushwiper._workers import pool_map
+
     t0 = time.perf_counter()
-    if args.jobs == 1:
-        rows = [_one(j) for j in jobs]
-    else:
-        import multiprocessing as mp
+    done = [0]
 
-        from pushwiper._workers import worker_init
+    def progress(_k: int, _row) -> None:  # a layout takes 10-60 s: say so as each ends
+        done[0] += 1
+        print(
+            f"layout {done[0]}/{len(jobs)} done ({time.perf_counter() - t0:.0f} s)",
+            file=sys.stderr,
+            flush=True,
+        )
 
-        with mp.get_context("spawn").Pool(args.jobs, initializer=worker_init) as pool:
-            rows = pool.map(_one, jobs)
+    rows = pool_map(_one, jobs, args.jobs, on_result=progress)
     for line in _table(rows, args.samples):
         print(line)
     print(

@@ -4,10 +4,21 @@
 #      the paper's mix, each from its own capture pose; ~15-25 min at --jobs 2)
 #   2. train the policy (6x augmentation, EMA weights; 2,000 steps at one thread, 141-185 s
 #      on 2-core machines, 726 s on a slower loaded one)
-#   3. copy the checkpoint into the package
+#   3. copy the checkpoint into the package, replacing the shipped one
+#      (pushwiper/checkpoints/pushwiper_dp; `git checkout` restores it)
 # Usage: scripts/reproduce_checkpoint.sh [WORK_DIR]   (default: outputs/pushwiper_dp)
 # The PO checkpoint is built from the same demonstrations: scripts/build_po_checkpoint.sh
 set -euo pipefail
+case "${1:-}" in
+    -h | --help)
+        sed -n '2,10p' "$0" | sed 's/^# \{0,1\}//'
+        exit 0
+        ;;
+    -*)
+        echo "reproduce_checkpoint.sh: unknown option $1 (usage: scripts/reproduce_checkpoint.sh [WORK_DIR])" >&2
+        exit 2
+        ;;
+esac
 WORK=${1:-outputs/pushwiper_dp}
 PY=${PYTHON:-python}
 JOBS=${JOBS:-2}

@@ -201,3 +201,25 @@ def test_cli_resume_continues_to_the_saved_step_count(tmp_path, capsys):
     assert "trained 8 steps" in capsys.readouterr().out
     assert main([*base, "--policy.path", str(run / "last"), "--train.steps", "9"]) == 0
     assert "trained 9 steps" in capsys.readouterr().out
+
+
+def test_a_run_without_the_bar_logs_progress_and_trains_the_same_weights(tmp_path):
+    """``--no_progress`` used to print nothing until the first validation (step 500):
+    a line every PROGRESS_EVERY steps now, and the weights are those of a run with the
+    bar (the lines read no RNG)."""
+    from pushwiper.policy.train import PROGRESS_EVERY
+
+    ds = _demos(tmp_path / "demos", n=4)
+    steps = 2 * PROGRESS_EVERY + 1
+    cfg = dataclasses.replace(RESUME_CFG, steps=steps, val_every=steps)
+    lines: list[str] = []
+    quiet = train(ds, tmp_path / "a", policy=SMALL, config=cfg, progress=False, log=lines.append)
+    bar = train(ds, tmp_path / "b", policy=SMALL, config=cfg, progress=True, log=lambda *_: None)
+    progress = [m for m in lines if "left)" in m]
+    assert [m.split(":")[0] for m in progress] == [
+        f"step {PROGRESS_EVERY}/{steps}",
+        f"step {2 * PROGRESS_EVERY}/{steps}",
+    ]
+    assert (quiet.checkpoint_dir / "model.safetensors").read_bytes() == (
+        bar.checkpoint_dir / "model.safetensors"
+    ).read_bytes()

@@ -20,7 +20,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="stain mask PNG, any size (a two-level 0/1, 0/255 or 16-bit mask: not 0 is stain; "
         "other images: above half the bit depth)",
     )
-    parser.add_argument("--output", default="plan.png", help="PNG of the plan (sweep mode)")
+    parser.add_argument(
+        "--output", default="plan.png", help="PNG of the plan (sweep mode; default: ./plan.png)"
+    )
     parser.add_argument("--interactive", action="store_true", help="label strokes by hand")
     parser.add_argument("--strokes", default="strokes.json", help="JSON of the labelled strokes")
     parser.add_argument(

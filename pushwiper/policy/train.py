@@ -38,6 +38,9 @@ from pushwiper.policy.normalizer import MinMaxNormalizer
 
 logger = logging.getLogger(__name__)
 
+#: Steps between the progress lines of a run without the progress bar.
+PROGRESS_EVERY = 100
+
 LAST = "last"
 MODEL_DIR = "pretrained_model"
 STATE_FILE = "training_state/state.pt"
@@ -380,6 +383,7 @@ def train(
         steps=config.steps,
     )
     t0 = time.perf_counter()
+    start_step = step
     bar = None
     if progress:
         from tqdm import tqdm
@@ -408,6 +412,17 @@ def train(
         if bar is not None:
             bar.update(1)
             bar.set_postfix(loss=f"{running:.4f}", lr=f"{sched.get_last_lr()[0]:.1e}")
+        elif step % PROGRESS_EVERY == 0 and step % config.val_every and step < config.steps:
+            # without the bar, a line now and then (the validation lines come every
+            # val_every steps); reads no RNG, so the weights are those of a run with the bar
+            took = time.perf_counter() - t0
+            left = took / max(step - start_step, 1) * (config.steps - step)
+            report(
+                f"step {step}/{config.steps}: train loss {running:.4f} "
+                f"({took:.0f} s, about {left:.0f} s left)",
+                step=step,
+                train_loss=running,
+            )
         if step % config.val_every == 0 or step == config.steps:
             vloss = val_loss()
             save(running, vloss, time.perf_counter() - t0)
