@@ -70,7 +70,7 @@ class ColorRule:
     name: str = ""
 
     def __post_init__(self) -> None:
-        if self.space not in _CHANNELS:
+        if not isinstance(self.space, str) or self.space not in _CHANNELS:
             raise InvalidInputError(
                 f"space must be one of {', '.join(_CHANNELS)}, got {self.space!r}"
             )
@@ -183,6 +183,8 @@ class DetectorConfig:
             _check_kernel(getattr(self, name), name, MAX_KERNEL_PX)
         for name in ("max_hole_px", "min_area_px"):
             _check_kernel(getattr(self, name), name)
+        if not isinstance(self.meta, dict):
+            raise InvalidTypeError(f"meta must be a dict, got {type(self.meta).__name__}")
 
     # -- (de)serialisation --------------------------------------------------------------
     def to_dict(self) -> dict:
@@ -216,7 +218,16 @@ class DetectorConfig:
         return cls(rules, **{k: v for k, v in d.items() if k in known})
 
     def to_json(self) -> str:
-        return json.dumps(self.to_dict(), indent=2)
+        """JSON of :meth:`to_dict`; numpy numbers and arrays in ``meta`` are written as JSON
+        numbers and lists, anything else JSON cannot hold is an InvalidInputError."""
+        from pushwiper._io import json_default
+
+        try:
+            return json.dumps(self.to_dict(), indent=2, default=json_default)
+        except (TypeError, ValueError) as exc:
+            raise InvalidInputError(
+                f"detector config meta cannot be written as JSON: {exc}"
+            ) from exc
 
     @classmethod
     def from_json(cls, text: str) -> DetectorConfig:

@@ -71,7 +71,7 @@ def planner_names() -> list[str]:
 def load_planner(name: str):
     """The factory (class or callable) registered as ``name``; imports its module now."""
     targets = planner_targets()
-    if name not in targets:
+    if not isinstance(name, str) or name not in targets:
         raise UnknownNameError(
             f"unknown planner {name!r}; registered: {', '.join(sorted(targets))}"
         )

@@ -22,6 +22,15 @@ _LOCAL: dict[str, object] = {}
 
 def register_executor(name: str, factory: object) -> None:
     """Register ``factory`` (a class or callable returning an Executor) under ``name``."""
+    from pushwiper.errors import InvalidTypeError
+
+    if not isinstance(name, str) or not name:
+        raise InvalidTypeError(f"name must be a non-empty string, got {name!r}")
+    if not callable(factory):
+        raise InvalidTypeError(
+            f"factory must be a class or callable returning an Executor, got "
+            f"{type(factory).__name__}"
+        )
     _LOCAL[name] = factory
 
 
@@ -37,6 +46,8 @@ def available_executors() -> list[str]:
 
 def load_executor(name: str) -> object:
     """The factory registered under ``name`` (imports its module now)."""
+    if not isinstance(name, str):
+        raise UnknownNameError(f"an executor name is a string, got {name!r}")
     if name in _LOCAL:
         return _LOCAL[name]
     for ep in entry_points(group=GROUP):

@@ -133,6 +133,11 @@ def _is_num(v: object) -> bool:
     return True
 
 
+def _is_finite_num(v: object) -> bool:
+    """:func:`_is_num` and finite (JSON readers take ``NaN`` and ``Infinity``)."""
+    return _is_num(v) and math.isfinite(float(v))
+
+
 def _observed(step: dict) -> bool:
     """False for a faulted stroke's entry written without an observation."""
     return step.get("observed", True) is not False
@@ -150,15 +155,15 @@ def _check_meta(meta: dict, f: Path) -> None:
             and not isinstance(st.get("index"), bool)
             and 0 <= st["index"] < 10**6
             and (
-                _is_num(st.get("stain_pixels"))
+                _is_finite_num(st.get("stain_pixels")) and st["stain_pixels"] >= 0
                 if _observed(st)
                 else isinstance(st.get("fault"), str)
             )
-            and _is_num(st.get("time_s"))
+            and _is_finite_num(st.get("time_s"))
         ):
             raise InvalidInputError(
-                f"{f}: steps[{i}] must be an object with integer 'index', numeric "
-                "'stain_pixels' (a string 'fault' when not observed) and 'time_s'"
+                f"{f}: steps[{i}] must be an object with integer 'index', finite "
+                "'stain_pixels' >= 0 (a string 'fault' when not observed) and finite 'time_s'"
             )
     result = meta.get("result")
     if result is not None and not isinstance(result, dict):

@@ -33,7 +33,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from pushwiper._validate import as_array, hw_shape, positive
+from pushwiper._validate import as_array, finite, hw_shape, positive
 from pushwiper.errors import InvalidInputError, InvalidTypeError, SurfaceMissError
 
 _EPS = 1e-12
@@ -179,7 +179,8 @@ class Plane(_SurfaceBase):
     @classmethod
     def table(cls, height_m: float = 0.0) -> Plane:
         """The horizontal plane z = ``height_m`` of the base, normal +z, (u, v) = (x, -y)."""
-        return cls(np.array([0.0, 0.0, float(height_m)]), np.array([0.0, 0.0, 1.0]))
+        h = finite(height_m, "height_m")
+        return cls(np.array([0.0, 0.0, h]), np.array([0.0, 0.0, 1.0]))
 
     @property
     def is_planar(self) -> bool:

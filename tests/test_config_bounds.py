@@ -394,3 +394,64 @@ def test_a_wrench_stamped_in_the_future_is_a_stale_measurement():
     assert ctrl.fault_reason is None
     ctrl.step(T, np.zeros(6), 0.01, wrench_time_s=1000.0)
     assert ctrl.fault_reason == "stale_measurement"
+
+
+# -- detector, registry, run reports -----------------------------------------------------
+def test_color_rule_and_detector_config_refuse_wrong_types_by_name():
+    from pushwiper.mask import ColorRule, DetectorConfig, default_detector_config
+
+    with pytest.raises(InvalidInputError, match="space must be one of"):
+        ColorRule(["hsv"], (0, 0, 0), (10, 10, 10))
+    rules = default_detector_config().rules
+    with pytest.raises(InvalidTypeError, match="meta must be a dict"):
+        DetectorConfig(rules, meta=[1])
+    with pytest.raises(InvalidInputError, match="meta cannot be written as JSON"):
+        DetectorConfig(rules, meta={"x": object()}).to_json()
+    # numpy numbers in meta are written as JSON numbers (calibration records counts)
+    text = DetectorConfig(rules, meta={"n": np.int64(3)}).to_json()
+    assert DetectorConfig.from_json(text).meta == {"n": 3}
+
+
+def test_plane_table_names_its_height():
+    from pushwiper.surfaces import Plane
+
+    with pytest.raises(InvalidTypeError, match="height_m"):
+        Plane.table("a")
+    with pytest.raises(InvalidInputError, match="height_m"):
+        Plane.table(math.nan)
+    assert Plane.table(0.1).distance(np.array([[0.0, 0.0, 0.3]]))[0] == pytest.approx(0.2)
+
+
+def test_registries_refuse_unhashable_names_and_non_callable_factories():
+    from pushwiper.errors import UnknownNameError
+    from pushwiper.planning import load_planner
+    from pushwiper.registry import load_executor, register_executor
+
+    with pytest.raises(UnknownNameError):
+        load_executor(["sim"])
+    with pytest.raises(UnknownNameError):
+        load_planner(["policy"])
+    with pytest.raises(InvalidTypeError, match="factory must be"):
+        register_executor("x", 5)
+    with pytest.raises(InvalidTypeError, match="name must be"):
+        register_executor(5, dict)
+
+
+@pytest.mark.parametrize(
+    "step",
+    [
+        {"index": 0, "stain_pixels": 3, "time_s": math.nan},
+        {"index": 0, "stain_pixels": math.inf, "time_s": 0.0},
+        {"index": 0, "stain_pixels": -1, "time_s": 0.0},
+    ],
+)
+def test_a_run_file_with_a_nan_time_or_negative_count_is_refused(tmp_path, step):
+    import json
+
+    from pushwiper.run_report import RUN_FORMAT, load_run
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "run.json").write_text(json.dumps({"format": RUN_FORMAT, "steps": [step]}))
+    with pytest.raises(InvalidInputError, match=r"steps\[0\]"):
+        load_run(run)
