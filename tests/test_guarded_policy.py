@@ -66,7 +66,7 @@ def test_plays_the_first_draw_that_does_not_end_the_gathering_early(seed):
     assert len(picked) > 1
 
 
-def _solid_brute(obs, k: int, seed: int) -> list[tuple[np.ndarray, float, int]]:
+def _solid_brute(obs, k: int, seed: int) -> list[tuple[np.ndarray, float, int, float]]:
     """The first ``k`` policy draws on solid pieces, each pushed in its own fresh proxy of
     the mask: (actions, J after - J before [m], regions after), J and the regions counted
     after OpenCV's closing with the detector's 7-px ellipse (odd: a true closing)."""
@@ -91,7 +91,8 @@ def _solid_brute(obs, k: int, seed: int) -> list[tuple[np.ndarray, float, int]]:
         twin.step(Stroke(a, obs.frame.bounds_m))
         after = closed(twin.mask())
         regions = cv2.connectedComponents(after.astype(np.uint8), connectivity=8)[0] - 1
-        out.append((a, aggregation_cost(after, frame=obs.frame) - j0, regions))
+        j1 = aggregation_cost(after, frame=obs.frame)
+        out.append((a, j1 - j0, regions, j1))
     return out
 
 
@@ -107,7 +108,7 @@ def test_solid_pieces_the_first_draw_that_gathers_them(seed, want):
     obs = env.observation()
     before = env.mask().copy()
     draws = _solid_brute(obs, 4, seed=5)
-    gathers = [dj < 0 or regions == 1 for _, dj, regions in draws]
+    gathers = [dj < 0 or regions == 1 for _, dj, regions, _ in draws]
     first = next((i for i, g in enumerate(gathers) if g), None)
     expected = first if first is not None else int(np.argmin([d[1] for d in draws]))
     assert expected == want  # the layouts cover the three branches
@@ -115,8 +116,8 @@ def test_solid_pieces_the_first_draw_that_gathers_them(seed, want):
         stroke = GuardedPolicy(num_samples=4, max_left=max_left, seed=5).bind(env).plan(obs)
         np.testing.assert_allclose(stroke.actions, draws[want][0], atol=1e-9)
         assert stroke.meta["draws"] == (want + 1 if first is not None else 4)
-        j0 = draws[want][1]  # J after - J before; the proxy's J after is reported
-        assert stroke.meta["j_in_proxy"] >= 0.0 and (j0 < 0) == (first is not None)
+        # the proxy's J after the played draw is reported: the brute force's, to rounding
+        assert stroke.meta["j_in_proxy"] == pytest.approx(draws[want][3], rel=1e-9)
     np.testing.assert_array_equal(env.mask(), before)
     assert env.sim_time_s == 0.0
 

@@ -124,28 +124,19 @@ def test_a_line_ends_where_solid_pieces_form_one_region():
     assert planner.stats["simulated_strokes"] > 3  # a paste line above q_th goes on
 
 
-@pytest.mark.slow  # 11-15 s; kept out of the default run for CI time
-def test_a_beam_expands_only_the_best_first_pushes():
-    """``width=1`` at depth 2 by brute force: every first sample is pushed once, only the
-    one whose own state scores best is expanded by ``child_samples`` strokes (drawn in
-    the planner's order), and the lowest value wins; ``width >= K`` is the planner
-    without a beam, to the bit."""
+def _check_a_beam_of_one(env, k: int, c: int, seed: int) -> None:
+    """``width=1`` at depth 2 against brute force: every first sample is pushed once,
+    only the one whose own state scores best is expanded by ``c`` strokes (drawn in the
+    planner's order), and the lowest value wins."""
     from pushwiper.policy.planner import Planner
     from pushwiper.stroke import Stroke
 
-    env = _env(seed=8, layout="complex", material="ketchup")
     obs = env.observation()
-    k, c = 4, 2
-    full = ProxyScoredPolicy(num_samples=k, child_samples=c, seed=4).bind(env)
-    wide = ProxyScoredPolicy(num_samples=k, child_samples=c, width=k, seed=4).bind(env)
-    np.testing.assert_array_equal(wide.plan(obs).actions, full.plan(obs).actions)
-    assert wide.stats == full.stats
-
-    chosen = ProxyScoredPolicy(num_samples=k, child_samples=c, width=1, seed=4).bind(env)
+    chosen = ProxyScoredPolicy(num_samples=k, child_samples=c, width=1, seed=seed).bind(env)
     stroke = chosen.plan(obs)
-    pol = Planner(seed=4, num_threads=1)
+    pol = Planner(seed=seed, num_threads=1)
     score = _brute_score(obs)
-    root = _rebuilt(obs, "ketchup")
+    root = _rebuilt(obs, env.material.name)
     firsts = pol.sample_strokes(obs.mask, obs.T_base_cap, obs.frame, num_samples=k)
     lines = []
     for a in firsts:
@@ -164,10 +155,31 @@ def test_a_beam_expands_only_the_best_first_pushes():
     np.testing.assert_allclose(stroke.actions, firsts[best], atol=1e-9)
     assert stroke.meta["proxy_score"] == pytest.approx(values[best], rel=1e-9)
     assert chosen.stats["simulated_strokes"] == k + c
+
+
+def test_a_beam_of_one_expands_only_the_best_first_push():
+    """The default run's check of the beam (3 first pushes, 1 child: 4 simulated)."""
+    _check_a_beam_of_one(_env(seed=8, layout="complex", material="ketchup"), k=3, c=1, seed=4)
     with pytest.raises(InvalidInputError, match="width"):
         ProxyScoredPolicy(width=0)
+    with pytest.raises(InvalidInputError, match="no beam"):
+        ProxyScoredPolicy(num_samples=3, width=4)
     with pytest.raises(InvalidInputError, match="child_samples"):
         ProxyScoredPolicy(child_samples=0)
+
+
+@pytest.mark.slow  # 11-15 s; kept out of the default run for CI time
+def test_a_beam_expands_only_the_best_first_pushes():
+    """The same with 4 first pushes and 2 children; ``width >= K`` is the planner
+    without a beam, to the bit."""
+    env = _env(seed=8, layout="complex", material="ketchup")
+    obs = env.observation()
+    k, c = 4, 2
+    full = ProxyScoredPolicy(num_samples=k, child_samples=c, seed=4).bind(env)
+    wide = ProxyScoredPolicy(num_samples=k, child_samples=c, width=k, seed=4).bind(env)
+    np.testing.assert_array_equal(wide.plan(obs).actions, full.plan(obs).actions)
+    assert wide.stats == full.stats
+    _check_a_beam_of_one(env, k=k, c=c, seed=4)
 
 
 def test_sees_the_mask_only_and_leaves_the_episode_untouched():

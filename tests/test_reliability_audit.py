@@ -83,6 +83,20 @@ def test_image_shape_is_valid_or_refused(shape):
     try:
         h, w = as_image_shape(shape)
     except PushWiperError:
+        # a refusal must be of a shape that is not two integers in [1, 100,000]
+        valid = (
+            isinstance(shape, (tuple, list))
+            and len(shape) == 2
+            and all(
+                isinstance(v, (int, float))
+                and not isinstance(v, bool)
+                and math.isfinite(v)
+                and v == int(v)
+                and 1 <= v <= 100_000
+                for v in shape
+            )
+        )
+        assert not valid, shape
         return
     assert isinstance(h, int) and isinstance(w, int)
     assert 1 <= h <= 100_000 and 1 <= w <= 100_000
@@ -102,6 +116,15 @@ def test_stroke_is_valid_or_refused(actions):
     try:
         s = Stroke(actions)
     except PushWiperError:
+        # a refusal must be of actions that are not a finite real (n >= 2, 3) array
+        valid = (
+            actions.dtype in (np.float64, np.float32, np.int16)
+            and actions.ndim == 2
+            and actions.shape[1] == 3
+            and actions.shape[0] >= 2
+            and bool(np.all(np.isfinite(actions)))
+        )
+        assert not valid, actions
         return
     a = actions.astype(float)
     assert a.ndim == 2 and a.shape[1] == 3 and a.shape[0] >= 2 and np.all(np.isfinite(a))
@@ -110,6 +133,26 @@ def test_stroke_is_valid_or_refused(actions):
     assert np.all((s.yaws >= -math.pi) & (s.yaws < math.pi))
     assert not s.actions.flags.writeable
     assert Stroke.from_json(s.to_json()) == s
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    hnp.arrays(
+        st.sampled_from([np.float64, np.float32]),
+        st.tuples(st.integers(2, 40), st.just(3)),
+        elements=st.floats(-10, 10, allow_nan=False, width=32),
+    )
+)
+def test_every_finite_real_stroke_is_accepted(actions):
+    """The companion of the refusal test: valid actions are never refused."""
+    s = Stroke(actions)
+    np.testing.assert_allclose(s.actions[:, :2], actions[:, :2].astype(float))
+    assert Stroke.from_json(s.to_json()) == s
+
+
+@given(st.integers(1, 100_000), st.integers(1, 100_000), st.sampled_from([int, np.int64, float]))
+def test_every_integer_image_shape_is_accepted(h, w, kind):
+    assert as_image_shape((kind(h), kind(w))) == (h, w)
 
 
 @settings(max_examples=100, deadline=None)
@@ -127,6 +170,12 @@ def test_resample_polyline_is_even_or_refused(points, n):
     try:
         s = resample_polyline(points, n=n)
     except PushWiperError:
+        # a refusal must be of a bad count, or of a polyline with no length to resample
+        good_n = isinstance(n, int) and not isinstance(n, bool) and 2 <= n <= 256
+        length = (
+            float(np.sum(np.linalg.norm(np.diff(points, axis=0), axis=1))) if len(points) else 0.0
+        )
+        assert not (good_n and len(points) >= 2 and length > 1e-6), (points, n)
         return
     assert isinstance(n, int) and not isinstance(n, bool) and n >= 2
     assert len(s) == n

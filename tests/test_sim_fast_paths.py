@@ -89,7 +89,6 @@ def test_percentile_equals_numpy_bit_for_bit():
                 a[: n // 3] = a[0]  # ties
             for pct in (90, 50, 25, 99.9):  # q = pct / 100, as np.percentile forms it
                 assert world_mod._percentile_linear(a, pct / 100) == float(np.percentile(a, pct))
-    assert 90 / 100 == 0.9  # the merge passes 0.9 for np.percentile(rc, 90)
 
 
 def test_face_cells_memo_equals_a_fresh_computation():
