@@ -68,7 +68,7 @@ def test_plays_the_first_draw_that_does_not_end_the_gathering_early(seed):
 
 def _solid_brute(obs, k: int, seed: int) -> list[tuple[np.ndarray, float, int, float]]:
     """The first ``k`` policy draws on solid pieces, each pushed in its own fresh proxy of
-    the mask: (actions, J after - J before [m], regions after), J and the regions counted
+    the mask: (actions, J after - J before [m], regions after, J after [m]), J and the regions counted
     after OpenCV's closing with the detector's 7-px ellipse (odd: a true closing)."""
     import cv2
 
