@@ -35,7 +35,7 @@ true forces, the joint trajectories (measured and commanded), the normal alignme
 Simulated time is this executor's own clock: transfers, trajectories, primitives and a
 capture + planning overhead per executed stroke.
 
-Length (~780 lines): the four stages above share the executor's state (joints, clock,
+Length (~790 lines): the four stages above share the executor's state (joints, clock,
 contact model, proxy) within one cycle; the kinematics and the contact law already live
 in ``ur7e_model`` and ``contact``.
 """
@@ -440,10 +440,8 @@ class PinocchioExecutor:
         self.q = np.asarray(q_target, dtype=float).copy()
         return float(t[-1])
 
-    def _servo_loop(
-        self, trajectory: PoseTrajectory, force_control: bool = True
-    ) -> tuple[_Trace, int, str | None, str]:
-        """Run the controller (or pure position control) over ``trajectory``.
+    def _servo_loop(self, trajectory: PoseTrajectory) -> tuple[_Trace, int, str | None, str]:
+        """Run the hybrid controller over ``trajectory``.
 
         Returns (trace, cycles run, fault reason or None, message)."""
         from pushwiper.control import ControlStatus
@@ -458,11 +456,7 @@ class PinocchioExecutor:
         n_max = math.ceil(t_end / dt) + 2
         tr = _Trace(n_max)
         ctrl = self.controller
-        if force_control:
-            ctrl.reset(trajectory.shifted(-float(trajectory.times[0])))
-        else:
-            T_des_all = trajectory.as_matrices()
-            t_des = trajectory.times - trajectory.times[0]
+        ctrl.reset(trajectory.shifted(-float(trajectory.times[0])))
         q = self.q.copy()
         q_cmd = q.copy()
         pin.forwardKinematics(mdl, data, q)
@@ -479,25 +473,17 @@ class PinocchioExecutor:
         p_cmd = np.empty(3)
         while k < n_max:
             wrench = contact.measured_wrench()
-            if force_control:
-                status = ctrl.step(T_meas, wrench, t)
-                if status is ControlStatus.FAULT:
-                    fault = ctrl.fault_reason or "controller_fault"
-                    message = f"controller fault at t = {t:.3f} s: {fault}"
-                    break
-                cmd = ctrl.command
-                R_cmd[:] = cmd[:3, :3]
-                p_cmd[:] = cmd[:3, 3]
-                phase = ctrl.phase.name
-                tau = ctrl.trajectory_time_s
-                finished = status is ControlStatus.FINISHED
-            else:
-                i = min(int(np.searchsorted(t_des, t, side="right")) - 1, len(t_des) - 1)
-                R_cmd[:] = T_des_all[max(i, 0), :3, :3]
-                p_cmd[:] = T_des_all[max(i, 0), :3, 3]
-                phase = "POSITION"
-                tau = min(t, float(t_des[-1]))
-                finished = t >= t_des[-1]
+            status = ctrl.step(T_meas, wrench, t)
+            if status is ControlStatus.FAULT:
+                fault = ctrl.fault_reason or "controller_fault"
+                message = f"controller fault at t = {t:.3f} s: {fault}"
+                break
+            cmd = ctrl.command
+            R_cmd[:] = cmd[:3, :3]
+            p_cmd[:] = cmd[:3, 3]
+            phase = ctrl.phase.name
+            tau = ctrl.trajectory_time_s
+            finished = status is ControlStatus.FINISHED
             q_new, ep, er = model.newton_step(R_cmd, p_cmd, q_cmd)
             if ep > 0.005 or er > 0.05:  # a jump (e.g. first cycle): solve properly
                 q_new, ep, er, _, _ = model._solve(
@@ -629,7 +615,7 @@ class PinocchioExecutor:
         q_start = self._start_joints(trajectory, q_plan[0], lift=True)
         wall0 = time.perf_counter()
         t_transfer = self._transfer(q_start)
-        tr, k, fault, message = self._servo_loop(trajectory, force_control=True)
+        tr, k, fault, message = self._servo_loop(trajectory)
         report = self._report(trajectory, tr, k, fault, message)
         loop_s = report.duration_s
         self.wall_time_in_loops_s += time.perf_counter() - wall0
@@ -684,7 +670,7 @@ class PinocchioExecutor:
             for piece in pieces:
                 q_plan = self.plan_joints(piece)
                 t_transfer = self._transfer(self._start_joints(piece, q_plan[0], lift=True))
-                tr, k, fault, message = self._servo_loop(piece, force_control=True)
+                tr, k, fault, message = self._servo_loop(piece)
                 rep = self._report(piece, tr, k, fault, message)
                 rep.extra["transfer_s"] = t_transfer
                 pressed = np.nonzero(tr.f_true[:k] > self.config.contact_threshold_n)[0]
@@ -788,9 +774,9 @@ def concatenate_reports(reports: list[ExecutionReport]) -> ExecutionReport:
 
 
 def _refuse_start(message: str) -> None:
-    err = TrajectoryRefused(f"trajectory refused (unreachable): {message}", index=0)
-    err.reason = "unreachable"  # type: ignore[attr-defined]
-    raise err
+    raise TrajectoryRefused(
+        f"trajectory refused (unreachable): {message}", index=0, reason="unreachable"
+    )
 
 
 __all__ = [

@@ -187,13 +187,12 @@ class SimExecutor:
         bad = np.nonzero(v > self.max_speed_mps)[0]
         if bad.size:
             i = int(bad[0]) + 1
-            err = TrajectoryRefused(
+            raise TrajectoryRefused(
                 f"trajectory refused (speed): sample {i} moves the sponge at {v[i - 1]:.3f} m/s, "
                 f"above the proxy's limit {self.max_speed_mps:.3f} m/s",
                 index=i,
+                reason="speed",
             )
-            err.reason = "speed"  # type: ignore[attr-defined]
-            raise err
 
     def _press(self, trajectory: PoseTrajectory, path: PlanarPath) -> ExecutionReport:
         self._check_speed(path)

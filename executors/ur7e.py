@@ -149,6 +149,7 @@ class UR7eExecutor(PreMotionChecks, ServoLoop):
         self._clock = clock
         self._sleep = sleep
         self._log = log if log is not None else logging.getLogger(__name__).info
+        self._custom_log = log is not None
         self._controller_config = controller_config
         self._controller = None
         self._latched: str | None = None
@@ -366,7 +367,7 @@ class UR7eExecutor(PreMotionChecks, ServoLoop):
                 try:
                     plans.append(self.plan_motion(c, start, start_q, wrist_turn=turn))
                 except TrajectoryRefused as exc:
-                    exc.piece = k  # type: ignore[attr-defined]
+                    exc.piece = k
                     raise
                 start = transform_to_ur_pose(
                     _offset_along_tool_z(ur_pose_to_transform(plans[-1].last_pose), -lift)
@@ -377,7 +378,7 @@ class UR7eExecutor(PreMotionChecks, ServoLoop):
         try:
             return chain(None)
         except TrajectoryRefused as exc:
-            later_wrist = exc.piece > 0 and getattr(exc, "reason", None) == "joint_limit"
+            later_wrist = (exc.piece or 0) > 0 and exc.reason == "joint_limit"
             if not (later_wrist and self.config.unwind_wrist):
                 raise
             for turn in (-1, 1):
@@ -403,11 +404,19 @@ class UR7eExecutor(PreMotionChecks, ServoLoop):
                 try:
                     call()
                 except Exception as exc:  # closing must not raise
-                    self._log(f"close: {exc}")
+                    self._warn(f"close: {call.__name__} failed: {exc}")
         try:
             self.rtde_r.disconnect()
         except Exception as exc:
-            self._log(f"close: {exc}")
+            self._warn(f"close: disconnecting the receive interface failed: {exc}")
+
+    def _warn(self, message: str) -> None:
+        """A failure the run survives: a WARNING of this module's logger (and the
+        ``log`` callable's line, when one was given, so the console that shows the
+        progress shows it too)."""
+        logging.getLogger(__name__).warning(message)
+        if self._custom_log:
+            self._log(message)
 
     def __enter__(self) -> UR7eExecutor:
         return self

@@ -1,6 +1,6 @@
 """A fake UR7e at the ``rtde_control`` / ``rtde_receive`` Python API boundary.
 
-Length (~620 lines), one module: one fake arm.  Its servo model, contact, force
+Length (~710 lines), one module: one fake arm.  Its servo model, contact, force
 reading, watchdog, clock and fault injection act on the same simulated state that the
 two ``ur_rtde`` interfaces read and write.
 
@@ -40,7 +40,7 @@ can assert the exact call sequence.  Method names and positional signatures foll
 This module is numpy/scipy only and ships with the package so that
 ``examples/05_clean_ur7e.py --fake`` runs on a fresh install.
 
-Length (~620 lines): the two interfaces act on one simulated cell (arm, contact, clock,
+Length (~710 lines): the two interfaces act on one simulated cell (arm, contact, clock,
 watchdog, faults), which they must share to stay consistent.
 """
 

@@ -6,7 +6,7 @@ contact run (approach, sensor zeroing, the hybrid controller at 100 or 500 Hz wi
 ``servoL``, every check before each command) and the safety path (``servoStop``, retract,
 ``stopScript``, each attempted, SIGINT held back) that latches the executor on a fault.
 
-Length (~640 lines), one module: the free moves, the servo loop and the safety stop share
+Length (~720 lines), one module: the free moves, the servo loop and the safety stop share
 one set of checks (stale and non-finite data, safety modes, force and command-speed
 limits) and the retract that every fault path ends in; split, each half would have to
 re-import the other's private state, and a reader of the safety path would lose the one
@@ -139,8 +139,8 @@ class ServoLoop:
 
     A mixin over the executor's state: ``config``, the RTDE interfaces ``rtde_c`` /
     ``rtde_r``, the F/T source ``ft``, the ``controller``, the injected ``_clock`` /
-    ``_sleep`` / ``_log``, and the fault latch ``_latched`` with the last good pose
-    ``_last_T``.
+    ``_sleep`` / ``_log`` (progress) / ``_warn`` (a failure the run survives), and the
+    fault latch ``_latched`` with the last good pose ``_last_T``.
     """
 
     config: UR7eConfig
@@ -150,6 +150,7 @@ class ServoLoop:
     _clock: Callable[[], float]
     _sleep: Callable[[float], None]
     _log: Callable[[str], None]
+    _warn: Callable[[str], None]
     _controller_config: object | None
     _latched: str | None
     _last_T: np.ndarray | None
@@ -325,7 +326,7 @@ class ServoLoop:
                     progress = c.getAsyncOperationProgress()
                 except RuntimeError as exc:
                     poll_errors += 1
-                    self._log(f"retract: poll failed ({exc}); still waiting for the retract")
+                    self._warn(f"retract: poll failed ({exc}); still waiting for the retract")
                     progress = None
             started = started or (progress is not None and progress >= 0)
             now = self._clock()
@@ -434,7 +435,7 @@ class ServoLoop:
             except RuntimeError as exc:
                 if attempt == _RETRACT_RETRIES:
                     raise
-                self._log(f"retract: moveL failed ({exc}); retrying")
+                self._warn(f"retract: moveL failed ({exc}); retrying")
                 self._sleep(_RETRACT_RETRY_SLEEP_S)
                 with contextlib.suppress(RuntimeError):
                     c.kickWatchdog()
@@ -666,7 +667,7 @@ class ServoLoop:
             self._interrupt_pending = True
             notes.append("Ctrl-C during the safety stop was held until it finished")
         for n in notes:
-            self._log(f"safety stop ({reason}): {n}")
+            self._warn(f"safety stop ({reason}): {n}")
         return "" if not notes else "; " + "; ".join(notes)
 
     def _raise_deferred_interrupt(self) -> None:
@@ -681,8 +682,10 @@ class ServoLoop:
             pose = np.asarray(self.rtde_r.getActualTCPPose(), dtype=float)
             if np.all(np.isfinite(pose)):
                 T = ur_pose_to_transform(pose)
-        except Exception:  # fall back to the last good pose
-            pass
+        except Exception as exc:  # fall back to the last good pose
+            self._warn(
+                f"retract: reading the TCP pose failed ({exc}); retracting from the last good pose"
+            )
         if T is None:
             raise ExecutionFault("no valid TCP pose to retract from", "nan_input")
         target = _offset_along_tool_z(T, -self.config.retract_m)

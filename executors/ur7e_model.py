@@ -586,6 +586,4 @@ class UR7eModel:
 
 
 def _refuse(reason: str, index: int, message: str) -> None:
-    err = TrajectoryRefused(f"trajectory refused ({reason}): {message}", index=index)
-    err.reason = reason  # type: ignore[attr-defined]
-    raise err
+    raise TrajectoryRefused(f"trajectory refused ({reason}): {message}", index=index, reason=reason)

@@ -1,6 +1,6 @@
 """The reliability audit: public entry points called with bad (and good) input.
 
-Length (~710 lines), one module: a catalogue rather than logic.  The classifier is
+Length (~720 lines), one module: a catalogue rather than logic.  The classifier is
 ~60 lines; the rest is one generator of cases per group of public entry points, read as
 one list (the regression record of the reliability issue) and selected by group name in
 :func:`run_audit`.

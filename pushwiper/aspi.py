@@ -1,6 +1,6 @@
 """Arbitrary Surface Pose Interpolator (ASPI, Algorithm 1 of the paper).
 
-Length (~1,080 lines), one module: Algorithm 1 is one pipeline.  The config, the speed
+Length (~1,410 lines), one module: Algorithm 1 is one pipeline.  The config, the speed
 profiles, pose generation, the arc-length table with its refine-and-retry loop and the
 planar fast path share private helpers and the tolerances below, and the fast path must
 give the general path's poses to rounding; they are read and tested against each other,

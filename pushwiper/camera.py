@@ -174,7 +174,6 @@ class RealSenseCamera:
         from pushwiper._deps import require
 
         rs = require("pyrealsense2", extra="realsense")
-        self._rs = rs
         self._pipe = rs.pipeline()
         cfg = rs.config()
         if serial is not None:

@@ -1,6 +1,6 @@
 """Hybrid force-position controller: admittance along tool z, position on the rest.
 
-Length (~650 lines), one module: one controller.  Its config, the admittance state, the
+Length (~760 lines), one module: one controller.  Its config, the admittance state, the
 100 Hz step (inlined for speed and checked against a numpy reference), the fault and
 safe-stop logic and the state machine act on the same state and tolerances, so they
 are read together.
@@ -48,7 +48,7 @@ differences precomputed by ``reset``, reads phases and statuses from module cons
 array is created per step.  ``tests/test_control_reference.py`` holds it to a plain
 numpy version of the same law to 1e-12.
 
-Length (~650 lines): one real-time object; the config, the status enums, the set-up and
+Length (~760 lines): one real-time object; the config, the status enums, the set-up and
 the hand-inlined step must be read together to check the allocation-free cycle.
 """
 
@@ -69,7 +69,6 @@ from pushwiper.trajectory import PoseTrajectory
 
 #: Squared residual of R^T R = I, det R = 1 accepted as a rigid measured pose (~1e-6 each).
 RIGID_TOL2 = 1e-12
-_LAST_ROW = (0.0, 0.0, 0.0, 1.0)
 _SHAPE_MESSAGE = "T_base_tcp must be a (4, 4) and wrench_tool a (6,) array"
 _F64 = np.dtype(np.float64)
 _UNPACK16 = struct.Struct("16d").unpack_from  # a C-contiguous float64 (4, 4) in one call

@@ -55,13 +55,21 @@ class TrajectoryRefused(PushWiperError):
 
     Raised *before* anything moves.  ``index`` names the first offending sample (or None),
     ``reason`` is a short machine-readable cause (``"unreachable"``, ``"joint_limit"``,
-    ``"joint_speed"``, ``"singularity"``, ``"workspace"``, ``"speed"`` ...) or None.
+    ``"joint_speed"``, ``"singularity"``, ``"workspace"``, ``"speed"`` ...) or None, and
+    ``piece`` the piece of a multi-piece primitive it belongs to (or None).
     """
 
-    def __init__(self, message: str, index: int | None = None, reason: str | None = None) -> None:
+    def __init__(
+        self,
+        message: str,
+        index: int | None = None,
+        reason: str | None = None,
+        piece: int | None = None,
+    ) -> None:
         super().__init__(message)
         self.index = index
         self.reason = reason
+        self.piece = piece
 
 
 class ExecutionFault(PushWiperError):

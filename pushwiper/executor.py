@@ -78,10 +78,13 @@ class Executor(Protocol):
     rinse, squeeze, final wipe.  ``elapsed_s`` is the executor's clock (simulated
     seconds for the proxy).
 
-    The runner (:func:`pushwiper.runner.clean`) reads every member declared here and
-    nothing else: ``name`` for the run folder, ``surface`` for ASPI (None = the plane
-    facing the camera) and ``stations`` for the scrape and the other station
-    primitives (None = the default :class:`~pushwiper.postprocess.StationConfig`).
+    The runner (:func:`pushwiper.runner.clean`) reads every member declared here:
+    ``name`` for the run folder, ``surface`` for ASPI (None = the plane facing the
+    camera) and ``stations`` for the scrape and the other station primitives (None = the
+    default :class:`~pushwiper.postprocess.StationConfig`).  One optional member is read
+    where an executor has it: ``aspi_config``, the :class:`~pushwiper.aspi.ASPIConfig`
+    the runner times strokes with when its own ``aspi_config`` argument is None (the
+    UR7e and Pinocchio executors give their turn-rate and across-path limits this way).
     """
 
     name: str

@@ -15,7 +15,7 @@ All colour values are OpenCV 8-bit units: HSV hue in [0, 179] (degrees / 2), S a
 Scores: :func:`cleaning_score` is the paper's CS, :func:`solid_cleaning_score` its
 variant for rigid pieces, :func:`classify_layout` its simple/complex rule.
 
-Length (~610 lines), one module: the detector, its config and its calibration share the colour
+Length (~640 lines), one module: the detector, its config and its calibration share the colour
 rules; splitting them would spread one rule set over three files.
 """
 

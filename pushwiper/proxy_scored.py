@@ -123,7 +123,6 @@ class ProxyScoredPolicy:
             material = get_material(material)  # an unknown name fails here, not at plan()
         self.material = material
         self._config = None
-        self._capture = None
         self.stats = {"plans": 0, "simulated_strokes": 0}
         self._history: list[np.ndarray] = []  # earlier masks of the episode, newest first
         if env is not None:
@@ -134,7 +133,8 @@ class ProxyScoredPolicy:
         as ``.env``): the material's *name* (its catalogue values, not a scaled copy the
         episode may run with), the camera, the stop rule, the sponge and the timings
         (:data:`KNOWN_CONFIG_FIELDS`; every other field at its default, not the
-        episode's overrides), and the capture pose; nothing of its state."""
+        episode's overrides); nothing of its state (each plan is seen from its observation's
+        capture pose)."""
         from pushwiper.sim import SimConfig, StainEnv, get_material
 
         env = getattr(env, "env", env) if not isinstance(env, StainEnv) else env
@@ -148,7 +148,6 @@ class ProxyScoredPolicy:
             self.material = env.material
         cfg = env.base_config
         self._config = SimConfig(**{k: getattr(cfg, k) for k in KNOWN_CONFIG_FIELDS})
-        self._capture = env.T_base_cap.copy()
         return self
 
     def reset(self, seed: int | None = None) -> None:

@@ -16,7 +16,7 @@ logged to a run folder (:mod:`pushwiper.run_report` describes the layout) that
 The runner only knows the :class:`~pushwiper.executor.Executor` protocol and the
 ``plan(obs) -> Stroke`` planner protocol; executors come from the registry.
 
-Length (~680 lines), one module: the cycle, its post-processing phase and the run-folder
+Length (~740 lines), one module: the cycle, its post-processing phase and the run-folder
 writer share one fault path (a faulted run ends, and is logged, one way); splitting them
 would spread it over three files.
 """
@@ -44,6 +44,7 @@ from pushwiper.errors import (
 )
 from pushwiper.executor import ExecutionReport, Executor, Observation, missing_members
 from pushwiper.run_report import MASK_DIR, REPORT_DIR, RUN_FILE, RUN_FORMAT, STROKE_DIR, step_name
+from pushwiper.stop_rule import Q_TH_PX, Q_TH_SHAPE
 from pushwiper.stroke import Stroke
 
 logger = logging.getLogger(__name__)
@@ -190,6 +191,8 @@ class _RunLog:
             )
         path.mkdir(parents=True, exist_ok=True)
         self.meta = {"format": RUN_FORMAT, "status": "running", **meta, "steps": [], "events": []}
+        # the stroke and report links of the latest push, until its observation's entry
+        self._pending: dict | None = None
         self._flush()
 
     def _flush(self) -> None:
@@ -219,7 +222,7 @@ class _RunLog:
         }
 
     def attach_pending(self) -> None:
-        if getattr(self, "_pending", None):
+        if self._pending:
             self.meta["steps"][-1].update(self._pending)
             self._pending = None
             self._flush()
@@ -230,7 +233,7 @@ class _RunLog:
         """The step entry of stroke ``index`` that ended in a fault (the stroke's own, or
         that of the ``primitive`` run after it): its links, the fault, no observation."""
         entry = {"index": index, "time_s": float(time_s), "observed": False}
-        entry.update(getattr(self, "_pending", None) or {})
+        entry.update(self._pending or {})
         entry["fault"] = reason
         if primitive is not None:
             entry["fault_primitive"] = primitive
@@ -396,8 +399,8 @@ def clean(
     executor: Executor,
     planner,
     *,
-    q_th_px: int = 100,
-    q_th_shape: tuple[int, int] | None = (96, 96),
+    q_th_px: int = Q_TH_PX,
+    q_th_shape: tuple[int, int] | None = Q_TH_SHAPE,
     stop_regions: int | None = None,
     max_strokes: int = 30,
     time_budget_s: float | None = None,

@@ -1,6 +1,6 @@
 """Surfaces the sponge works on: plane, cylinder, sphere (convex or concave), height field.
 
-Length (~770 lines), one module: every surface answers the same two questions under
+Length (~800 lines), one module: every surface answers the same two questions under
 the same conventions (normal orientation, chart handedness, the miss error) through one
 base class and shared ray helpers; side by side a reader can check the conventions
 across plane, cylinder, sphere and height field (the largest, ~290 lines with its
@@ -35,8 +35,6 @@ import numpy as np
 
 from pushwiper._validate import as_array, finite, hw_shape, positive
 from pushwiper.errors import InvalidInputError, InvalidTypeError, SurfaceMissError
-
-_EPS = 1e-12
 
 
 @runtime_checkable

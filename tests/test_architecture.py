@@ -206,8 +206,16 @@ LONG_MODULE_LINES = 600
     sorted(n for n, f in MODULES.items() if len(f.read_text().splitlines()) > LONG_MODULE_LINES),
 )
 def test_a_long_module_says_why_it_stays_one(name):
-    doc = ast.get_docstring(ast.parse(MODULES[name].read_text())) or ""
-    assert re.search(r"Length \(~[\d,]+ lines\), one module:", doc), (
+    text = MODULES[name].read_text()
+    doc = ast.get_docstring(ast.parse(text)) or ""
+    m = re.search(r"Length \(~([\d,]+) lines\), one module:", doc)
+    assert m, (
         f"{name} has over {LONG_MODULE_LINES} lines and no 'Length (~N lines), one module: "
         "<reason>' paragraph in its docstring"
     )
+    # the figure is kept true (within 10 %), wherever the docstring states it
+    n = len(text.splitlines())
+    for said in re.findall(r"Length \(~([\d,]+) lines\)", doc):
+        assert abs(int(said.replace(",", "")) - n) <= 0.1 * n, (
+            f"{name} says ~{said} lines but has {n}: update its 'Length (~N lines)' note"
+        )

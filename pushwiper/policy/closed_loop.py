@@ -11,9 +11,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pushwiper.errors import InvalidInputError, NoPushFound, NothingToClean
+from pushwiper.sim.materials import TRAINING_MATERIALS
 
-#: The paper's protocol: 75 ketchup + 75 peanut butter, each 25 simple + 50 complex.
-MATERIALS = ("ketchup", "peanut_butter")
+#: The pastes of the paper's protocol (its demonstrations and Table I).
+MATERIALS = TRAINING_MATERIALS
 
 
 #: Ranges the capture pose is drawn from with ``vary_capture``: base x [m], base y [m],

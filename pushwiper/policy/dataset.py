@@ -1,6 +1,6 @@
 """Demonstration datasets as genuine LeRobotDataset v3.0 folders, written with pyarrow.
 
-Length (~990 lines), one module: the writer and the readers of one on-disk format.  The
+Length (~980 lines), one module: the writer and the readers of one on-disk format.  The
 layout constants, the schema, the statistics and the crash-safe commit order below are
 shared by :class:`DemoWriter`, :class:`DemoArrays` and :class:`DemoDataset` and must change
 together; split, one format would live in several files.

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from pushwiper._validate import MAX_SHAPE_PX, count, hw_shape, in_range, positive
 from pushwiper.errors import InvalidInputError, InvalidTypeError
 from pushwiper.frames import DEFAULT_IMAGE_SHAPE, DEFAULT_WORK_AREA_M, CaptureFrame
+from pushwiper.stop_rule import Q_TH_PX, Q_TH_SHAPE
 from pushwiper.stroke import SPONGE, SpongeSize
 
 #: SimConfig's simulated durations [s] of the robot's own motions (each >= 0).
@@ -117,8 +118,8 @@ class SimConfig:
     face_carry: bool = True
     face_contact_m: float = 1e-3
 
-    q_th_px: int = 100
-    q_th_shape: tuple[int, int] | None = (96, 96)
+    q_th_px: int = Q_TH_PX
+    q_th_shape: tuple[int, int] | None = Q_TH_SHAPE
     scrape_after_step: bool = True
     time_budget_s: float | None = None
 

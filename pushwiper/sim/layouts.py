@@ -21,13 +21,14 @@ from pathlib import Path
 
 import numpy as np
 
+from pushwiper import paper
 from pushwiper._validate import as_mask
 from pushwiper.errors import InvalidInputError, InvalidTypeError, UnknownNameError
 
 #: Layout kinds the generators know.
 LAYOUT_KINDS = ("simple", "complex", "solid")
 #: Simple layouts cover less than this fraction of the image (paper: 20 %).
-SIMPLE_MAX_FRACTION = 0.20
+SIMPLE_MAX_FRACTION = paper.SIMPLE_AREA_FRACTION
 #: Glyphs that an OpenCV Hershey font draws as one connected stroke.
 CONNECTED_GLYPHS = "0123456789" + "".join(c for c in string.ascii_uppercase if c not in "IJ")
 _MAX_TRIES = 200
@@ -40,9 +41,11 @@ def _components(mask: np.ndarray) -> int:
 
 
 def classify(mask: np.ndarray) -> str:
-    """``"simple"`` (one 8-connected region, < 20 % of the image) or ``"complex"``."""
-    m = as_mask(mask, allow_empty=False)
-    return "simple" if _components(m) == 1 and m.mean() < SIMPLE_MAX_FRACTION else "complex"
+    """``"simple"`` (one 8-connected region, < 20 % of the image) or ``"complex"``: the
+    paper's class, :func:`pushwiper.mask.classify_layout` (every pixel counts)."""
+    from pushwiper.mask import classify_layout
+
+    return classify_layout(mask)
 
 
 def _glyph(canvas: np.ndarray, rng: np.random.Generator, height_px: float, centre: tuple) -> None:

@@ -1,6 +1,6 @@
 """The physical world of the stain proxy: pymunk blobs, a kinematic sponge, a film grid.
 
-Length (~1,100 lines), one module: the rules below act on one state (the pymunk space,
+Length (~1,110 lines), one module: the rules below act on one state (the pymunk space,
 the blobs, the film grid, the sponge's pore and face loads) within one step, and the
 mass ledger (rule 6) must balance across all of them; splitting the rules into modules
 would pass that state around and hide where the ledger is kept.  The contact laws and
