@@ -108,16 +108,18 @@ def _angular_speeds(traj: PoseTrajectory) -> np.ndarray:
 
 
 def check_trajectory_limits(traj: PoseTrajectory, config: UR7eConfig) -> None:
-    """Raise :class:`TrajectoryRefused` if ``traj`` leaves the workspace box or the speed limits.
+    """Raise :class:`TrajectoryRefused` if ``traj`` leaves the workspace box or the speed limits
+    (InvalidInputError if it is not in the ``"base"`` frame).
 
     Pure check on the trajectory samples (no robot needed); the index of the first
     offending sample is in ``.index``.
     """
     if not isinstance(traj, PoseTrajectory):
         raise InvalidTypeError(f"trajectory must be a PoseTrajectory, got {type(traj).__name__}")
-    if traj.frame != "base":
-        raise TrajectoryRefused(
-            f"trajectory is expressed in frame {traj.frame!r}; the UR7e executor needs 'base'"
+    if traj.frame != "base":  # bad input, as for the proxy and Pinocchio executors
+        raise InvalidInputError(
+            f"trajectory must be in the 'base' frame, got {traj.frame!r} (the UR7e executor "
+            "reads poses as base poses)"
         )
     inside = config.inside_workspace(traj.positions)
     if not inside.all():

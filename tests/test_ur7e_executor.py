@@ -226,9 +226,11 @@ def test_refuses_unreachable_with_the_kinematic_model():
 
 
 def test_check_trajectory_limits_names_the_frame():
+    """A trajectory in another frame is bad input (InvalidInputError), as it is for the
+    proxy and Pinocchio executors, not a limit to replan around."""
     traj = push()
     cap = PoseTrajectory(traj.times, traj.positions, traj.quaternions, frame="capture")
-    with pytest.raises(TrajectoryRefused, match="'capture'"):
+    with pytest.raises(InvalidInputError, match="'capture'"):
         check_trajectory_limits(cap, UR7eConfig(host="x"))
 
 
