@@ -20,6 +20,7 @@ from __future__ import annotations
 import inspect
 import itertools
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -27,6 +28,9 @@ from pushwiper._validate import as_mask, positive, require_observation
 from pushwiper.errors import InvalidInputError, NothingToClean
 from pushwiper.frames import CaptureFrame
 from pushwiper.stroke import SPONGE, SpongeSize, Stroke
+
+if TYPE_CHECKING:
+    from pushwiper.executor import Observation
 
 #: Sweep kinds of :class:`FullCoverPlanner`.
 SWEEPS = ("boustrophedon", "arched")
@@ -186,7 +190,7 @@ class FullCoverPlanner:
         self.kwargs = kwargs
         self._cache: dict[tuple, Stroke] = {}
 
-    def plan(self, obs) -> Stroke:
+    def plan(self, obs: Observation) -> Stroke:
         require_observation(obs, "FullCoverPlanner")
         mask = as_mask(obs.mask, "obs.mask")
         frame = obs.frame

@@ -28,6 +28,8 @@ docs/policy.md ("Closed loop in the proxy").
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from pushwiper._validate import in_range, require_observation
@@ -36,6 +38,9 @@ from pushwiper.maskops import close_gaps
 from pushwiper.proxy_scored import ProxyScoredPolicy
 from pushwiper.stop_rule import SOLID_CLOSE_PX
 from pushwiper.stroke import Stroke
+
+if TYPE_CHECKING:
+    from pushwiper.executor import Observation
 
 #: Default share of the current stain a push may leave when it ends the gathering.
 MAX_LEFT = 0.10
@@ -78,7 +83,7 @@ class GuardedPolicy(ProxyScoredPolicy):
         )
         self.stats["refused"] = 0
 
-    def plan(self, obs) -> Stroke:
+    def plan(self, obs: Observation) -> Stroke:
         """The first policy sample that does not end the gathering early; for solid
         pieces the first that gathers them (see the module)."""
         require_observation(obs, "GuardedPolicy")

@@ -34,6 +34,7 @@ in ``benchmarks/bench_policy_proxy.py``, within noise of its cleaning scores).
 from __future__ import annotations
 
 import logging
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -44,6 +45,9 @@ from pushwiper.objective import _cost
 from pushwiper.sim.config import TIMING_FIELDS
 from pushwiper.stroke import Stroke
 from pushwiper.teacher import simulate_push
+
+if TYPE_CHECKING:
+    from pushwiper.executor import Observation
 
 log = logging.getLogger(__name__)
 
@@ -163,7 +167,7 @@ class ProxyScoredPolicy:
         self._history = remember(self._history, mask, self.policy.config.n_obs_steps)
 
     # -- the planner protocol ----------------------------------------------------------
-    def plan(self, obs) -> Stroke:
+    def plan(self, obs: Observation) -> Stroke:
         """The policy sample whose simulated line scores lowest (see the module)."""
         require_observation(obs, "ProxyScoredPolicy")
         mask = self._stain_mask(obs)

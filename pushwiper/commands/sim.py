@@ -18,8 +18,13 @@ from __future__ import annotations
 
 import argparse
 import math
+from typing import TYPE_CHECKING
 
 from pushwiper.commands import _args
+
+if TYPE_CHECKING:
+    from pushwiper.executor import Observation
+    from pushwiper.stroke import Stroke
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -91,7 +96,7 @@ class InwardPlanner:
     def __init__(self) -> None:
         self.k = 0
 
-    def plan(self, obs):
+    def plan(self, obs: Observation) -> Stroke:
         from pushwiper.errors import NothingToClean
 
         if not obs.mask.any():

@@ -26,6 +26,7 @@ import os
 import threading
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -41,6 +42,9 @@ from pushwiper.frames import (
 from pushwiper.maskops import _predict, _resize, _start_overlap
 from pushwiper.objective import _cost
 from pushwiper.stroke import Stroke
+
+if TYPE_CHECKING:
+    from pushwiper.executor import Observation
 
 _LOG = logging.getLogger(__name__)
 
@@ -176,7 +180,7 @@ class Planner:
         return save_checkpoint(path, self.model.state_dict(), self.meta)
 
     # -- public -------------------------------------------------------------------------
-    def plan(self, obs) -> Stroke:
+    def plan(self, obs: Observation) -> Stroke:
         """StrokePlanner protocol: plan from an Observation (mask, T_base_cap, frame).
 
         A checkpoint with ``n_obs_steps > 1`` also sees the masks of this planner's
