@@ -55,7 +55,7 @@ from pushwiper.errors import (
     TrajectoryRefused,
     UnknownNameError,
 )
-from pushwiper.executor import ExecutionReport, Observation
+from pushwiper.executor import ExecutionReport, Observation, concatenate_reports
 from pushwiper.executors.contact import ContactConfig, ContactModel
 from pushwiper.executors.surface_view import SurfaceView, chart_env, is_identity_view
 from pushwiper.executors.ur7e_model import UR7eConfig, UR7eModel
@@ -738,39 +738,6 @@ class PinocchioExecutor:
             if self.wall_time_in_loops_s
             else math.nan
         )
-
-
-def concatenate_reports(reports: list[ExecutionReport]) -> ExecutionReport:
-    """One report from consecutive ones: times run on, per-sample arrays are joined,
-    the first fault wins; scalar extras are taken from the last report."""
-    if len(reports) == 1:
-        return reports[0]
-    offsets, t0 = [], 0.0
-    for r in reports:
-        offsets.append(t0)
-        t0 += r.duration_s
-    n = [len(r.times) for r in reports]
-    extra: dict = {}
-    for key, value in reports[-1].extra.items():
-        if isinstance(value, np.ndarray) and value.shape[:1] == (n[-1],):
-            extra[key] = np.concatenate([np.asarray(r.extra[key]) for r in reports])
-        elif isinstance(value, list) and len(value) == n[-1]:
-            extra[key] = [v for r in reports for v in r.extra[key]]
-        else:
-            extra[key] = value
-    fault = next((r for r in reports if r.fault is not None), None)
-    return ExecutionReport(
-        times=np.concatenate([r.times + o for r, o in zip(reports, offsets, strict=True)]),
-        achieved_positions=np.vstack([r.achieved_positions for r in reports]),
-        commanded_positions=np.vstack([r.commanded_positions for r in reports]),
-        force_z_n=np.concatenate([r.force_z_n for r in reports]),
-        tracking_error_m=np.concatenate([r.tracking_error_m for r in reports]),
-        force_error_n=np.concatenate([r.force_error_n for r in reports]),
-        duration_s=t0,
-        fault=None if fault is None else fault.fault,
-        message="" if fault is None else fault.message,
-        extra=extra,
-    )
 
 
 def _refuse_start(message: str) -> None:

@@ -52,7 +52,7 @@ from pushwiper.errors import (
     InvalidTypeError,
     TrajectoryRefused,
 )
-from pushwiper.executor import ExecutionReport, Observation
+from pushwiper.executor import ExecutionReport, Observation, concatenate_reports
 from pushwiper.executors.ur7e_checks import (
     MotionPlan,
     PreMotionChecks,
@@ -66,7 +66,7 @@ from pushwiper.executors.ur7e_config import (
     arm_stroke_timing,
     safety_mode_fault,
 )
-from pushwiper.executors.ur7e_loop import ServoLoop, _concat_reports
+from pushwiper.executors.ur7e_loop import ServoLoop
 from pushwiper.frames import CaptureFrame, transform_to_ur_pose, ur_pose_to_transform
 from pushwiper.trajectory import PoseTrajectory
 
@@ -345,7 +345,7 @@ class UR7eExecutor(PreMotionChecks, ServoLoop):
                 reports.append(self._run_contact(c, plan))
                 if not reports[-1].ok:
                     break
-            report = _concat_reports(reports)
+            report = concatenate_reports(reports)
         report.extra["primitive"] = kind
         return report
 

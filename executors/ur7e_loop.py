@@ -101,39 +101,6 @@ class _PositionPlayback:
         return ControlStatus.FINISHED if t >= times[-1] else ControlStatus.WORKING
 
 
-def _concat_reports(reports: list[ExecutionReport]) -> ExecutionReport:
-    """One report from consecutive pieces (times shifted to continue each other)."""
-    if len(reports) == 1:
-        return reports[0]
-    times, offset = [], 0.0
-    for r in reports:
-        if r.times.size:
-            times.append(r.times - r.times[0] + offset)
-            offset = times[-1][-1] + 1e-3
-    cat = {
-        name: np.concatenate([getattr(r, name) for r in reports])
-        for name in (
-            "achieved_positions",
-            "commanded_positions",
-            "force_z_n",
-            "tracking_error_m",
-            "force_error_n",
-        )
-    }
-    faults = [r for r in reports if r.fault is not None]
-    return ExecutionReport(
-        times=np.concatenate(times) if times else np.zeros(0),
-        duration_s=float(sum(r.duration_s for r in reports)),
-        fault=faults[0].fault if faults else None,
-        message="; ".join(r.message for r in reports if r.message),
-        extra={
-            "pieces": len(reports),
-            "phase": [ph for r in reports for ph in r.extra.get("phase", [])],
-        },
-        **cat,
-    )
-
-
 class ServoLoop:
     """Motion internals of :class:`~pushwiper.executors.ur7e.UR7eExecutor`.
 

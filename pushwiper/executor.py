@@ -66,6 +66,62 @@ class ExecutionReport:
         return self.fault is None
 
 
+#: Least time [s] between the last sample of one piece and the first of the next when
+#: reports are joined (a piece whose duration ends at its last sample).
+PIECE_GAP_S = 1e-3
+
+
+def concatenate_reports(reports: list[ExecutionReport]) -> ExecutionReport:
+    """One report from consecutive ones (the pieces of a primitive, in order).
+
+    Each piece's times are shifted to start where the previous piece's duration ends
+    (at least :data:`PIECE_GAP_S` after its last sample), so the times increase; the
+    per-sample arrays are joined; the first fault wins, and the non-empty messages are
+    joined with ``"; "``.  In ``extra``, per-sample arrays and lists (as long as the
+    last piece's samples) are joined, other values are the last piece's, and
+    ``"pieces"`` counts the pieces.  A single report is returned as it is.
+    """
+    if len(reports) == 1:
+        return reports[0]
+    times, offset = [], 0.0
+    for r in reports:
+        if r.times.size:
+            t = r.times - r.times[0] + offset
+            times.append(t)
+            offset = max(offset + r.duration_s - float(r.times[0]), float(t[-1]) + PIECE_GAP_S)
+        else:
+            offset += r.duration_s
+
+    def per_sample(key: str, kind: type) -> bool:  # one value a sample, in every piece
+        return all(
+            isinstance(r.extra.get(key), kind) and len(r.extra[key]) == len(r.times)
+            for r in reports
+        )
+
+    extra: dict = {}
+    for key, value in reports[-1].extra.items():
+        if isinstance(value, np.ndarray) and per_sample(key, np.ndarray):
+            extra[key] = np.concatenate([r.extra[key] for r in reports])
+        elif isinstance(value, list) and per_sample(key, list):
+            extra[key] = [v for r in reports for v in r.extra[key]]
+        else:
+            extra[key] = value
+    extra["pieces"] = len(reports)
+    fault = next((r.fault for r in reports if r.fault is not None), None)
+    return ExecutionReport(
+        times=np.concatenate(times) if times else np.zeros(0),
+        achieved_positions=np.vstack([r.achieved_positions for r in reports]),
+        commanded_positions=np.vstack([r.commanded_positions for r in reports]),
+        force_z_n=np.concatenate([r.force_z_n for r in reports]),
+        tracking_error_m=np.concatenate([r.tracking_error_m for r in reports]),
+        force_error_n=np.concatenate([r.force_error_n for r in reports]),
+        duration_s=float(sum(r.duration_s for r in reports)),
+        fault=fault,
+        message="; ".join(r.message for r in reports if r.message),
+        extra=extra,
+    )
+
+
 @runtime_checkable
 class Executor(Protocol):
     """A body that can look at the stain and execute pose trajectories.
