@@ -48,4 +48,21 @@ def test_one_layout_matches_a_replay_of_its_samples(load_script):
             assert value == pytest.approx(twin.cleaning_score(info["stain_pixels"]))
         assert 0.0 <= value <= 100.0
     assert any(stop for stop, _ in row["samples"])
-    assert -100.0 <= row["teacher"] <= 100.0
+    # the teacher's value, replayed by hand: it plans from a copy of the first state (the
+    # script's clone) until the stop rule, no improving push, or the 3-push cap
+    from pushwiper.errors import NothingToClean
+    from pushwiper.teacher import LookaheadTeacher
+
+    env, info = Task("t", "peanut_butter", "simple", seed, None).make_env()
+    twin, pushes = env.clone(), 0
+    while info["stop_pixels"] >= Q_TH_PX and pushes < 3:
+        try:
+            stroke = LookaheadTeacher(twin, seed=seed).plan()
+        except NothingToClean:
+            break
+        _, _, terminated, _, info = twin.step(stroke)
+        pushes += 1
+        if terminated:
+            break
+    assert pushes >= 1
+    assert row["teacher"] == pytest.approx(twin.cleaning_score(info["stain_pixels"]), abs=1e-9)
