@@ -203,12 +203,15 @@ def test_cli_resume_continues_to_the_saved_step_count(tmp_path, capsys):
     assert "trained 9 steps" in capsys.readouterr().out
 
 
-def test_a_run_without_the_bar_logs_progress_and_trains_the_same_weights(tmp_path):
+def test_a_run_without_the_bar_logs_progress_and_trains_the_same_weights(tmp_path, monkeypatch):
     """``--no_progress`` used to print nothing until the first validation (step 500):
-    a line every PROGRESS_EVERY steps now, and the weights are those of a run with the
-    bar (the lines read no RNG)."""
-    from pushwiper.policy.train import PROGRESS_EVERY
+    a line every PROGRESS_EVERY steps now (100; 2 here, for time), and the weights are
+    those of a run with the bar (the lines read no RNG)."""
+    from pushwiper.policy import train as train_mod
 
+    assert train_mod.PROGRESS_EVERY == 100
+    monkeypatch.setattr(train_mod, "PROGRESS_EVERY", 2)
+    PROGRESS_EVERY = 2
     ds = _demos(tmp_path / "demos", n=4)
     steps = 2 * PROGRESS_EVERY + 1
     cfg = dataclasses.replace(RESUME_CFG, steps=steps, val_every=steps)
