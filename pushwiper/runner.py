@@ -463,23 +463,9 @@ def clean(
     """
     from pushwiper import aspi, stop_rule
 
-    if isinstance(q_th_px, bool) or not isinstance(q_th_px, (int, np.integer)) or q_th_px < 0:
-        raise InvalidInputError(f"q_th_px must be an integer >= 0, got {q_th_px!r}")
     q_th_shape = stop_rule.check_shape(q_th_shape)
     if stop_regions is not None:
         count(stop_regions, "stop_regions", 1, 10**6)
-    if (
-        isinstance(max_strokes, bool)
-        or not isinstance(max_strokes, (int, np.integer))
-        or max_strokes < 0
-    ):
-        raise InvalidInputError(f"max_strokes must be an integer >= 0, got {max_strokes!r}")
-    if (
-        isinstance(dab_rounds, bool)
-        or not isinstance(dab_rounds, (int, np.integer))
-        or dab_rounds < 0
-    ):
-        raise InvalidInputError(f"dab_rounds must be an integer >= 0, got {dab_rounds!r}")
     for name, value, hi in (
         ("q_th_px", q_th_px, 10**9),
         ("max_strokes", max_strokes, MAX_STROKES),
