@@ -113,11 +113,16 @@ def _as_float(value: float, name: str) -> float:
         raise InvalidInputError(f"{name} must be finite, got a number too large: {exc}") from exc
 
 
-def positive(value: float, name: str, *, allow_zero: bool = False) -> float:
-    """Check a positive finite scalar (or non-negative with ``allow_zero``)."""
+def _number(value: object, name: str) -> float:
+    """``value`` as a float: a real number (not a bool), or InvalidTypeError naming ``name``."""
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise InvalidTypeError(f"{name} must be a number, got {type(value).__name__}")
-    v = _as_float(value, name)
+    return _as_float(value, name)
+
+
+def positive(value: float, name: str, *, allow_zero: bool = False) -> float:
+    """Check a positive finite scalar (or non-negative with ``allow_zero``)."""
+    v = _number(value, name)
     if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
         want = ">= 0" if allow_zero else "> 0"
         raise InvalidInputError(f"{name} must be finite and {want}, got {value}")
@@ -126,9 +131,7 @@ def positive(value: float, name: str, *, allow_zero: bool = False) -> float:
 
 def finite(value: float, name: str) -> float:
     """Check a finite scalar (any sign)."""
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise InvalidTypeError(f"{name} must be a number, got {type(value).__name__}")
-    v = _as_float(value, name)
+    v = _number(value, name)
     if not math.isfinite(v):
         raise InvalidInputError(f"{name} must be finite, got {value}")
     return v
@@ -136,9 +139,7 @@ def finite(value: float, name: str) -> float:
 
 def in_range(value: float, name: str, lo: float, hi: float) -> float:
     """Check a finite scalar in the closed interval [lo, hi]."""
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise InvalidTypeError(f"{name} must be a number, got {type(value).__name__}")
-    v = _as_float(value, name)
+    v = _number(value, name)
     if not math.isfinite(v) or not lo <= v <= hi:
         raise InvalidInputError(f"{name} must be in [{lo}, {hi}], got {value}")
     return v
