@@ -36,7 +36,7 @@ def _one(job: tuple) -> tuple:
     import torch
 
     torch.set_num_threads(1)
-    from pushwiper.policy.closed_loop import run_episode
+    from pushwiper.policy.closed_loop import run_task
     from pushwiper.sim import SimConfig
     from pushwiper.stop_rule import stop_pixels
 
@@ -71,7 +71,7 @@ def _one(job: tuple) -> tuple:
     else:
         planner = _policy(args.checkpoint, task.seed, args.num_samples)
     sim_config = SimConfig(q_th_shape=args.q_th_shape)
-    r = run_episode(task, planner, max_strokes=args.max_strokes, sim_config=sim_config)
+    r = run_task(task, planner, max_strokes=args.max_strokes, sim_config=sim_config)
     # the stop map (at the episode's stop-rule resolution) before the last push
     last = stop_pixels(r.masks[-1], args.q_th_shape) if r.masks else None
     return name, task, r.cs, len(r.actions), r.stop_reason, r.plan_seconds, last

@@ -135,7 +135,7 @@ class StationConfig:
         wipe_overlap: fraction of the sponge length by which wipe rows overlap.
         wipe_margin_m: extra inset of the wipe from the work-area border [m].
         wipe_yaw_rad: sponge yaw of the wipe, a multiple of pi/2 (pi/2: long side across
-            the rows; 0: along them); see :func:`boustrophedon`.
+            the rows; 0: along them); see :func:`wipe_path`.
         squeeze_lift_m: lift above the plate between squeeze presses [m].
     """
 
@@ -437,7 +437,7 @@ def squeeze(
     return Primitive("squeeze", traj, params, contact)
 
 
-def boustrophedon(
+def wipe_path(
     bounds_m: tuple[float, float, float, float],
     *,
     yaw_rad: float = math.pi / 2,
@@ -524,7 +524,7 @@ def final_wipe(
 ) -> Primitive:
     """Full-coverage wipe of the work area ``frame.bounds_m`` (the paper's yellow path).
 
-    The boustrophedon (:func:`boustrophedon`) goes through ASPI on ``surface``;
+    The back-and-forth path (:func:`wipe_path`) goes through ASPI on ``surface``;
     ``trajectory`` is that ASPI output (a contact trajectory), ``motion`` adds the approach
     and retract along the normal (``transit_height_m``).
     """
@@ -532,7 +532,7 @@ def final_wipe(
     if not isinstance(frame, CaptureFrame):
         raise InvalidTypeError(f"frame must be a CaptureFrame, got {type(frame).__name__}")
     T = as_transform(T_base_cap, "T_base_cap")
-    actions = boustrophedon(
+    actions = wipe_path(
         frame.bounds_m,
         yaw_rad=st.wipe_yaw_rad,
         overlap=st.wipe_overlap,
@@ -582,11 +582,11 @@ __all__ = [
     "SEQUENCE",
     "Primitive",
     "StationConfig",
-    "boustrophedon",
     "dab",
     "final_wipe",
     "post_processing_sequence",
     "rinse",
     "scrape",
     "squeeze",
+    "wipe_path",
 ]

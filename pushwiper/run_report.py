@@ -9,6 +9,7 @@ A run folder written by :func:`pushwiper.runner.clean` holds::
     strokes/step_NNN.json    the planned stroke (Stroke.to_dict)
     reports/step_NNN.json    the execution report's scalars (fault, duration, message ...)
     reports/step_NNN.npz     the report's arrays (times, positions, forces, joints ...)
+    pictures/*.png           mask strip and CS over time (``pushwiper report``, the demo)
 
 ``run.json``'s ``steps`` hold one entry per observation (``index``, ``stain_pixels``,
 ``time_s``; from step 1 on also the ``stroke`` and ``report`` links and the stroke's
@@ -42,7 +43,7 @@ RUN_FILE = "run.json"
 MASK_DIR = "masks"
 STROKE_DIR = "strokes"
 REPORT_DIR = "reports"
-PICTURE_DIR = "report"
+PICTURE_DIR = "pictures"
 
 
 def layout_label(layout: str | Path) -> str:

@@ -183,12 +183,12 @@ def _replay_one(job: tuple) -> tuple:
     import torch
 
     torch.set_num_threads(1)
-    from pushwiper.policy.closed_loop import run_episode
+    from pushwiper.policy.closed_loop import run_task
     from pushwiper.policy.planner import Planner
 
     planner = Planner(checkpoint)
     planner.reset(task.seed)
-    r = run_episode(task, planner, max_strokes=max_strokes)
+    r = run_task(task, planner, max_strokes=max_strokes)
     return task.material, r.cs, len(r.actions), r.stop_reason, task.key
 
 
@@ -231,7 +231,7 @@ def _noise_one(job: tuple) -> tuple:
     import torch
 
     torch.set_num_threads(1)
-    from pushwiper.policy.closed_loop import run_episode
+    from pushwiper.policy.closed_loop import run_task
     from pushwiper.stroke import Stroke
     from pushwiper.teacher import LookaheadTeacher
 
@@ -245,7 +245,7 @@ def _noise_one(job: tuple) -> tuple:
             d = rng.normal(0.0, sigma_mm * 1e-3, 2)
             return Stroke(shifted(s.actions, d), s.bounds_m, s.meta)
 
-    r = run_episode(task, NoisyTeacher(seed=task.seed), max_strokes=max_strokes)
+    r = run_task(task, NoisyTeacher(seed=task.seed), max_strokes=max_strokes)
     return sigma_mm, task.material, r.cs, len(r.actions), r.stop_reason
 
 

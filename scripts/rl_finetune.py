@@ -178,7 +178,7 @@ def _episode(job: tuple) -> tuple:
     """One closed-loop episode in a worker: ``(task key, CS, records)``."""
     import torch
 
-    from pushwiper.policy.closed_loop import run_episode
+    from pushwiper.policy.closed_loop import run_task
 
     checkpoint, weights, version, task, seed, stochastic, max_strokes = job
     torch.set_num_threads(1)
@@ -194,7 +194,7 @@ def _episode(job: tuple) -> tuple:
     p.stochastic = stochastic
     p.records = []
     p.reset(seed)
-    res = run_episode(task, p, max_strokes=max_strokes)
+    res = run_task(task, p, max_strokes=max_strokes)
     return task.key, float(res.cs), p.records
 
 

@@ -373,7 +373,7 @@ def test_matrix_is_broad():
     ("command", "target"),
     [
         ("sim", "pushwiper.commands.sim.run"),
-        ("collect", "pushwiper.policy.closed_loop.run_episode"),
+        ("collect", "pushwiper.policy.closed_loop.run_task"),
         ("train", "pushwiper.policy.train.train"),
         ("eval", "pushwiper.evaluation.evaluate"),
     ],

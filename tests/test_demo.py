@@ -109,4 +109,4 @@ def test_demo_without_matplotlib_keeps_the_run_and_skips_only_the_pictures(
     assert "pushwiper[plot]" in caplog.text and "report pictures skipped" in caplog.text
     (run,) = [p for p in tmp_path.iterdir() if p.is_dir()]
     assert json.loads((run / "run.json").read_text())["status"] == "done"
-    assert not (run / "report").exists() and "wrote" not in capsys.readouterr().out
+    assert not (run / "pictures").exists() and "wrote" not in capsys.readouterr().out

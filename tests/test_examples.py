@@ -76,7 +76,7 @@ def check_proxy(out: str, tmp_path: Path) -> None:
     assert px[-1] < px[0], f"stain did not shrink: {px}"
     cs = float(re.search(r"^CS final\s+(-?[\d.]+)", out, re.M).group(1))
     assert 0.0 < cs <= 100.0
-    pngs = sorted((tmp_path / "runs").rglob("report/*.png"))
+    pngs = sorted((tmp_path / "runs").rglob("pictures/*.png"))
     assert pngs, "no report pictures written"
     for p in pngs:
         assert_png(p)

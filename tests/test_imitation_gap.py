@@ -47,12 +47,12 @@ def test_episodes_are_grouped_by_push_count_against_their_demonstrations(load_sc
 @pytest.mark.slow  # ~12 s (two default teacher plans); CI time
 def test_noise_at_sigma_zero_is_the_teacher(load_script):
     ig = load_script("imitation_gap")
-    from pushwiper.policy.closed_loop import cell_tasks, run_episode
+    from pushwiper.policy.closed_loop import cell_tasks, run_task
     from pushwiper.teacher import LookaheadTeacher
 
     task = cell_tasks(1, 1)[2]  # peanut butter, simple
     sigma, material, cs, pushes, _ = ig._noise_one((0.0, task, 1))
-    ref = run_episode(task, LookaheadTeacher(seed=task.seed), max_strokes=1)
+    ref = run_task(task, LookaheadTeacher(seed=task.seed), max_strokes=1)
     assert (sigma, material, pushes) == (0.0, "peanut_butter", len(ref.actions))
     assert cs == ref.cs
 

@@ -183,8 +183,8 @@ def test_final_wipe_on_a_concave_cylinder_follows_the_surface():
     assert ang.max() < 1e-9
 
 
-def test_boustrophedon_rows_and_spacing():
-    acts = pp.boustrophedon((-0.25, 0.25, -0.2, 0.2), overlap=0.2)
+def test_wipe_path_rows_and_spacing():
+    acts = pp.wipe_path((-0.25, 0.25, -0.2, 0.2), overlap=0.2)
     ys, counts = np.unique(acts[:, 1], return_counts=True)
     rows = ys[counts >= 3]
     spacing = np.diff(rows)
@@ -194,7 +194,7 @@ def test_boustrophedon_rows_and_spacing():
     steps = np.linalg.norm(np.diff(acts[:, :2], axis=0), axis=1)
     assert steps.max() <= 0.01 + 1e-12 and steps.min() > 0
     with pytest.raises(InvalidInputError, match="too small"):
-        pp.boustrophedon((0.0, 0.05, 0.0, 0.05))
+        pp.wipe_path((0.0, 0.05, 0.0, 0.05))
 
 
 def _uncovered_pixel_centres(actions: np.ndarray, frame: CaptureFrame) -> np.ndarray:
@@ -211,10 +211,10 @@ def _uncovered_pixel_centres(actions: np.ndarray, frame: CaptureFrame) -> np.nda
 
 @pytest.mark.parametrize("yaw", [math.pi / 2, 0.0, math.pi, -math.pi / 2])
 @pytest.mark.parametrize(("overlap", "radius"), [(0.0, 0.015), (0.2, 0.015), (0.1, 0.03)])
-def test_boustrophedon_misses_only_two_rounded_corners_at_any_axis_yaw(yaw, overlap, radius):
+def test_wipe_path_misses_only_two_rounded_corners_at_any_axis_yaw(yaw, overlap, radius):
     frame = CaptureFrame.orthographic((240, 300), (0.5, 0.4))
     x0, x1, y0, y1 = frame.bounds_m
-    acts = pp.boustrophedon(frame.bounds_m, yaw_rad=yaw, overlap=overlap, corner_radius_m=radius)
+    acts = pp.wipe_path(frame.bounds_m, yaw_rad=yaw, overlap=overlap, corner_radius_m=radius)
     missed = _uncovered_pixel_centres(acts, frame)
     corners = np.array([[x0, y0], [x1, y0], [x0, y1], [x1, y1]])
     cheb = np.abs(missed[:, None, :] - corners[None]).max(axis=2)  # (M, 4)
@@ -224,7 +224,7 @@ def test_boustrophedon_misses_only_two_rounded_corners_at_any_axis_yaw(yaw, over
 
 def test_wipe_yaw_must_be_a_multiple_of_half_pi():
     with pytest.raises(InvalidInputError, match="yaw_rad must be a multiple of pi/2"):
-        pp.boustrophedon(FRAME.bounds_m, yaw_rad=math.pi / 4)
+        pp.wipe_path(FRAME.bounds_m, yaw_rad=math.pi / 4)
     with pytest.raises(InvalidInputError, match="wipe_yaw_rad must be a multiple of pi/2"):
         pp.StationConfig(wipe_yaw_rad=0.3)
     for yaw in (-math.pi, -math.pi / 2, 0.0, math.pi / 2, math.pi):
@@ -245,10 +245,10 @@ def test_wipe_yaw_must_be_a_multiple_of_half_pi():
         ({"bounds_m": (0.0, 1.0)}, "bounds_m"),
     ],
 )
-def test_boustrophedon_refuses_bad_input_naming_it(kwargs, argument):
+def test_wipe_path_refuses_bad_input_naming_it(kwargs, argument):
     kw = {"bounds_m": (-0.25, 0.25, -0.2, 0.2), **kwargs}
     with pytest.raises(InvalidInputError, match=argument):
-        pp.boustrophedon(kw.pop("bounds_m"), **kw)
+        pp.wipe_path(kw.pop("bounds_m"), **kw)
 
 
 def test_squeeze_lift_is_a_validated_station_field():

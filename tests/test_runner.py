@@ -271,7 +271,7 @@ def test_report_command_prints_the_summary_and_writes_pictures(tmp_path, capsys)
     assert main(["report", str(tmp_path / "run")]) == 0
     out = capsys.readouterr().out
     assert "CS gathering 100.00" in out and "mask_strip.png" in out
-    assert (tmp_path / "run" / "report" / "cs_over_time.png").is_file()
+    assert (tmp_path / "run" / "pictures" / "cs_over_time.png").is_file()
     assert main(["report", str(tmp_path / "nothing")]) == 2
 
 

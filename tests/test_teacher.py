@@ -224,12 +224,12 @@ def test_a_dagger_episode_executes_the_planner_and_records_the_labels():
     planner alone), the recorded actions are the labeler's, and the labeler's stop ends
     the episode."""
     from pushwiper.expert import ExpertPlanner
-    from pushwiper.policy.closed_loop import Task, run_episode
+    from pushwiper.policy.closed_loop import Task, run_task
 
     task = Task("k/complex/0", "ketchup", "complex", 7)
-    alone = run_episode(task, ExpertPlanner(seed=7), max_strokes=2)
+    alone = run_task(task, ExpertPlanner(seed=7), max_strokes=2)
     lab = _Labeler(n=5)
-    mixed = run_episode(task, ExpertPlanner(seed=7), max_strokes=2, labeler=lab)
+    mixed = run_task(task, ExpertPlanner(seed=7), max_strokes=2, labeler=lab)
     assert lab.calls == len(mixed.actions) == len(alone.actions) == 2
     assert mixed.final_pixels == alone.final_pixels and mixed.cs == alone.cs
     want = np.array(_Labeler(1).plan(_env().observation()).actions)  # the default frame
@@ -238,7 +238,7 @@ def test_a_dagger_episode_executes_the_planner_and_records_the_labels():
         assert not np.array_equal(a, b)
     for a, b in zip(mixed.masks, alone.masks, strict=True):
         np.testing.assert_array_equal(a, b)  # the same visited states
-    short = run_episode(task, ExpertPlanner(seed=7), max_strokes=3, labeler=_Labeler(n=1))
+    short = run_task(task, ExpertPlanner(seed=7), max_strokes=3, labeler=_Labeler(n=1))
     assert len(short.actions) == 1 and short.stop_reason == "nothing_to_clean"
 
 
@@ -356,12 +356,12 @@ class _RecordingTeacher(LookaheadTeacher):
 
 def test_a_coached_dagger_episode_gives_the_teacher_the_executed_push():
     from pushwiper.expert import ExpertPlanner
-    from pushwiper.policy.closed_loop import Task, run_episode
+    from pushwiper.policy.closed_loop import Task, run_task
 
     task = Task("k/complex/0", "ketchup", "complex", 7)
-    alone = run_episode(task, ExpertPlanner(seed=7), max_strokes=2)
+    alone = run_task(task, ExpertPlanner(seed=7), max_strokes=2)
     teacher = _RecordingTeacher()
-    mixed = run_episode(task, ExpertPlanner(seed=7), max_strokes=2, labeler=teacher)
+    mixed = run_task(task, ExpertPlanner(seed=7), max_strokes=2, labeler=teacher)
     assert len(teacher.references) == len(alone.actions) == 2
     for r, a in zip(teacher.references, alone.actions, strict=True):
         np.testing.assert_array_equal(r, a)  # the planner's push, the one executed

@@ -88,7 +88,7 @@ _POLICIES: dict = {}
 
 
 def _episode(args: tuple):
-    from pushwiper.policy.closed_loop import run_episode
+    from pushwiper.policy.closed_loop import run_task
     from pushwiper.sim import SimConfig
 
     task, max_strokes, teacher, dagger, policy, q_th_shape, coach = args
@@ -113,14 +113,14 @@ def _episode(args: tuple):
 
         demonstrator = ExpertPlanner(seed=task.seed)
     if dagger is None:
-        return run_episode(task, demonstrator, max_strokes=max_strokes, sim_config=sim_config)
+        return run_task(task, demonstrator, max_strokes=max_strokes, sim_config=sim_config)
     if dagger not in _POLICIES:  # one load per worker process
         from pushwiper.policy.planner import Planner
 
         _POLICIES[dagger] = Planner(dagger, num_threads=1)
     rollout = _POLICIES[dagger]
     rollout.reset(task.seed)  # the rollout is deterministic per task (resumable)
-    return run_episode(
+    return run_task(
         task, rollout, max_strokes=max_strokes, labeler=demonstrator, sim_config=sim_config
     )
 

@@ -1,7 +1,10 @@
 """Closed-loop gathering in the proxy: perceive -> plan -> execute -> scrape, repeated.
 
-Used by ``pushwiper collect`` (expert demonstrations) and by the policy-vs-expert
-evaluation.  Imports the proxy (pymunk) only when called.
+:func:`run_task` runs one :class:`Task` (paste, layout, seed, capture pose) in the bare
+proxy.  Used by ``pushwiper collect`` (the demonstrations and DAgger labels) and by the
+policy-vs-teacher benchmark (``benchmarks/bench_plan_closed_loop.py``); the evaluation
+tables run through the executor instead (:func:`pushwiper.eval_run.run_episode`).
+Imports the proxy (pymunk) only when called.
 """
 
 from __future__ import annotations
@@ -140,7 +143,7 @@ class EpisodeResult:
     plan_seconds: list[float] = field(default_factory=list)
 
 
-def run_episode(
+def run_task(
     task: Task,
     planner,
     *,
