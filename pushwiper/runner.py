@@ -16,7 +16,7 @@ logged to a run folder (:mod:`pushwiper.run_report` describes the layout) that
 The runner only knows the :class:`~pushwiper.executor.Executor` protocol and the
 ``plan(obs) -> Stroke`` planner protocol; executors come from the registry.
 
-Length (~740 lines), one module: the cycle, its post-processing phase and the run-folder
+Length (~810 lines), one module: the cycle, its post-processing phase and the run-folder
 writer share one fault path (a faulted run ends, and is logged, one way); splitting them
 would spread it over three files.
 """
@@ -461,7 +461,7 @@ def clean(
         ExecutionFault: the executor faulted (the run folder is closed with status
             ``"fault"`` first).
     """
-    from pushwiper import aspi, stop_rule
+    from pushwiper import stop_rule
 
     q_th_shape = stop_rule.check_shape(q_th_shape)
     if stop_regions is not None:
@@ -495,60 +495,267 @@ def clean(
             f"executor must implement the Executor protocol; {type(executor).__name__} "
             f"lacks {', '.join(missing)}"
         )
-    score_fn = score or default_score
-    from pushwiper.mask import DetectorConfig
-
-    min_region_px = DetectorConfig.min_area_px  # regions the detector would keep
-    surf = surface if surface is not None else executor.surface
+    settings = _Settings(
+        q_th_px=int(q_th_px),
+        q_th_shape=q_th_shape,
+        stop_regions=stop_regions,
+        max_strokes=int(max_strokes),
+        time_budget_s=time_budget_s,
+        post_process=bool(post_process),
+        dab_rounds=int(dab_rounds),
+        scrape_after_stroke=bool(scrape_after_stroke),
+        max_refusals=int(max_refusals),
+    )
+    if surface is None:
+        surface = executor.surface
     if aspi_config is None:
         aspi_config = getattr(executor, "aspi_config", None)
-    wall0 = time.perf_counter()
+    cycle = _Cycle(
+        executor,
+        planner,
+        settings,
+        surface=surface,
+        aspi_config=aspi_config,
+        score=score or default_score,
+    )
+    return cycle.run(run_dir, meta)
 
-    obs = executor.observe()
-    initial = obs.mask.copy()
-    n0 = int(np.count_nonzero(initial))
-    if n0 == 0:
-        raise NothingToClean("the first observation holds no stain pixel")
-    t_start = float(executor.elapsed_s)
-    log = None
-    if run_dir is not None:
-        log = _RunLog(
-            Path(run_dir),
-            {
-                "executor": executor.name,
-                "planner": _name_of(planner),
-                "settings": {
-                    "q_th_px": int(q_th_px),
-                    "q_th_shape": None if q_th_shape is None else list(q_th_shape),
-                    "stop_regions": stop_regions,
-                    "max_strokes": int(max_strokes),
-                    "time_budget_s": time_budget_s,
-                    "post_process": post_process,
-                    "scrape_after_stroke": scrape_after_stroke,
+
+@dataclass(frozen=True)
+class _Settings:
+    """:func:`clean`'s validated settings (documented there)."""
+
+    q_th_px: int
+    q_th_shape: tuple[int, int] | None
+    stop_regions: int | None
+    max_strokes: int
+    time_budget_s: float | None
+    post_process: bool
+    dab_rounds: int
+    scrape_after_stroke: bool
+    max_refusals: int
+
+    def to_dict(self) -> dict:
+        """The ``settings`` entry of ``run.json``."""
+        return {
+            "q_th_px": self.q_th_px,
+            "q_th_shape": None if self.q_th_shape is None else list(self.q_th_shape),
+            "stop_regions": self.stop_regions,
+            "max_strokes": self.max_strokes,
+            "time_budget_s": self.time_budget_s,
+            "post_process": self.post_process,
+            "scrape_after_stroke": self.scrape_after_stroke,
+        }
+
+
+class _Cycle:
+    """One :func:`clean` run: the gathering loop, the post-processing phase, and the one
+    way a run ends on a fault or a refusal (:meth:`fail`, :meth:`stop_on_report`,
+    :meth:`stop_on_refusal`).  Holds what the run has observed and executed so far."""
+
+    def __init__(self, executor, planner, settings: _Settings, *, surface, aspi_config, score):
+        from pushwiper.mask import DetectorConfig
+
+        self.executor = executor
+        self.planner = planner
+        self.s = settings
+        self.surface = surface
+        self.aspi_config = aspi_config
+        self.score = score
+        self.min_region_px = DetectorConfig.min_area_px  # regions the detector would keep
+        self.log: _RunLog | None = None
+        self.strokes: list[Stroke] = []
+        self.reports: list[ExecutionReport] = []
+        self.refusals: list[str] = []
+        self.t_gather: float | None = None  # executor clock at the end of the gathering
+        self.ended: CleaningResult | None = None  # set when a fault or refusal ended it
+
+    # -- the run ---------------------------------------------------------------------
+    def run(self, run_dir: str | Path | None, meta: dict | None) -> CleaningResult:
+        from pushwiper import stop_rule
+
+        ex = self.executor
+        self.wall0 = time.perf_counter()
+        self.obs = ex.observe()
+        self.initial = self.obs.mask.copy()
+        n0 = int(np.count_nonzero(self.initial))
+        if n0 == 0:
+            raise NothingToClean("the first observation holds no stain pixel")
+        self.t_start = float(ex.elapsed_s)
+        if run_dir is not None:
+            self.log = _RunLog(
+                Path(run_dir),
+                {
+                    "executor": ex.name,
+                    "planner": _name_of(self.planner),
+                    "settings": self.s.to_dict(),
+                    **(meta or {}),
                 },
-                **(meta or {}),
-            },
+            )
+            self.log.observation(0, self.obs, n0)
+        self.pixels, self.times = [n0], [float(self.obs.time_s)]
+        self.low = [stop_rule.stop_pixels(self.initial, self.s.q_th_shape)]
+
+        try:
+            stop = self._gather()
+            if self.ended is not None:
+                return self.ended
+            self.t_gather = float(ex.elapsed_s)
+            post_obs = None
+            if self.s.post_process:
+                try:
+                    post_obs = _post_process(
+                        ex, self.obs, self.surface, self.s.dab_rounds, self.log
+                    )
+                except _ReportedFault as exc:  # a primitive reported a fault: stop there
+                    return self.stop_on_report(
+                        exc.report, str(exc), phase="post", primitive=exc.kind
+                    )
+                except _RefusedPrimitive as exc:  # refused before moving: stop there
+                    return self.stop_on_refusal(exc.refusal, phase="post", primitive=exc.kind)
+        except BaseException as exc:  # observe(), planner, ASPI, executor, Ctrl-C ...
+            self.fail(exc, phase="gathering" if self.t_gather is None else "post")
+            raise
+        result = self.result(stop, post_obs)
+        if self.log is not None:
+            self.log.finish(result)
+        return result
+
+    def _stop_reason(self) -> str | None:
+        """Why the gathering stops before the next plan, or None to go on."""
+        from pushwiper import stop_rule
+
+        s = self.s
+        if self.low[-1] < s.q_th_px:
+            return "q_th"
+        if s.stop_regions is not None and stop_rule.gathered(
+            self.obs.mask, s.stop_regions, min_area=self.min_region_px
+        ):
+            return "gathered"
+        if len(self.strokes) >= s.max_strokes:
+            return "max_strokes"
+        if s.time_budget_s is not None and self._elapsed() >= s.time_budget_s:
+            return "time_budget"
+        return None
+
+    def _elapsed(self) -> float:
+        return float(self.executor.elapsed_s) - self.t_start
+
+    def _gather(self) -> str:
+        """The gathering phase; returns its stop reason (:data:`STOP_REASONS`).  A faulted
+        stroke or scrape, or a refused scrape, ends the run: :attr:`ended` is set then."""
+        from pushwiper import aspi
+
+        ex, s = self.executor, self.s
+        consecutive_refusals = 0
+        while True:
+            stop = self._stop_reason()
+            if stop is not None:
+                return stop
+            try:
+                stroke = self.planner.plan(self.obs)
+            except NoPushFound:  # stain left, but no push to make: on to post-processing
+                return "no_push"
+            except NothingToClean:
+                return "nothing_to_clean"
+            traj = aspi.interpolate(stroke, self.obs.T_base_cap, self.surface, self.aspi_config)
+            if s.time_budget_s is not None and self._elapsed() + traj.duration > s.time_budget_s:
+                return "time_budget"
+            try:
+                report = ex.execute(traj)
+            except TrajectoryRefused as exc:  # nothing moved: plan again
+                self.refusals.append(str(exc))
+                consecutive_refusals += 1
+                if self.log is not None:
+                    self.log.event(
+                        "refused", step=len(self.strokes) + 1, message=str(exc), index=exc.index
+                    )
+                if consecutive_refusals > s.max_refusals:
+                    return "refused"
+                continue
+            consecutive_refusals = 0
+            self.strokes.append(stroke)
+            self.reports.append(report)
+            n = len(self.strokes)
+            if self.log is not None:
+                self.log.stroke(n, stroke, report)
+            if report.fault is not None:  # a faulted executor is not asked to scrape
+                self.t_gather = float(ex.elapsed_s)
+                self.ended = self.stop_on_report(report, f"stroke {n} faulted", step=n)
+                return "fault"
+            if s.scrape_after_stroke and not self._scrape(n):
+                return self.ended.stop_reason
+            self._observe(n)
+
+    def _scrape(self, n: int) -> bool:
+        """Scrape the sponge after stroke ``n``; False when that ended the run."""
+        ex = self.executor
+        try:
+            rep = ex.run_primitive(_scrape(self.obs, self.surface, ex.stations))
+        except TrajectoryRefused as exc:  # nothing moved; the sponge stays loaded
+            self.t_gather = float(ex.elapsed_s)
+            self.ended = self.stop_on_refusal(exc, phase="gathering", step=n, primitive="scrape")
+            return False
+        if rep.fault is not None:
+            self.t_gather = float(ex.elapsed_s)
+            self.ended = self.stop_on_report(
+                rep, f"scrape after stroke {n} faulted", step=n, primitive="scrape"
+            )
+            return False
+        return True
+
+    def _observe(self, n: int) -> None:
+        """Observe after stroke ``n`` (and its scrape) and record it."""
+        from pushwiper import stop_rule
+
+        self.obs = self.executor.observe()
+        px = int(np.count_nonzero(self.obs.mask))
+        self.pixels.append(px)
+        self.low.append(stop_rule.stop_pixels(self.obs.mask, self.s.q_th_shape))
+        self.times.append(float(self.obs.time_s))
+        if self.log is not None:
+            self.log.observation(n, self.obs, px)
+            self.log.attach_pending()
+
+    # -- how a run ends --------------------------------------------------------------
+    def result(self, stop_reason: str, post_obs: Observation | None = None) -> CleaningResult:
+        """The run so far as a :class:`CleaningResult` that stopped for ``stop_reason``."""
+        t_now = float(self.executor.elapsed_s)
+        t_gather = t_now if self.t_gather is None else self.t_gather
+        gathered = self.obs.mask
+        return CleaningResult(
+            cs_before_post=self.score(self.initial, gathered),
+            cs_after_post=None if post_obs is None else self.score(self.initial, post_obs.mask),
+            n_strokes=len(self.strokes),
+            sim_time_s=t_now - self.t_start,
+            gathering_time_s=t_gather - self.t_start,
+            stain_pixels=list(self.pixels),
+            stop_pixels=list(self.low),
+            times_s=list(self.times),
+            strokes=list(self.strokes),
+            reports=list(self.reports),
+            stop_reason=stop_reason,
+            initial_mask=self.initial,
+            gathered_mask=gathered.copy(),
+            post_mask=None if post_obs is None else post_obs.mask.copy(),
+            post_pixels=None if post_obs is None else int(np.count_nonzero(post_obs.mask)),
+            refusals=list(self.refusals),
+            run_dir=None if self.log is None else self.log.path,
+            wall_time_s=time.perf_counter() - self.wall0,
         )
-        log.observation(0, obs, n0)
 
-    pixels, times = [n0], [float(obs.time_s)]
-    low = [stop_rule.stop_pixels(initial, q_th_shape)]
-    strokes: list[Stroke] = []
-    reports: list[ExecutionReport] = []
-    refusals: list[str] = []
-    consecutive_refusals = 0
-    stop = "max_strokes"
-    t_gather: float | None = None  # executor clock at the end of the gathering phase
-
-    def _fail(exc: BaseException, result: CleaningResult | None = None, **where: object) -> None:
+    def fail(
+        self, exc: BaseException, result: CleaningResult | None = None, **where: object
+    ) -> None:
         """Close the run folder with status "fault" (once): a "fault" (or "interrupted")
         event naming ``exc`` and ``where`` it happened (step, primitive), and
         ``result`` (default: the run so far, stop reason "fault")."""
+        log = self.log
         if log is None or log.meta["status"] != "running":
             return
         interrupted = isinstance(exc, KeyboardInterrupt)
         try:
-            res = result if result is not None else _result("fault", t_gather=t_gather)
+            res = result if result is not None else self.result("fault")
             log.event(
                 "interrupted" if interrupted else "fault",
                 **where,
@@ -560,22 +767,24 @@ def clean(
         except Exception as log_exc:  # the run's own error is the one to raise
             logger.warning("could not close the run folder %s: %s", log.path, log_exc)
 
-    def _stop_on_report(
+    def stop_on_report(
+        self,
         report: ExecutionReport,
         message: str,
         *,
         phase: str = "gathering",
         step: int | None = None,
         primitive: str | None = None,
-    ):
+    ) -> CleaningResult:
         """End the run on a faulted report (nothing more moves): log the faulted step
         (of the gathering phase), close the run folder as "fault", return the result;
         ``message`` stands in for an empty ``report.message``."""
         fault = ExecutionFault(report.message or message, reason=str(report.fault))
-        result = _result("fault", t_gather=t_gather)
+        result = self.result("fault")
+        log = self.log
         if log is not None and step is not None:
             try:
-                log.fault_step(step, executor.elapsed_s, str(report.fault), primitive)
+                log.fault_step(step, self.executor.elapsed_s, str(report.fault), primitive)
             except Exception as log_exc:
                 logger.warning("could not log the faulted step in %s: %s", log.path, log_exc)
         where: dict = {"phase": phase}
@@ -583,16 +792,17 @@ def clean(
             where["step"] = step
         if primitive is not None:
             where["primitive"] = primitive
-        _fail(fault, result, **where)
+        self.fail(fault, result, **where)
         logger.warning("run stopped on a fault: %s (%s)", fault, fault.reason)
         return result
 
-    def _stop_on_refusal(exc: TrajectoryRefused, **where: object):
+    def stop_on_refusal(self, exc: TrajectoryRefused, **where: object) -> CleaningResult:
         """End the run on a primitive the executor refused before moving (a station it
         cannot reach): nothing more moves; stop reason "refused", a "refused" event naming
         ``where`` (phase, step, primitive), and the run folder closed as done."""
-        refusals.append(str(exc))
-        result = _result("refused", t_gather=t_gather)
+        self.refusals.append(str(exc))
+        result = self.result("refused")
+        log = self.log
         if log is not None:
             try:
                 log.event("refused", **where, message=str(exc), index=exc.index)
@@ -601,122 +811,6 @@ def clean(
                 logger.warning("could not close the run folder %s: %s", log.path, log_exc)
         logger.warning("run stopped: %s refused before moving: %s", where.get("primitive"), exc)
         return result
-
-    def _result(
-        stop_reason: str, post_obs: Observation | None = None, t_gather: float | None = None
-    ):
-        t_now = float(executor.elapsed_s)
-        gathered = obs.mask
-        return CleaningResult(
-            cs_before_post=score_fn(initial, gathered),
-            cs_after_post=None if post_obs is None else score_fn(initial, post_obs.mask),
-            n_strokes=len(strokes),
-            sim_time_s=t_now - t_start,
-            gathering_time_s=(t_now if t_gather is None else t_gather) - t_start,
-            stain_pixels=list(pixels),
-            stop_pixels=list(low),
-            times_s=list(times),
-            strokes=list(strokes),
-            reports=list(reports),
-            stop_reason=stop_reason,
-            initial_mask=initial,
-            gathered_mask=gathered.copy(),
-            post_mask=None if post_obs is None else post_obs.mask.copy(),
-            post_pixels=None if post_obs is None else int(np.count_nonzero(post_obs.mask)),
-            refusals=list(refusals),
-            run_dir=None if log is None else log.path,
-            wall_time_s=time.perf_counter() - wall0,
-        )
-
-    try:
-        while True:
-            if low[-1] < q_th_px:
-                stop = "q_th"
-                break
-            if stop_regions is not None and stop_rule.gathered(
-                obs.mask, stop_regions, min_area=min_region_px
-            ):
-                stop = "gathered"
-                break
-            if len(strokes) >= max_strokes:
-                stop = "max_strokes"
-                break
-            if time_budget_s is not None and executor.elapsed_s - t_start >= time_budget_s:
-                stop = "time_budget"
-                break
-            try:
-                stroke = planner.plan(obs)
-            except NoPushFound:  # stain left, but no push to make: on to post-processing
-                stop = "no_push"
-                break
-            except NothingToClean:
-                stop = "nothing_to_clean"
-                break
-            traj = aspi.interpolate(stroke, obs.T_base_cap, surf, aspi_config)
-            if (
-                time_budget_s is not None
-                and (executor.elapsed_s - t_start) + traj.duration > time_budget_s
-            ):
-                stop = "time_budget"
-                break
-            try:
-                report = executor.execute(traj)
-            except TrajectoryRefused as exc:
-                refusals.append(str(exc))
-                consecutive_refusals += 1
-                if log is not None:
-                    log.event("refused", step=len(strokes) + 1, message=str(exc), index=exc.index)
-                if consecutive_refusals > max_refusals:
-                    stop = "refused"
-                    break
-                continue
-            consecutive_refusals = 0
-            strokes.append(stroke)
-            reports.append(report)
-            if log is not None:
-                log.stroke(len(strokes), stroke, report)
-            if report.fault is not None:  # a faulted executor is not asked to scrape
-                t_gather = float(executor.elapsed_s)
-                n = len(strokes)
-                return _stop_on_report(report, f"stroke {n} faulted", step=n)
-            if scrape_after_stroke:
-                try:
-                    rep = executor.run_primitive(_scrape(obs, surf, executor.stations))
-                except TrajectoryRefused as exc:  # nothing moved; the sponge stays loaded
-                    t_gather = float(executor.elapsed_s)
-                    n = len(strokes)
-                    return _stop_on_refusal(exc, phase="gathering", step=n, primitive="scrape")
-                if rep.fault is not None:
-                    t_gather = float(executor.elapsed_s)
-                    n = len(strokes)
-                    return _stop_on_report(
-                        rep, f"scrape after stroke {n} faulted", step=n, primitive="scrape"
-                    )
-            obs = executor.observe()
-            n = int(np.count_nonzero(obs.mask))
-            pixels.append(n)
-            low.append(stop_rule.stop_pixels(obs.mask, q_th_shape))
-            times.append(float(obs.time_s))
-            if log is not None:
-                log.observation(len(strokes), obs, n)
-                log.attach_pending()
-
-        t_gather = float(executor.elapsed_s)
-        post_obs = None
-        if post_process:
-            try:
-                post_obs = _post_process(executor, obs, surf, dab_rounds, log)
-            except _ReportedFault as exc:  # a primitive reported a fault: stop there
-                return _stop_on_report(exc.report, str(exc), phase="post", primitive=exc.kind)
-            except _RefusedPrimitive as exc:  # refused before moving: stop there
-                return _stop_on_refusal(exc.refusal, phase="post", primitive=exc.kind)
-    except BaseException as exc:  # observe(), planner, ASPI, executor, Ctrl-C ...
-        _fail(exc, phase="gathering" if t_gather is None else "post")
-        raise
-    result = _result(stop, post_obs, t_gather)
-    if log is not None:
-        log.finish(result)
-    return result
 
 
 __all__ = ["STOP_REASONS", "CleaningResult", "clean", "default_score", "residue_sites"]

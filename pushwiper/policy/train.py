@@ -137,6 +137,34 @@ def _device(name: str) -> str:
     return name
 
 
+def _load_state(
+    torch, src: Path, config: TrainConfig | None
+) -> tuple[dict, float, PolicyConfig, TrainConfig]:
+    """A stored training state to resume: (the state, its running train loss, its policy
+    config, its train config with ``config.steps`` when ``config`` is given).
+
+    Raises:
+        CheckpointError: ``src`` is unreadable, corrupt or not a pushwiper training state.
+    """
+    try:
+        saved = torch.load(src, map_location="cpu", weights_only=True)
+        if not isinstance(saved, dict) or not {"policy", "train", "model"} <= set(saved):
+            raise ValueError("not a pushwiper training state")
+        # the running train loss (absent from states written before it was stored)
+        running = saved.get("running_loss", math.nan)
+        if isinstance(running, bool) or not isinstance(running, int | float):
+            raise ValueError(f"running_loss is not a number: {running!r}")
+    except (OSError, EOFError, RuntimeError, ValueError, pickle.UnpicklingError) as exc:
+        raise CheckpointError(f"cannot resume: {src} is unreadable or corrupt: {exc}") from exc
+    policy = PolicyConfig.from_dict(saved["policy"])
+    if not isinstance(saved["train"], dict):
+        raise CheckpointError(f"cannot resume: {src} holds no train config (a dict)")
+    # a run stored before capture_augment existed trained without it
+    old = TrainConfig.from_dict({"capture_augment": False, **saved["train"]})
+    steps = config.steps if config is not None else old.steps
+    return saved, float(running), policy, TrainConfig.from_dict({**old.to_dict(), "steps": steps})
+
+
 def train(
     dataset: str | os.PathLike | DemoDataset,
     output_dir: str | os.PathLike,
@@ -198,23 +226,7 @@ def train(
         )
     if resume is not False:
         src = resume_state_path(out if resume is True else Path(resume))
-        try:
-            saved = torch.load(src, map_location="cpu", weights_only=True)
-            if not isinstance(saved, dict) or not {"policy", "train", "model"} <= set(saved):
-                raise ValueError("not a pushwiper training state")
-            # the running train loss (absent from states written before it was stored)
-            saved_running = saved.get("running_loss", math.nan)
-            if isinstance(saved_running, bool) or not isinstance(saved_running, int | float):
-                raise ValueError(f"running_loss is not a number: {saved_running!r}")
-        except (OSError, EOFError, RuntimeError, ValueError, pickle.UnpicklingError) as exc:
-            raise CheckpointError(f"cannot resume: {src} is unreadable or corrupt: {exc}") from exc
-        policy = PolicyConfig.from_dict(saved["policy"])
-        if not isinstance(saved["train"], dict):
-            raise CheckpointError(f"cannot resume: {src} holds no train config (a dict)")
-        # a run stored before capture_augment existed trained without it
-        old = TrainConfig.from_dict({"capture_augment": False, **saved["train"]})
-        new_steps = config.steps if config is not None else old.steps
-        config = TrainConfig.from_dict({**old.to_dict(), "steps": new_steps})
+        saved, saved_running, policy, config = _load_state(torch, src, config)
     policy = policy or PolicyConfig()
     config = config or TrainConfig()
     if config.num_threads:
