@@ -57,6 +57,11 @@ def _score(before: np.ndarray, after: np.ndarray, material: str) -> float:
     return cleaning_score(before, after)
 
 
+#: The planners that load the diffusion policy: they take the configuration's checkpoint,
+#: sample count and beam width (:func:`policy_kwargs`).
+POLICY_PLANNERS = ("policy", "policy_proxy", "policy_guard")
+
+
 def policy_kwargs(config: EvalConfig) -> dict:
     """The keyword arguments the configuration gives the policy planners (``Planner``,
     ``ProxyScoredPolicy``, ``GuardedPolicy``): its checkpoint, sample count and (for
@@ -81,43 +86,15 @@ def make_method_planner(method: str, config: EvalConfig, seed: int):
         name = config.fc
     else:
         raise UnknownNameError(f"unknown method {method!r}; known: {', '.join(MAIN_METHODS)}")
-    if name == "po":
-        from pushwiper.baselines.po import POPlanner
-
-        return POPlanner(seed=seed, num_threads=1)
-    if name == "po_synth":
-        from pushwiper.baselines.po import POSynthPlanner
-
-        return POSynthPlanner()
-    if name == "fc":
-        from pushwiper.baselines.full_cover import FullCoverPlanner
-
-        return FullCoverPlanner()
-    if name == "policy":
-        from pushwiper.policy.planner import Planner
-
-        return Planner(seed=seed, num_threads=1, **policy_kwargs(config))
-    if name == "expert":
-        from pushwiper.expert import ExpertPlanner
-
-        return ExpertPlanner(seed=seed)
-    if name == "policy_proxy":
-        from pushwiper.proxy_scored import ProxyScoredPolicy
-
-        # bound to the case's material in run_case
-        return ProxyScoredPolicy(seed=seed, **policy_kwargs(config))
-    if name == "policy_guard":
-        from pushwiper.guarded_policy import GuardedPolicy
-
-        # a ProxyScoredPolicy: bound in run_case
-        return GuardedPolicy(seed=seed, **policy_kwargs(config))
-    if name == "teacher":
-        from pushwiper.teacher import LookaheadTeacher
-
-        return LookaheadTeacher(seed=seed)  # bound to the case's episode in run_case
     from pushwiper.planning import make_planner
 
-    return make_planner(name, seed=seed)
+    kwargs: dict = {"seed": seed}
+    if name in ("policy", "po"):
+        kwargs["num_threads"] = 1  # one torch thread per worker process (--jobs)
+    if name in POLICY_PLANNERS:
+        kwargs.update(policy_kwargs(config))
+    # policy_proxy, policy_guard and the teacher are bound to the case's episode in run_case
+    return make_planner(name, **kwargs)
 
 
 class _Recorder:
