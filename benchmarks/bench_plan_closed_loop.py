@@ -3,7 +3,8 @@
 Run:  python benchmarks/bench_plan_closed_loop.py [--per_cell 8] [--seed 1]
       [--max_strokes 12] [--num_samples 8] [--teacher lookahead|lookahead_mask|expert]
       [--capture fixed|varied] [--checkpoint DIR] [--jobs 2] [--no_teacher]
-      [--select predicted|proxy] [--depth 1|2] [--child_samples 4] [--width W]
+      [--select predicted|guard|proxy] [--depth 1|2] [--child_samples 4] [--width W]
+      [--proxy_material peanut_butter]
       [--q_th_shape 96,96|full]
 
 Each planner runs perceive -> plan -> push -> scrape until the stain is below q_th
@@ -55,7 +56,11 @@ def _one(job: tuple) -> tuple:
         from pushwiper.guarded_policy import GuardedPolicy
 
         planner = GuardedPolicy(
-            args.checkpoint, num_samples=args.num_samples, max_left=args.max_left, seed=task.seed
+            args.checkpoint,
+            num_samples=args.num_samples,
+            max_left=args.max_left,
+            material=args.proxy_material,
+            seed=task.seed,
         )
     elif args.select == "proxy":
         from pushwiper.proxy_scored import ProxyScoredPolicy
@@ -66,6 +71,7 @@ def _one(job: tuple) -> tuple:
             depth=args.depth,
             child_samples=args.child_samples,
             width=args.width,
+            material=args.proxy_material,
             seed=task.seed,
         )
     else:
@@ -148,6 +154,11 @@ def main() -> None:
         type=float,
         default=0.10,
         help="--select guard: share of the stain a push may leave when it ends the gathering",
+    )
+    p.add_argument(
+        "--proxy_material",
+        default=None,
+        help="--select guard|proxy: rebuild every paste as this material (default: the task's)",
     )
     p.add_argument("--depth", type=int, default=2, help="--select proxy: pushes looked ahead")
     p.add_argument(
@@ -240,12 +251,13 @@ def _last_px(rows: list, name: str) -> str:
 
 
 def _policy_label(args) -> str:
+    twin = "" if args.proxy_material is None else f", every paste as {args.proxy_material}"
     if args.select == "guard":
-        return f"policy guarded (<= {args.num_samples} draws, max_left {args.max_left:g})"
+        return f"policy guarded (<= {args.num_samples} draws, max_left {args.max_left:g}{twin})"
     if args.select != "proxy":
         return f"policy K={args.num_samples}"
     beam = "" if args.width is None else f", width {args.width}"
-    return f"policy K={args.num_samples} proxy-scored, depth {args.depth}{beam}"
+    return f"policy K={args.num_samples} proxy-scored, depth {args.depth}{beam}{twin}"
 
 
 def _policy_table(results: list, args, wall: float) -> None:

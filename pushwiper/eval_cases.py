@@ -67,6 +67,10 @@ class EvalConfig:
         width: ``policy_proxy`` only: at depth 2, expand only this many of its first
             strokes, those whose own simulated state scores best (a beam,
             :class:`pushwiper.proxy_scored.ProxyScoredPolicy`); None = all of them.
+        proxy_material: ``policy_proxy`` and ``policy_guard`` only: the catalogue paste
+            their proxy rebuilt from the mask is made of for every stain but solid pieces,
+            in place of the case's own (the planner then reads no stain type); None = the
+            case's material.
         po: ``"po"`` (the PO checkpoint) or ``"po_synth"`` (the synthesis tool directly).
         fc: planner name of the Full-Cover baseline.
         strip_case: (material, layout, trial) whose masks per step are kept for the strip.
@@ -90,6 +94,7 @@ class EvalConfig:
     checkpoint: str | None = None
     num_samples: int | None = None
     width: int | None = None
+    proxy_material: str | None = None
     po: str = "po"
     fc: str = "fc"
     strip_case: tuple[str, str, int] = ("peanut_butter", "complex", 0)
@@ -201,6 +206,23 @@ class EvalConfig:
                 raise InvalidInputError(
                     f"width {self.width} is more than the num_samples {k} first strokes "
                     "policy_proxy draws; a beam as wide as all of them is no beam"
+                )
+        if self.proxy_material is not None:
+            from pushwiper.sim.materials import get_material
+
+            if self.push_wiper not in ("policy_proxy", "policy_guard"):
+                raise InvalidInputError(
+                    "proxy_material is read by the push_wiper planners 'policy_proxy' and "
+                    f"'policy_guard', not by {self.push_wiper!r}"
+                )
+            if not isinstance(self.proxy_material, str):
+                raise InvalidInputError(
+                    f"proxy_material must be a material name, got {self.proxy_material!r}"
+                )
+            if get_material(self.proxy_material).rigid:  # an unknown name fails here
+                raise InvalidInputError(
+                    f"proxy_material must be a paste or a liquid, not the rigid "
+                    f"{self.proxy_material!r} (solid pieces keep their own material)"
                 )
         if self.po not in ("po", "po_synth"):
             raise InvalidInputError(f"po must be 'po' or 'po_synth', got {self.po!r}")

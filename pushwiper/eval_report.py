@@ -39,6 +39,8 @@ def _checkpoint_note(config: EvalConfig) -> str:
         parts.append(f"{config.num_samples} samples per plan")
     if config.width is not None:
         parts.append(f"a beam of {config.width}")
+    if config.proxy_material is not None:
+        parts.append(f"its proxy rebuilt as {config.proxy_material} for every paste")
     return f" ({', '.join(parts)})" if parts else ""
 
 

@@ -64,8 +64,9 @@ POLICY_PLANNERS = ("policy", "policy_proxy", "policy_guard")
 
 def policy_kwargs(config: EvalConfig) -> dict:
     """The keyword arguments the configuration gives the policy planners (``Planner``,
-    ``ProxyScoredPolicy``, ``GuardedPolicy``): its checkpoint, sample count and (for
-    ``policy_proxy``, the one planner it validates for) beam width, when set."""
+    ``ProxyScoredPolicy``, ``GuardedPolicy``): its checkpoint, sample count, (for
+    ``policy_proxy``, the one planner it validates for) beam width and (for the two
+    proxy planners) the proxy's material, when set."""
     kw: dict = {}
     if config.checkpoint is not None:
         kw["checkpoint_dir"] = config.checkpoint
@@ -73,6 +74,8 @@ def policy_kwargs(config: EvalConfig) -> dict:
         kw["num_samples"] = config.num_samples
     if config.width is not None:
         kw["width"] = config.width
+    if config.proxy_material is not None:
+        kw["material"] = config.proxy_material
     return kw
 
 

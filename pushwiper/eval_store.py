@@ -34,7 +34,7 @@ def case_key(case) -> str:
 
 
 #: Configuration fields added later, left out of the fingerprint while unset (None).
-_UNSET_OPTIONAL = ("checkpoint", "num_samples", "width")
+_UNSET_OPTIONAL = ("checkpoint", "num_samples", "width", "proxy_material")
 
 
 def fingerprint(config) -> str:

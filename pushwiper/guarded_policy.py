@@ -20,7 +20,10 @@ which has seen only pastes, plays many strokes that move no piece (docs/policy.m
 
 Like ProxyScoredPolicy it reads only what a camera gives (the mask, the capture pose,
 the material's name), so a robot could run it; it is not the paper's one-sample policy,
-which stays the default Push-Wiper planner.  Cost per plan: one rebuild plus 1 to
+which stays the default Push-Wiper planner.  Given ``material="peanut_butter"`` it
+rebuilds every paste as peanut butter and needs the stain's name only to tell solid
+pieces: on the training pastes that keeps its gain (docs/policy.md, "Without the
+stain's name").  Cost per plan: one rebuild plus 1 to
 ``num_samples`` simulated pushes, against ``num_samples`` for ProxyScoredPolicy at
 depth 1 and ``num_samples x (1 + child_samples)`` at depth 2.  Measured in
 docs/policy.md ("Closed loop in the proxy").

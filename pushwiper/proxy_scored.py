@@ -16,7 +16,8 @@ The rebuilt proxy knows only what a camera gives: the mask, the capture pose and
 material's name (its default layer thickness, a clean sponge).  It does not see the
 episode's hidden state (paste volume per blob, film, what the sponge carries), which the
 teacher reads; so it is a planner a real robot could run, given a stain type
-(``material=``).  Unbound, the proxy is rebuilt on the mask's pixel grid at the frame's
+(``material=``; kept for every stain but rigid pieces, so one paste's name can stand for
+all of them).  Unbound, the proxy is rebuilt on the mask's pixel grid at the frame's
 metres per pixel, centred; strokes go between ``obs.frame`` and that view at the same
 pixels (:func:`pushwiper.frames.map_actions`), so a camera frame whose principal point is
 off the image centre plans the same strokes in pixels.  It is
@@ -83,7 +84,11 @@ class ProxyScoredPolicy:
         width: at depth 2, expand only the ``width`` first strokes whose own simulated
             state scores best (a beam; None: every first stroke not at the stop rule).
         material: stain material (name or :class:`~pushwiper.sim.Material`) the proxy is
-            rebuilt with; None: the bound environment's (:meth:`bind`).
+            rebuilt with; None: the bound environment's (:meth:`bind`).  Given, it is
+            kept by :meth:`bind` for every stain but rigid pieces, whose own material the
+            solid stop rule reads too: the planner then needs no stain type on pastes
+            (``pushwiper eval --proxy_material``; docs/policy.md, "Without the stain's
+            name").
         seed: seeds the policy's noise.
         env: a StainEnv (or sim executor) to :meth:`bind` to now.
     """
@@ -126,6 +131,7 @@ class ProxyScoredPolicy:
 
             material = get_material(material)  # an unknown name fails here, not at plan()
         self.material = material
+        self._given_material = material  # kept by bind() unless the stain is rigid
         self._config = None
         self.stats = {"plans": 0, "simulated_strokes": 0}
         self._history: list[np.ndarray] = []  # earlier masks of the episode, newest first
@@ -135,7 +141,8 @@ class ProxyScoredPolicy:
     def bind(self, env) -> ProxyScoredPolicy:
         """Take what a robot knows of ``env`` (a StainEnv, or a sim executor holding one
         as ``.env``): the material's *name* (its catalogue values, not a scaled copy the
-        episode may run with), the camera, the stop rule, the sponge and the timings
+        episode may run with; the ``material`` given at construction instead, unless the
+        episode's is rigid), the camera, the stop rule, the sponge and the timings
         (:data:`KNOWN_CONFIG_FIELDS`; every other field at its default, not the
         episode's overrides); nothing of its state (each plan is seen from its observation's
         capture pose)."""
@@ -146,10 +153,13 @@ class ProxyScoredPolicy:
             raise InvalidTypeError(
                 f"env must be a StainEnv or a sim executor, got {type(env).__name__}"
             )
-        try:
-            self.material = get_material(env.material.name)
-        except UnknownNameError:  # a material the catalogue does not hold: the one given
-            self.material = env.material
+        if self._given_material is not None and not env.material.rigid:
+            self.material = self._given_material
+        else:
+            try:
+                self.material = get_material(env.material.name)
+            except UnknownNameError:  # a material the catalogue does not hold: the one given
+                self.material = env.material
         cfg = env.base_config
         self._config = SimConfig(**{k: getattr(cfg, k) for k in KNOWN_CONFIG_FIELDS})
         return self

@@ -1,5 +1,6 @@
 """``pushwiper eval --checkpoint``: the policy planners run a checkpoint other than the
-shipped one, and a resumed run refuses cases of another checkpoint."""
+shipped one, and a resumed run refuses cases of another checkpoint; the policy planners'
+other options (samples, beam width, the proxy's material) reach them alone."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import pytest
 
 pytest.importorskip("torch")
 
-from pushwiper.errors import InvalidInputError
+from pushwiper.errors import InvalidInputError, UnknownNameError
 from pushwiper.eval_report import markdown_tables
 from pushwiper.eval_run import make_method_planner
 from pushwiper.eval_store import CaseStore, fingerprint
@@ -122,3 +123,45 @@ def test_unset_new_options_keep_the_fingerprints_of_earlier_runs():
     cfg = EvalConfig(tables=("main",), seed=7301, push_wiper="policy_guard")
     assert fingerprint(cfg) == "d7744f4c856b3e5d954b86435827d2563084cf0c5aab4a8091ed7b3416e5be85"
     assert fingerprint(EvalConfig(num_samples=1)) != fingerprint(EvalConfig())
+
+
+def test_proxy_material_reaches_the_proxy_planners_alone_and_is_validated(monkeypatch, tmp_path):
+    """``--proxy_material``: the two proxy planners rebuild every paste as the material
+    named, solid pieces as themselves; the other planners refuse it by name."""
+    import pushwiper.evaluation as evaluation
+    from pushwiper.cli import main
+    from pushwiper.sim import StainEnv
+
+    for name in ("policy_proxy", "policy_guard"):
+        cfg = EvalConfig(push_wiper=name, proxy_material="peanut_butter")
+        planner = make_method_planner("push_wiper", cfg, seed=0)
+        ketchup = StainEnv()
+        ketchup.reset(seed=3, options={"layout": "simple", "material": "ketchup"})
+        assert planner.bind(ketchup).material.name == "peanut_butter"
+        solid = StainEnv()
+        solid.reset(seed=3, options={"layout": "solid", "material": "solid"})
+        assert planner.bind(solid).material.name == "solid"
+        assert "rebuilt as peanut_butter" in markdown_tables({}, cfg)
+        plain = make_method_planner("push_wiper", EvalConfig(push_wiper=name), seed=0)
+        assert plain.bind(ketchup).material.name == "ketchup"
+    assert fingerprint(cfg) != fingerprint(EvalConfig(push_wiper="policy_guard"))
+    for name in ("policy", "teacher", "expert"):
+        with pytest.raises(InvalidInputError, match=f"not by '{name}'"):
+            EvalConfig(push_wiper=name, proxy_material="ketchup")
+    with pytest.raises(InvalidInputError, match="rigid"):
+        EvalConfig(push_wiper="policy_guard", proxy_material="solid")
+    with pytest.raises(InvalidInputError, match="proxy_material"):
+        EvalConfig(push_wiper="policy_guard", proxy_material=3)
+    with pytest.raises(UnknownNameError, match="no_such"):
+        EvalConfig(push_wiper="policy_guard", proxy_material="no_such")
+
+    seen = []
+
+    def fake_evaluate(cfg, output_dir, progress, resume):
+        seen.append(cfg)
+        return {"markdown": "", "files": {}}
+
+    monkeypatch.setattr(evaluation, "evaluate", fake_evaluate)
+    argv = ["eval", "--push_wiper", "policy_guard", "--proxy_material", "peanut_butter"]
+    assert main([*argv, "--output_dir", str(tmp_path / "e"), "--no_progress"]) == 0
+    assert [(c.push_wiper, c.proxy_material) for c in seen] == [("policy_guard", "peanut_butter")]

@@ -303,3 +303,22 @@ def test_collect_records_the_choices_of_policy_proxy(tmp_path):
         collect(tmp_path / "e", tasks=1, progress=False, teacher="lookahead", policy=tmp_path)
     with pytest.raises(InvalidInputError, match="does not exist"):
         collect(tmp_path / "f", tasks=1, progress=False, teacher="policy_proxy", policy="nope")
+
+
+def test_a_material_given_is_kept_on_pastes_and_solids_keep_their_own():
+    """``material=`` given at construction: :meth:`bind` keeps it for every stain that is
+    not rigid (the planner then reads no stain type on pastes) and takes the episode's
+    for solid pieces, whose stop rule reads it; not given, it takes the episode's."""
+    given = ProxyScoredPolicy(num_samples=2, depth=1, material="peanut_butter", seed=1)
+    for material in ("ketchup", "liquid", "pepper_sauce"):
+        assert given.bind(_env(seed=2, layout="simple", material=material)).material.name == (
+            "peanut_butter"
+        )
+    assert given.bind(_env(seed=2, layout="solid", material="solid")).material.name == "solid"
+    assert given.bind(_env(seed=2, layout="simple", material="ketchup")).material.name == (
+        "peanut_butter"
+    )  # after a solid episode, the given one again
+    taken = ProxyScoredPolicy(num_samples=2, depth=1, seed=1)
+    assert taken.bind(_env(seed=2, layout="simple", material="ketchup")).material.name == (
+        "ketchup"
+    )

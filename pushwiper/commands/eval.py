@@ -83,6 +83,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "time at the same scores; default: all)",
     )
     parser.add_argument(
+        "--proxy_material",
+        default=None,
+        metavar="MATERIAL",
+        help="policy_proxy and policy_guard only: rebuild their proxy as this paste (e.g. "
+        "peanut_butter) for every stain but solid pieces, in place of the case's own, so "
+        "that the planner reads no stain type (default: the case's material)",
+    )
+    parser.add_argument(
         "--po",
         choices=("po", "po_synth"),
         default="po",
@@ -116,6 +124,7 @@ def run(args: argparse.Namespace) -> int:
         "checkpoint": args.checkpoint,
         "num_samples": args.num_samples,
         "width": args.width,
+        "proxy_material": args.proxy_material,
         "po": args.po,
         "q_th_shape": args.q_th_shape,
     }
