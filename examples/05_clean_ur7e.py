@@ -3,6 +3,7 @@
     python examples/05_clean_ur7e.py --fake --dry-run            # fresh install, no robot
     python examples/05_clean_ur7e.py --fake                      # full loop on the fake arm
     python examples/05_clean_ur7e.py --fake --dry-run --planner policy_proxy --material ketchup
+    python examples/05_clean_ur7e.py --fake --dry-run --planner policy_guard --material peanut_butter
     python examples/05_clean_ur7e.py --robot-ip 192.168.1.10 --dry-run
     python examples/05_clean_ur7e.py --robot-ip 192.168.1.10 --camera realsense --capture-height 0.45
 
@@ -45,14 +46,16 @@ def main() -> int:
     ap.add_argument(
         "--planner",
         default="expert",
-        choices=("expert", "policy", "policy_proxy"),
-        help="policy_proxy: the policy's samples scored in a proxy rebuilt from each mask",
+        choices=("expert", "policy", "policy_guard", "policy_proxy"),
+        help="policy_proxy: the policy's samples scored in a proxy rebuilt from each mask; "
+        "policy_guard: the first sample that does not end the gathering early in it",
     )
     ap.add_argument(
         "--material",
         default="ketchup",
-        help="stain type the policy_proxy planner rebuilds its proxy with (ketchup, "
-        "peanut_butter, liquid, ...)",
+        help="stain type the policy_guard and policy_proxy planners rebuild their proxy "
+        "with (ketchup, peanut_butter, liquid, ...); policy_guard keeps its gain on every "
+        'paste with peanut_butter (docs/policy.md, "Without the stain\'s name")',
     )
     ap.add_argument("--max-strokes", type=int, default=3)
     ap.add_argument("--kwr75", metavar="PORT", help="external KWR75 F/T sensor on this serial port")
@@ -142,6 +145,10 @@ def main() -> int:
 
             # a calibrated principal point off the image centre is mapped pixel for pixel
             planner = ProxyScoredPolicy(material=args.material, seed=0)
+        elif args.planner == "policy_guard":
+            from pushwiper.guarded_policy import GuardedPolicy
+
+            planner = GuardedPolicy(material=args.material, seed=0)
         else:
             from pushwiper.expert import ExpertPlanner
 
@@ -150,7 +157,8 @@ def main() -> int:
             obs = executor.observe()
             print(f"stain pixels: {int(obs.mask.sum())}")
             stroke = planner.plan(obs)
-            traj = aspi.interpolate(stroke, obs.T_base_cap)
+            # timed as the runner times it on this arm (its turn-rate limit)
+            traj = aspi.interpolate(stroke, obs.T_base_cap, executor.surface, executor.aspi_config)
             executor.execute(traj)  # prints the plan, sends nothing
             return 0
         from pushwiper.runner import clean

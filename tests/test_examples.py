@@ -143,6 +143,12 @@ DEFAULT_RUNS = [
         ("cv2", "torch", "pymunk"),
         check_ur7e_dry_run,
     ),
+    (
+        "05_clean_ur7e.py",
+        ["--fake", "--dry-run", "--planner", "policy_guard", "--material", "peanut_butter"],
+        ("cv2", "torch", "pymunk"),
+        check_ur7e_dry_run,
+    ),
 ]
 
 # the other invocations the examples' docstrings show
