@@ -169,6 +169,13 @@ def main() -> None:
     )
     add_stop_map_argument(p)
     args = p.parse_args()
+    if args.proxy_material is not None:
+        from pushwiper.sim import get_material
+
+        if args.select not in ("guard", "proxy"):
+            p.error("--proxy_material is read by --select guard and --select proxy only")
+        if get_material(args.proxy_material).rigid:  # an unknown name fails here
+            p.error(f"--proxy_material must be a paste or a liquid, not {args.proxy_material!r}")
 
     print(machine_line())
     from pushwiper.policy.closed_loop import cell_tasks

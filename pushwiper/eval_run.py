@@ -62,19 +62,20 @@ def _score(before: np.ndarray, after: np.ndarray, material: str) -> float:
 POLICY_PLANNERS = ("policy", "policy_proxy", "policy_guard")
 
 
-def policy_kwargs(config: EvalConfig) -> dict:
-    """The keyword arguments the configuration gives the policy planners (``Planner``,
-    ``ProxyScoredPolicy``, ``GuardedPolicy``): its checkpoint, sample count, (for
-    ``policy_proxy``, the one planner it validates for) beam width and (for the two
-    proxy planners) the proxy's material, when set."""
+def policy_kwargs(config: EvalConfig, name: str | None = None) -> dict:
+    """The keyword arguments the configuration gives the policy planner ``name`` (default
+    the Push-Wiper one; ``Planner``, ``ProxyScoredPolicy``, ``GuardedPolicy``): its
+    checkpoint and sample count, when set; the beam width to ``policy_proxy`` and the
+    proxy's material to the two proxy planners, the planners that take them."""
+    name = config.push_wiper if name is None else name
     kw: dict = {}
     if config.checkpoint is not None:
         kw["checkpoint_dir"] = config.checkpoint
     if config.num_samples is not None:
         kw["num_samples"] = config.num_samples
-    if config.width is not None:
+    if config.width is not None and name == "policy_proxy":
         kw["width"] = config.width
-    if config.proxy_material is not None:
+    if config.proxy_material is not None and name in ("policy_proxy", "policy_guard"):
         kw["material"] = config.proxy_material
     return kw
 
@@ -95,7 +96,7 @@ def make_method_planner(method: str, config: EvalConfig, seed: int):
     if name in ("policy", "po"):
         kwargs["num_threads"] = 1  # one torch thread per worker process (--jobs)
     if name in POLICY_PLANNERS:
-        kwargs.update(policy_kwargs(config))
+        kwargs.update(policy_kwargs(config, name))
     # policy_proxy, policy_guard and the teacher are bound to the case's episode in run_case
     return make_planner(name, **kwargs)
 

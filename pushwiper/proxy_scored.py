@@ -84,9 +84,10 @@ class ProxyScoredPolicy:
         width: at depth 2, expand only the ``width`` first strokes whose own simulated
             state scores best (a beam; None: every first stroke not at the stop rule).
         material: stain material (name or :class:`~pushwiper.sim.Material`) the proxy is
-            rebuilt with; None: the bound environment's (:meth:`bind`).  Given, it is
-            kept by :meth:`bind` for every stain but rigid pieces, whose own material the
-            solid stop rule reads too: the planner then needs no stain type on pastes
+            rebuilt with; None: the bound environment's (:meth:`bind`).  A paste or
+            liquid given is kept by :meth:`bind` for every stain but rigid pieces, whose
+            own material the solid stop rule reads too (a rigid one given is used only
+            unbound): the planner then needs no stain type on pastes
             (``pushwiper eval --proxy_material``; docs/policy.md, "Without the stain's
             name").
         seed: seeds the policy's noise.
@@ -153,8 +154,9 @@ class ProxyScoredPolicy:
             raise InvalidTypeError(
                 f"env must be a StainEnv or a sim executor, got {type(env).__name__}"
             )
-        if self._given_material is not None and not env.material.rigid:
-            self.material = self._given_material
+        given = self._given_material
+        if given is not None and not given.rigid and not env.material.rigid:
+            self.material = given  # one paste's name standing for every paste
         else:
             try:
                 self.material = get_material(env.material.name)

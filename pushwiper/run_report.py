@@ -303,7 +303,7 @@ def mask_strip(
 
 
 def write_pictures(run: RunRecord, out_dir: str | Path | None = None) -> list[Path]:
-    """Write ``mask_strip.png`` and ``cs_over_time.png`` (default into ``RUN/report``)."""
+    """Write ``mask_strip.png`` and ``cs_over_time.png`` (default into ``RUN/pictures``)."""
     from pushwiper._io import atomic_write_bytes, write_png
 
     out = Path(out_dir) if out_dir is not None else run.path / PICTURE_DIR

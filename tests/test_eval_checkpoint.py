@@ -145,6 +145,13 @@ def test_proxy_material_reaches_the_proxy_planners_alone_and_is_validated(monkey
         plain = make_method_planner("push_wiper", EvalConfig(push_wiper=name), seed=0)
         assert plain.bind(ketchup).material.name == "ketchup"
     assert fingerprint(cfg) != fingerprint(EvalConfig(push_wiper="policy_guard"))
+    # a policy planner as another method takes only what it accepts
+    for extra in ({"proxy_material": "peanut_butter"}, {"width": 3, "num_samples": 6}):
+        push_wiper = "policy_proxy" if "width" in extra else "policy_guard"
+        other = EvalConfig(push_wiper=push_wiper, fc="policy", **extra)
+        assert make_method_planner("fc", other, seed=0).name == "policy"
+        guard_fc = EvalConfig(push_wiper=push_wiper, fc="policy_guard", **extra)
+        assert make_method_planner("fc", guard_fc, seed=0).name == "policy_guard"
     for name in ("policy", "teacher", "expert"):
         with pytest.raises(InvalidInputError, match=f"not by '{name}'"):
             EvalConfig(push_wiper=name, proxy_material="ketchup")

@@ -318,6 +318,11 @@ def test_a_material_given_is_kept_on_pastes_and_solids_keep_their_own():
     assert given.bind(_env(seed=2, layout="simple", material="ketchup")).material.name == (
         "peanut_butter"
     )  # after a solid episode, the given one again
+    rigid = ProxyScoredPolicy(num_samples=2, depth=1, material="solid", seed=1)
+    assert rigid.material.name == "solid"  # unbound: pieces seen by a robot
+    assert rigid.bind(_env(seed=2, layout="simple", material="ketchup")).material.name == (
+        "ketchup"
+    )  # a rigid name does not stand for a paste
     taken = ProxyScoredPolicy(num_samples=2, depth=1, seed=1)
     assert taken.bind(_env(seed=2, layout="simple", material="ketchup")).material.name == (
         "ketchup"

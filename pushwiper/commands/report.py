@@ -10,7 +10,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--output_dir",
         default=None,
-        help="where to write mask_strip.png and cs_over_time.png (default: RUN/report)",
+        help="where to write mask_strip.png and cs_over_time.png (default: RUN/pictures)",
     )
     parser.add_argument("--no_pictures", action="store_true", help="only print the summary")
 
