@@ -24,6 +24,8 @@ from pushwiper.stop_rule import Q_TH_SHAPE, check_shape
 TABLES = ("main", "unseen", "post", "curved")
 #: Push-Wiper planners that run a diffusion-policy checkpoint (``EvalConfig.checkpoint``).
 CHECKPOINT_PLANNERS = ("policy", "policy_proxy", "policy_guard")
+#: Those of them that rebuild a proxy from the mask (``EvalConfig.proxy_material``).
+PROXY_PLANNERS = ("policy_proxy", "policy_guard")
 MAIN_METHODS = ("fc", "po", "push_wiper")
 METHOD_LABELS = {"fc": "Full-Cover (FC)", "po": "PushAll-Onetime (PO)", "push_wiper": "Push-Wiper"}
 LAYOUTS = ("simple", "complex")
@@ -210,10 +212,10 @@ class EvalConfig:
         if self.proxy_material is not None:
             from pushwiper.sim.materials import get_material
 
-            if self.push_wiper not in ("policy_proxy", "policy_guard"):
+            if self.push_wiper not in PROXY_PLANNERS:
                 raise InvalidInputError(
-                    "proxy_material is read by the push_wiper planners 'policy_proxy' and "
-                    f"'policy_guard', not by {self.push_wiper!r}"
+                    f"proxy_material is read by the push_wiper planners {PROXY_PLANNERS}, "
+                    f"not by {self.push_wiper!r}"
                 )
             if not isinstance(self.proxy_material, str):
                 raise InvalidInputError(

@@ -18,7 +18,14 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from pushwiper.errors import UnknownNameError
-from pushwiper.eval_cases import MAIN_METHODS, Case, EvalConfig, derive_seed
+from pushwiper.eval_cases import (
+    CHECKPOINT_PLANNERS,
+    MAIN_METHODS,
+    PROXY_PLANNERS,
+    Case,
+    EvalConfig,
+    derive_seed,
+)
 from pushwiper.paper import Q_TH_PX, RUNTIME_S
 
 #: the harness logs under one name, ``pushwiper.evaluation`` (job logs filter on it)
@@ -57,11 +64,6 @@ def _score(before: np.ndarray, after: np.ndarray, material: str) -> float:
     return cleaning_score(before, after)
 
 
-#: The planners that load the diffusion policy: they take the configuration's checkpoint,
-#: sample count and beam width (:func:`policy_kwargs`).
-POLICY_PLANNERS = ("policy", "policy_proxy", "policy_guard")
-
-
 def policy_kwargs(config: EvalConfig, name: str | None = None) -> dict:
     """The keyword arguments the configuration gives the policy planner ``name`` (default
     the Push-Wiper one; ``Planner``, ``ProxyScoredPolicy``, ``GuardedPolicy``): its
@@ -75,7 +77,7 @@ def policy_kwargs(config: EvalConfig, name: str | None = None) -> dict:
         kw["num_samples"] = config.num_samples
     if config.width is not None and name == "policy_proxy":
         kw["width"] = config.width
-    if config.proxy_material is not None and name in ("policy_proxy", "policy_guard"):
+    if config.proxy_material is not None and name in PROXY_PLANNERS:
         kw["material"] = config.proxy_material
     return kw
 
@@ -95,7 +97,7 @@ def make_method_planner(method: str, config: EvalConfig, seed: int):
     kwargs: dict = {"seed": seed}
     if name in ("policy", "po"):
         kwargs["num_threads"] = 1  # one torch thread per worker process (--jobs)
-    if name in POLICY_PLANNERS:
+    if name in CHECKPOINT_PLANNERS:
         kwargs.update(policy_kwargs(config, name))
     # policy_proxy, policy_guard and the teacher are bound to the case's episode in run_case
     return make_planner(name, **kwargs)

@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pushwiper import stop_rule
 from pushwiper._io import atomic_write_bytes, atomic_write_json, write_png
 from pushwiper._validate import count, positive
 from pushwiper.errors import (
@@ -461,8 +462,6 @@ def clean(
         ExecutionFault: the executor faulted (the run folder is closed with status
             ``"fault"`` first).
     """
-    from pushwiper import stop_rule
-
     q_th_shape = stop_rule.check_shape(q_th_shape)
     if stop_regions is not None:
         count(stop_regions, "stop_regions", 1, 10**6)
@@ -572,8 +571,6 @@ class _Cycle:
 
     # -- the run ---------------------------------------------------------------------
     def run(self, run_dir: str | Path | None, meta: dict | None) -> CleaningResult:
-        from pushwiper import stop_rule
-
         ex = self.executor
         self.wall0 = time.perf_counter()
         self.obs = ex.observe()
@@ -623,8 +620,6 @@ class _Cycle:
 
     def _stop_reason(self) -> str | None:
         """Why the gathering stops before the next plan, or None to go on."""
-        from pushwiper import stop_rule
-
         s = self.s
         if self.low[-1] < s.q_th_px:
             return "q_th"
@@ -706,8 +701,6 @@ class _Cycle:
 
     def _observe(self, n: int) -> None:
         """Observe after stroke ``n`` (and its scrape) and record it."""
-        from pushwiper import stop_rule
-
         self.obs = self.executor.observe()
         px = int(np.count_nonzero(self.obs.mask))
         self.pixels.append(px)
